@@ -1,0 +1,180 @@
+"""The ``biped-slide`` command line.
+
+Subcommands
+-----------
+codegen
+    Generate, compile and describe (manifest.json) the controller's C terms.
+verify
+    Check the identity dE/dt = U P (Eq. 1) of the shipped convergence
+    equations at random states against the model's dynamics.
+
+Bad input gives one line on standard error and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from biped_slide import __version__
+from biped_slide.errors import BipedSlideError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (no usage dump)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _build_parser() -> _Parser:
+    parser = _Parser(
+        prog="biped-slide",
+        description="Sliding and standing balance control of a point-foot biped (Lu et al. 2021).",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    model_opts = _Parser(add_help=False)
+    model_opts.add_argument(
+        "--urdf",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="robot description (default: the shipped Table 1 biped, urdf/point_foot_biped.urdf)",
+    )
+    model_opts.add_argument(
+        "--foot-frame", default="foot", metavar="NAME", help="frame at the centre of the foot sphere (default: foot)"
+    )
+
+    cg = sub.add_parser(
+        "codegen",
+        parents=[model_opts],
+        help="generate and compile the controller's C terms",
+        description=(
+            "Write CasADi-generated C sources and a header for the model terms (D, C qd, G, J, Jdot qd, "
+            "relative CoM, its Jacobian and drift, L_c) and for each convergence equation (E, U, J_E, J_U, "
+            "drift terms, affine P), compile them into one shared library, and write DIR/manifest.json with "
+            "function names, input/output shapes, source and library hashes and compiler flags. The output "
+            "is reproducible: the same model and equations give the same files."
+        ),
+    )
+    cg.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created if needed)")
+    cg.add_argument("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else cc)")
+    cg.add_argument(
+        "--cflags",
+        default=" ".join(("-O2", "-fPIC", "-shared")),
+        metavar="FLAGS",
+        help="compiler flags as one quoted string (default: '-O2 -fPIC -shared')",
+    )
+    cg.add_argument("--no-compile", action="store_true", help="write sources, header and manifest only")
+    cg.add_argument(
+        "--check",
+        action="store_true",
+        help="do not write: check that DIR holds what this command would write (exit 1 if not)",
+    )
+
+    vf = sub.add_parser(
+        "verify",
+        parents=[model_opts],
+        help="check dE/dt = U P (Eq. 1) of the shipped equations",
+        description=(
+            "Check the dual-objective identity dE/dt = U P (Eq. 1) of the sliding (Eqs. 10-12) and standing "
+            "(Eqs. 18-20) equations at seeded random states against the model's own dynamics; exit 1 if a "
+            "residual exceeds the tolerance."
+        ),
+    )
+    vf.add_argument("--states", type=_positive_int, default=200, metavar="N", help="random states (default: 200)")
+    vf.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    vf.add_argument(
+        "--tolerance", type=_positive_float, default=1e-9, metavar="TOL", help="relative residual bound (default: 1e-9)"
+    )
+    return parser
+
+
+def _load_model(args: argparse.Namespace):
+    from biped_slide.model import BipedModel
+
+    return BipedModel(args.urdf, foot_frame=args.foot_frame)
+
+
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    from biped_slide import codegen
+
+    model = _load_model(args)
+    functions = codegen.controller_functions(model)
+    urdf_hash = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
+    try:
+        cflags = shlex.split(args.cflags)
+    except ValueError as exc:
+        raise BipedSlideError(f"cannot parse --cflags {args.cflags!r}: {exc}") from None
+    if args.check:
+        problems = codegen.check_library(args.out, functions)
+        if problems:
+            print(f"{args.out}: " + "; ".join(problems), file=sys.stderr)
+            return 1
+        print(f"{args.out}: up to date")
+        return 0
+    manifest = codegen.generate(
+        args.out, functions, urdf_sha256=urdf_hash, compile=not args.no_compile, cc=args.cc, cflags=cflags
+    )
+    names = ", ".join(f["name"] for f in manifest["functions"])
+    built = f"library {manifest['library']['file']}" if manifest["library"] else "no library (--no-compile)"
+    print(f"wrote {args.out}: {names}; {built}")
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from biped_slide.convergence import PostureSymbols, shipped_equations
+    from biped_slide.symbolic import SymbolicModel
+
+    model = _load_model(args)
+    ok = True
+    for eq in shipped_equations(PostureSymbols(SymbolicModel(model))):
+        report = eq.verify(model, n_states=args.states, seed=args.seed, tolerance=args.tolerance)
+        print(report)
+        ok = ok and report.passed
+    return 0 if ok else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``biped-slide``; returns the exit status."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    commands = {"codegen": _cmd_codegen, "verify": _cmd_verify}
+    try:
+        return commands[args.command](args)
+    except BipedSlideError as exc:
+        print(f"biped-slide: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

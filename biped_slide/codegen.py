@@ -1,0 +1,455 @@
+"""Generated C for the controller's per-tick terms, and its runtime.
+
+``generate`` writes CasADi-generated C sources and a header for
+
+* ``model_terms(q, v)``: D, C qd, G, J, Jdot qd, the relative CoM, its
+  Jacobian [J_x; J_y] and drift, and L_c (Eqs. 6-8, 16, 38-51), and
+* ``<equation>_terms(qp, dqp, *params)`` for each convergence equation:
+  E, U, J_E, J_U, Jdot_U qd_p, Jdot_E qd_p, J_P, P0 (Eqs. 1, 10-12, 18-20, 34-35),
+
+compiles them into one shared library with the system C compiler, and writes
+``manifest.json`` (function names, input/output shapes, source and library
+hashes, compiler and flags).  Nothing in the output depends on the time or on
+absolute paths, so the same inputs regenerate the same files.
+
+At run time :class:`CompiledLibrary` loads the library with ``ctypes`` and
+calls each function directly on preallocated buffers (about 1 us a call,
+against about 20 us for ``casadi.Function.__call__``).  A library whose
+sources no longer match the current equations, or whose bytes no longer match
+the manifest, is detected by hash and rebuilt (``rebuild=True``) or refused.
+:func:`load_terms` builds into a cache and falls back, with a warning, to
+in-process CasADi when no C compiler is found.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
+from biped_slide.errors import CodegenError
+from biped_slide.model import BipedModel
+from biped_slide.symbolic import SymbolicModel
+
+#: Base name of the generated source, header and library.
+LIBRARY_STEM = "biped_slide_terms"
+#: Default compiler flags (position-independent shared library, optimised).
+DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = 1
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def controller_functions(
+    model: BipedModel, equations: Sequence[ConvergenceEquation] | None = None
+) -> list[ca.Function]:
+    """The ``casadi.Function`` objects the controller evaluates each tick.
+
+    Parameters
+    ----------
+    model : BipedModel
+        The robot.
+    equations : sequence of ConvergenceEquation, optional
+        Equations to include; the shipped sliding and standing equations
+        when omitted (built from ``model``).
+    """
+    symbolic = SymbolicModel(model)
+    if equations is None:
+        equations = shipped_equations(PostureSymbols(symbolic))
+    names = [eq.name for eq in equations]
+    if len(set(names)) != len(names):
+        raise CodegenError(f"equation names must be unique, got {names}")
+    return [symbolic.dynamics_function(), *(eq.function() for eq in equations)]
+
+
+def _shape(sp: ca.Sparsity) -> list[int]:
+    return [int(sp.size1()), int(sp.size2())]
+
+
+def _signature(fn: ca.Function) -> dict:
+    return {
+        "name": fn.name(),
+        "inputs": [{"name": fn.name_in(i), "shape": _shape(fn.sparsity_in(i))} for i in range(fn.n_in())],
+        "outputs": [{"name": fn.name_out(i), "shape": _shape(fn.sparsity_out(i))} for i in range(fn.n_out())],
+    }
+
+
+def generate_sources(functions: Sequence[ca.Function]) -> dict[str, bytes]:
+    """C source and header text for ``functions``, by file name (in memory)."""
+    for fn in functions:
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise CodegenError(f"output {fn.name_out(i)!r} of {fn.name()!r} must be dense (use casadi.densify)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{LIBRARY_STEM}.c", {"with_header": True, "casadi_real": "double"})
+        for fn in functions:
+            cg.add(fn)
+        cg.generate(tmp + os.sep)
+        return {name: (Path(tmp) / name).read_bytes() for name in (f"{LIBRARY_STEM}.c", f"{LIBRARY_STEM}.h")}
+
+
+def find_compiler(cc: str | None = None) -> str | None:
+    """The C compiler to use: ``cc``, else ``$CC``, else ``cc``; None if absent."""
+    candidate = cc or os.environ.get("CC") or "cc"
+    return shutil.which(candidate)
+
+
+def _compiler_version(compiler: str) -> str:
+    try:
+        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30, check=False)
+    except OSError as exc:
+        raise CodegenError(f"cannot run C compiler {compiler!r}: {exc}") from None
+    return (out.stdout or out.stderr).splitlines()[0].strip() if (out.stdout or out.stderr) else "unknown"
+
+
+def library_name() -> str:
+    """File name of the shared library on this platform."""
+    return f"lib{LIBRARY_STEM}.dylib" if os.uname().sysname == "Darwin" else f"lib{LIBRARY_STEM}.so"
+
+
+def _prepare_dir(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CodegenError(f"cannot create output directory {out_dir}: {exc.strerror or exc}") from None
+    if not out_dir.is_dir():
+        raise CodegenError(f"output path {out_dir} is not a directory")
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise CodegenError(f"output directory {out_dir} is not writable")
+
+
+def _write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise CodegenError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def generate(
+    out_dir: str | Path,
+    functions: Sequence[ca.Function],
+    *,
+    urdf_sha256: str = "",
+    compile: bool = True,
+    cc: str | None = None,
+    cflags: Sequence[str] = DEFAULT_CFLAGS,
+) -> dict:
+    """Write sources, header, library and ``manifest.json`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output directory, created if needed.
+    functions : sequence of casadi.Function
+        Functions to generate, with dense outputs (see :func:`controller_functions`).
+    urdf_sha256 : str
+        Hash of the robot description the functions came from (recorded).
+    compile : bool
+        Build the shared library (needs a C compiler).
+    cc : str, optional
+        C compiler (default ``$CC`` or ``cc``).
+    cflags : sequence of str
+        Compiler flags; ``-shared`` and ``-fPIC`` are needed for a library.
+
+    Returns
+    -------
+    dict
+        The manifest that was written.
+
+    Raises
+    ------
+    CodegenError
+        If the directory is not writable, no compiler is found, or the build fails.
+    """
+    out = Path(out_dir)
+    _prepare_dir(out)
+    sources = generate_sources(functions)
+    for name, data in sources.items():
+        _write(out / name, data)
+    manifest: dict = {
+        "format": MANIFEST_FORMAT,
+        "casadi_version": ca.__version__,
+        "urdf_sha256": urdf_sha256,
+        "functions": [_signature(fn) for fn in functions],
+        "sources": {name: _sha256(data) for name, data in sources.items()},
+        "library": None,
+        "compiler": None,
+    }
+    if compile:
+        compiler = find_compiler(cc)
+        if compiler is None:
+            raise CodegenError(f"no C compiler found (tried {cc or os.environ.get('CC') or 'cc'!r}); use --no-compile")
+        lib = out / library_name()
+        tmp_lib = out / (library_name() + ".tmp")
+        cmd = [compiler, *cflags, "-o", tmp_lib.name, f"{LIBRARY_STEM}.c", "-lm"]
+        proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            tmp_lib.unlink(missing_ok=True)
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise CodegenError(f"C compiler failed ({' '.join(cmd)}): {first}")
+        os.replace(tmp_lib, lib)
+        manifest["library"] = {"file": lib.name, "sha256": _sha256(lib.read_bytes())}
+        manifest["compiler"] = {
+            "command": Path(compiler).name,
+            "version": _compiler_version(compiler),
+            "flags": list(cflags),
+        }
+    _write(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
+    return manifest
+
+
+# ---------------------------------------------------------------- runtime
+_int_t = ctypes.c_longlong  # casadi_int (long long int by default)
+
+
+class CompiledFunction:
+    """A generated C function called through ``ctypes`` on fixed buffers.
+
+    Calling ``f(*inputs)`` copies each input into its buffer, makes one
+    foreign call and returns the output buffers (NumPy arrays of the output
+    shapes).  The returned arrays are overwritten by the next call: copy
+    them to keep them.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded library.
+    signature : dict
+        The function's entry of the manifest.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, signature: dict) -> None:
+        self.name: str = signature["name"]
+        try:
+            self._fn = getattr(lib, self.name)
+            work = getattr(lib, f"{self.name}_work")
+        except AttributeError:
+            raise CodegenError(f"library has no function {self.name!r}") from None
+        sizes = [_int_t(0) for _ in range(4)]
+        work.argtypes = [ctypes.POINTER(_int_t)] * 4
+        work(*(ctypes.byref(s) for s in sizes))
+        sz_arg, sz_res, sz_iw, sz_w = (int(s.value) for s in sizes)
+        self.input_names = [i["name"] for i in signature["inputs"]]
+        self.output_names = [o["name"] for o in signature["outputs"]]
+        self.inputs = [np.zeros(int(np.prod(i["shape"]))) for i in signature["inputs"]]
+        self.outputs = [np.zeros(tuple(o["shape"]), order="F") for o in signature["outputs"]]
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        self._arg = (ctypes.c_void_p * max(sz_arg, len(self.inputs)))()
+        self._res = (ctypes.c_void_p * max(sz_res, len(self.outputs)))()
+        for k, buf in enumerate(self.inputs):
+            self._arg[k] = buf.ctypes.data
+        for k, buf in enumerate(self.outputs):
+            self._res[k] = buf.ctypes.data
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        self._fn.restype = ctypes.c_int
+        self._call_args = (
+            ctypes.addressof(self._arg),
+            ctypes.addressof(self._res),
+            self._iw.ctypes.data,
+            self._w.ctypes.data,
+            0,
+        )
+
+    def __call__(self, *inputs: object) -> list[np.ndarray]:
+        bufs = self.inputs
+        if len(inputs) != len(bufs):
+            raise CodegenError(f"{self.name} takes {len(bufs)} inputs {self.input_names}, got {len(inputs)}")
+        for k in range(len(bufs)):
+            bufs[k][:] = inputs[k]
+        if self._fn(*self._call_args) != 0:
+            raise CodegenError(f"{self.name} returned an error")
+        return self.outputs
+
+    def call_raw(self) -> list[np.ndarray]:
+        """Call on the current contents of :attr:`inputs` (no copies, no checks)."""
+        self._fn(*self._call_args)
+        return self.outputs
+
+
+class CasadiFunction:
+    """In-process ``casadi.Function`` with the interface of :class:`CompiledFunction`."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self._fn = fn
+        self.name = fn.name()
+        self.input_names = [fn.name_in(i) for i in range(fn.n_in())]
+        self.output_names = [fn.name_out(i) for i in range(fn.n_out())]
+        self.inputs = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
+
+    def __call__(self, *inputs: object) -> list[np.ndarray]:
+        if len(inputs) != len(self.inputs):
+            raise CodegenError(f"{self.name} takes {len(self.inputs)} inputs {self.input_names}, got {len(inputs)}")
+        return [np.array(x) for x in self._fn(*inputs)]
+
+    def call_raw(self) -> list[np.ndarray]:
+        """Call on the current contents of :attr:`inputs`."""
+        return [np.array(x) for x in self._fn(*self.inputs)]
+
+
+@dataclass
+class TermLibrary:
+    """The controller's term functions by name, compiled or in-process.
+
+    Attributes
+    ----------
+    functions : dict[str, CompiledFunction | CasadiFunction]
+        By function name (``model_terms``, ``sliding_terms``, ...).
+    compiled : bool
+        True when the functions are the compiled C library.
+    directory : Path or None
+        Where the library lives.
+    """
+
+    functions: dict
+    compiled: bool
+    directory: Path | None = None
+
+    def __getitem__(self, name: str):
+        try:
+            return self.functions[name]
+        except KeyError:
+            raise CodegenError(f"no term function {name!r}; have {sorted(self.functions)}") from None
+
+
+def _read_manifest(directory: Path) -> dict:
+    path = directory / MANIFEST
+    if not path.is_file():
+        raise CodegenError(f"no {MANIFEST} in {directory}; run 'biped-slide codegen --out {directory}'")
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CodegenError(f"corrupt {path}: {exc}") from None
+    if manifest.get("format") != MANIFEST_FORMAT:
+        raise CodegenError(f"{path} has format {manifest.get('format')!r}, expected {MANIFEST_FORMAT}")
+    return manifest
+
+
+def check_library(directory: str | Path, functions: Sequence[ca.Function]) -> list[str]:
+    """Problems that make the library in ``directory`` untrustworthy (empty if none).
+
+    Compares the sources the current ``functions`` generate with the
+    manifest's source hashes (stale sources), the files on disk with the
+    manifest (edited sources), and the library's bytes with its recorded hash
+    (corrupt or replaced library).
+    """
+    directory = Path(directory)
+    try:
+        manifest = _read_manifest(directory)
+    except CodegenError as exc:
+        return [str(exc)]
+    problems = []
+    expected = {name: _sha256(data) for name, data in generate_sources(functions).items()}
+    if manifest.get("sources") != expected:
+        problems.append("sources differ from what the current model and equations generate (stale)")
+    for name, digest in (manifest.get("sources") or {}).items():
+        path = directory / name
+        if not path.is_file() or _sha256(path.read_bytes()) != digest:
+            problems.append(f"{name} does not match its hash in the manifest")
+    lib = manifest.get("library")
+    if not lib:
+        problems.append("no compiled library recorded in the manifest")
+    else:
+        path = directory / lib["file"]
+        if not path.is_file():
+            problems.append(f"library {lib['file']} is missing")
+        elif _sha256(path.read_bytes()) != lib["sha256"]:
+            problems.append(f"library {lib['file']} does not match its hash in the manifest (corrupt)")
+    return problems
+
+
+def load_library(
+    directory: str | Path,
+    functions: Sequence[ca.Function],
+    *,
+    rebuild: bool = True,
+    cc: str | None = None,
+    cflags: Sequence[str] = DEFAULT_CFLAGS,
+    urdf_sha256: str = "",
+) -> TermLibrary:
+    """Load the compiled library in ``directory``, checking it first.
+
+    Parameters
+    ----------
+    directory : str or Path
+        Directory written by :func:`generate`.
+    functions : sequence of casadi.Function
+        What the library must contain (its sources are regenerated to check
+        the hashes).
+    rebuild : bool
+        Rebuild a stale, edited, corrupt or missing library; when False such a
+        library is refused with a :class:`CodegenError` that says why.
+    cc, cflags, urdf_sha256
+        Passed to :func:`generate` on a rebuild.
+    """
+    directory = Path(directory)
+    problems = check_library(directory, functions)
+    if problems:
+        if not rebuild:
+            raise CodegenError(f"refusing compiled terms in {directory}: " + "; ".join(problems))
+        generate(directory, functions, urdf_sha256=urdf_sha256, cc=cc, cflags=cflags)
+        problems = check_library(directory, functions)
+        if problems:  # pragma: no cover - a fresh build is consistent
+            raise CodegenError(f"rebuilt library in {directory} is still inconsistent: " + "; ".join(problems))
+    manifest = _read_manifest(directory)
+    try:
+        lib = ctypes.CDLL(str((directory / manifest["library"]["file"]).resolve()))
+    except OSError as exc:
+        raise CodegenError(f"cannot load {directory / manifest['library']['file']}: {exc}") from None
+    funcs = {sig["name"]: CompiledFunction(lib, sig) for sig in manifest["functions"]}
+    return TermLibrary(funcs, compiled=True, directory=directory)
+
+
+def default_cache_dir() -> Path:
+    """Cache for runtime builds: ``$BIPED_SLIDE_CACHE`` or ``~/.cache/biped_slide``."""
+    env = os.environ.get("BIPED_SLIDE_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "biped_slide"
+
+
+def load_terms(
+    model: BipedModel,
+    equations: Sequence[ConvergenceEquation] | None = None,
+    *,
+    cache_dir: str | Path | None = None,
+    cc: str | None = None,
+    prefer_compiled: bool = True,
+) -> TermLibrary:
+    """The controller's terms: compiled when possible, in-process CasADi otherwise.
+
+    The library is built on first use into ``cache_dir`` (default
+    :func:`default_cache_dir`) under a folder named by the sources' hash, so
+    different robots and equations never share a build.  Without a C
+    compiler a ``RuntimeWarning`` is issued and the in-process CasADi
+    functions are returned (same values, about 20 times slower a call).
+    """
+    functions = controller_functions(model, equations)
+    if prefer_compiled and find_compiler(cc) is None:
+        warnings.warn(
+            "no C compiler found: using in-process CasADi for the controller terms (slower)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        prefer_compiled = False
+    if not prefer_compiled:
+        return TermLibrary({fn.name(): CasadiFunction(fn) for fn in functions}, compiled=False)
+    digest = _sha256(b"".join(generate_sources(functions).values()))[:16]
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    urdf_hash = _sha256(model.urdf_path.read_bytes())
+    return load_library(directory / digest, functions, rebuild=True, cc=cc, urdf_sha256=urdf_hash)
