@@ -246,10 +246,18 @@ class ConvergenceEquation:
         """``casadi.Function`` (qp, dqp, *parameters) -> :meth:`term_outputs`."""
         return self._terms
 
-    def evaluate(self, qp: np.ndarray, dqp: np.ndarray, **params: float) -> dict[str, np.ndarray]:
-        """Evaluate the terms in-process (CasADi), returning NumPy arrays."""
+    def evaluate(self, qp: np.ndarray, dqp: np.ndarray, **params: float) -> dict[str, np.ndarray | float]:
+        """Evaluate the terms in-process (CasADi).
+
+        Scalars (E, U, the drifts, P0) come back as ``float``, the 1 x n
+        Jacobians (J_E, J_U, J_P) as 1-D arrays of length n.
+        """
         values = self._terms(qp, dqp, *self._param_values(params))
-        return {k: np.array(v) for k, v in zip(self.term_outputs(), values, strict=True)}
+        out: dict[str, np.ndarray | float] = {}
+        for key, value in zip(self.term_outputs(), values, strict=True):
+            arr = np.array(value)
+            out[key] = float(arr[0, 0]) if arr.size == 1 else arr.ravel()
+        return out
 
     def _param_values(self, params: dict[str, float]) -> list[float]:
         unknown = sorted(set(params) - set(self.parameters))
@@ -348,9 +356,7 @@ class ConvergenceEquation:
             values = {k: float(rng.uniform(*ranges[k])) for k in self.parameters}
             qdd, _ = self.contact_dynamics(model, q, v, tau, values)
             qp, dqp, ddqp = q[N_BASE:], v[N_BASE:], qdd[N_BASE:]
-            e_dot, term_a, term_b, u, p = (
-                float(x) for x in self._check(qp, dqp, *self._param_values(values), ddqp)
-            )
+            e_dot, term_a, term_b, u, p = (float(x) for x in self._check(qp, dqp, *self._param_values(values), ddqp))
             scale = abs(term_a) + abs(term_b) + abs(u * p)
             residual = abs(e_dot - u * p) / scale if scale > 0.0 else 0.0
             if residual > worst:
