@@ -2,8 +2,9 @@
 
 ``generate`` writes CasADi-generated C sources and a header for
 
-* ``model_terms(q, v)``: D, C qd, G, J, Jdot qd, the relative CoM, its
-  Jacobian [J_x; J_y] and drift, and L_c (Eqs. 6-8, 16, 38-51), and
+* ``model_terms(q, v)``: D, C qd, G, J, Jdot qd, the contact point's
+  Jacobian J_pc and drift, the relative CoM, its Jacobian [J_x; J_y] and
+  drift, and L_c (Eqs. 6-8, 16, 38-51), and
 * ``<equation>_terms(qp, dqp, *params)`` for each convergence equation:
   E, U, J_E, J_U, Jdot_U qd_p, Jdot_E qd_p, J_P, P0 (Eqs. 1, 10-12, 18-20, 34-35),
 

@@ -181,7 +181,7 @@ class SymbolicModel:
         )
 
     def dynamics_function(self) -> ca.Function:
-        """(q, v) -> D, Cv, G, J, Jdot_v, com_rel, J_com_rel, com_rel_drift, Lc."""
+        """(q, v) -> D, Cv, G, J, Jdot_v, J_pc, drift_pc, com_rel, J_com_rel, com_rel_drift, Lc."""
         return self.function(
             "model_terms",
             {
@@ -190,6 +190,8 @@ class SymbolicModel:
                 "G": self.G,
                 "J": self.J_contact,
                 "Jdot_v": self.contact_drift,
+                "J_pc": self.J_contact_point,
+                "drift_pc": self.contact_point_drift,
                 "com_rel": self.com_relative,
                 "J_com_rel": self.J_com_relative,
                 "com_rel_drift": self.com_relative_drift,

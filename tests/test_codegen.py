@@ -57,12 +57,14 @@ def test_compiled_equals_casadi(built: Path, functions: list[ca.Function]) -> No
 def test_compiled_model_terms_equal_pinocchio(built: Path, functions: list[ca.Function], model: BipedModel) -> None:
     f = codegen.load_library(built, functions, rebuild=False)["model_terms"]
     q, v = random_states(32, 1)[0]
-    D, Cv, G, J, Jdot_v, rel, Jrel, drift, Lc = f(q, v)
+    D, Cv, G, J, Jdot_v, J_pc, drift_pc, rel, Jrel, drift, Lc = f(q, v)
     np.testing.assert_allclose(D, model.mass_matrix(q), atol=1e-10)
     np.testing.assert_allclose(Cv.ravel(), model.coriolis_vector(q, v), atol=1e-10)
     np.testing.assert_allclose(G.ravel(), model.gravity_vector(q), atol=1e-10)
     np.testing.assert_allclose(J, model.contact_jacobian(q), atol=1e-12)
     np.testing.assert_allclose(Jdot_v.ravel(), model.contact_drift(q, v), atol=1e-10)
+    np.testing.assert_allclose(J_pc, model.contact_point_jacobian(q), atol=1e-12)
+    np.testing.assert_allclose(drift_pc.ravel(), model.contact_point_drift(q, v), atol=1e-10)
     np.testing.assert_allclose(rel.ravel(), model.com_relative(q), atol=1e-12)
     np.testing.assert_allclose(Jrel, model.com_relative_jacobian(q), atol=1e-12)
     np.testing.assert_allclose(drift.ravel(), model.com_relative_drift(q, v), atol=1e-10)

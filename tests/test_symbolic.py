@@ -21,6 +21,8 @@ def _pinocchio_terms(model: BipedModel, q: np.ndarray, v: np.ndarray) -> list[np
         model.gravity_vector(q),
         model.contact_jacobian(q),
         model.contact_drift(q, v),
+        model.contact_point_jacobian(q),
+        model.contact_point_drift(q, v),
         model.com_relative(q),
         model.com_relative_jacobian(q),
         model.com_relative_drift(q, v),

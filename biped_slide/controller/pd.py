@@ -1,0 +1,21 @@
+"""Double-loop saturated PD of Eqs. (36)-(37)."""
+
+from __future__ import annotations
+
+from biped_slide.config import PDParams
+from biped_slide.controller.torso import clamp
+
+
+def saturated_pd(x_ref: float, x: float, xdot: float, params: PDParams) -> tuple[float, float]:
+    """Reference rate and acceleration of a task X (U_sl, U_st or q2).
+
+    Xdot_ref  = Kp1 clamp((X_ref - X) / Delta_X, -1, 1) - Kd1 clamp(k_c Xdot, -1, 1)   (Eq. 36)
+    Xddot_ref = Kp2 clamp((Xdot_ref - Xdot) / Delta_Xdot, -1, 1)                       (Eq. 37)
+
+    So |Xdot_ref| <= Kp1 + Kd1 and |Xddot_ref| <= Kp2.
+    """
+    xdot_ref = params.kp1 * clamp((x_ref - x) / params.delta_x, -1.0, 1.0) - params.kd1 * clamp(
+        params.kc * xdot, -1.0, 1.0
+    )
+    xddot_ref = params.kp2 * clamp((xdot_ref - xdot) / params.delta_xdot, -1.0, 1.0)
+    return xdot_ref, xddot_ref

@@ -1,0 +1,71 @@
+"""Parameter files: the paper's Tables 2 and 3 as shipped, and validation that names the bad key."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from biped_slide.config import ConfigError, default_path, load_config
+
+
+def test_shipped_values_are_tables_2_and_3() -> None:
+    cfg = load_config()
+    sl, st = cfg.sliding, cfg.standing
+    assert sl.epsilon == 0.025 and st.epsilon == 0.01
+    assert (sl.torso.rho_E, sl.torso.delta_rho_E, sl.torso.rho_U, sl.torso.delta_rho_U) == (0.5, 0.25, 0.04, 0.02)
+    assert sl.torso.delta_theta == pytest.approx(10 * math.pi / 180, abs=1e-15)
+    assert sl.torso.delta_thetadot == pytest.approx(500 * math.pi / 180, abs=1e-14)
+    assert (sl.torso.beta_theta, sl.torso.beta_thetadot) == (0.0125, 0.0156)
+    assert st.torso.delta_thetadot == pytest.approx(1000 * math.pi / 180, abs=1e-13)
+    assert (st.torso.beta_theta, st.torso.beta_thetadot) == (0.002, 0.003)
+    pd = sl.pd_U
+    assert (pd.kp1, pd.delta_x, pd.kd1, pd.kc, pd.kp2, pd.delta_xdot) == (2.5, 0.02, 3.0, 0.5, 50.0, 1.0)
+    pd = st.pd_U
+    assert (pd.kp1, pd.delta_x, pd.kd1, pd.kc, pd.kp2, pd.delta_xdot) == (1.0, 0.02, 1.5, 1.5, 9.8, 0.2)
+    for knee in (sl.pd_knee, st.pd_knee):
+        assert knee.kp1 == pytest.approx(math.pi) and knee.kd1 == pytest.approx(1.5 * math.pi)
+        assert knee.kp2 == pytest.approx(20 * math.pi) and knee.delta_xdot == pytest.approx(200 * math.pi / 180)
+    assert (sl.qp.rho_U, sl.qp.rho_q, st.qp.rho_U, st.qp.rho_q) == (1000.0, 1.0, 1.0, 1.0)
+    assert (sl.qp.alpha_min, sl.qp.alpha_max) == (0.5, 2.5) == (st.qp.alpha_min, st.qp.alpha_max)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "pattern"),
+    [
+        ({"sliding.epsilon": -1.0}, r"sliding.epsilon must be > 0, got -1.0"),
+        ({"sliding.qp.alpha_min": 3.0}, r"alpha_min \(3.0\) must be < alpha_max \(2.5\)"),
+        ({"standing.torso.delta_rho_U": 0.5}, r"standing.torso.delta_rho_U \(0.5\) must not exceed"),
+        ({"sliding.pd_U.kp1": "fast"}, r"sliding.pd_U.kp1 must be a number, got 'fast'"),
+        ({"sliding.pd_U.delta_x": math.nan}, r"sliding.pd_U.delta_x must be finite"),
+        ({"controller.limits.tau_max": [100.0, -1.0]}, r"controller.limits.tau_max\[1\] must be > 0, got -1.0"),
+        ({"controller.limits.tau_max": 5.0}, r"tau_max must be a non-empty list"),
+        ({"controller.switch.slip_speed": 0.01}, r"slip_speed \(0.01\) must exceed stop_speed"),
+        ({"controller.stopping.enabled": 1}, r"controller.stopping.enabled must be true or false, got 1"),
+        ({"sliding.torso.rho_X": 1.0}, r"unknown parameter 'sliding.torso.rho_X'"),
+        ({"sliding.torso": 1.0}, r"parameter 'sliding.torso' is a table"),
+        ({"sliding.equation": "standing"}, r"sliding.equation must be 'sliding'"),
+    ],
+)
+def test_bad_values_name_the_key(overrides: dict, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(overrides=overrides)
+
+
+def test_bad_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="parameter file not found"):
+        load_config(sliding=tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("epsilon = [")
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        load_config(standing=bad)
+    text = default_path("sliding").read_text().replace("rho_q = 1.0", "rho_q = 1.0\nextra = 2.0")
+    extra = tmp_path / "extra.toml"
+    extra.write_text(text)
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['extra'\] in sliding.qp"):
+        load_config(sliding=extra)
+    missing = tmp_path / "missing.toml"
+    missing.write_text(default_path("sliding").read_text().replace("rho_q = 1.0", ""))
+    with pytest.raises(ConfigError, match=r"missing key\(s\) \['rho_q'\] in sliding.qp"):
+        load_config(sliding=missing)
