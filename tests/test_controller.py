@@ -285,3 +285,23 @@ def test_same_inputs_same_log(model: BipedModel) -> None:
     assert [r.as_dict() for r in a.records] == [r.as_dict() for r in b.records]
     assert all(np.array_equal(x, y) for x, y in zip(a.q, b.q, strict=True))
     assert all(math.isfinite(r.tau_hip) for r in a.records)
+
+
+def test_constructor_errors(model: BipedModel) -> None:
+    from biped_slide.errors import BipedSlideError
+
+    with pytest.raises(BipedSlideError, match="tau_max has 3 entries, the robot has 2 actuated joints"):
+        BalanceController(model, load_config(overrides={"controller.limits.tau_max": [1.0, 2.0, 3.0]}))
+    with pytest.raises(BipedSlideError, match=r"dt must be a positive number of seconds, got 0\.0"):
+        BalanceController(model, dt=0.0)
+
+
+def test_stopping_mode_uses_standing_equation_with_sliding_contact(model: BipedModel) -> None:
+    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    q, v = release_state(model, posture, 0.3)  # 0.3 m/s at 1.47 m/s^2: 0.2 s from the stop
+    ctrl = BalanceController(model)
+    ctrl.reset(mu=MU)
+    _, rec = ctrl.step(q, v, _force(model, MU), 0.0)
+    assert rec.mode == "stopping" and rec.switched and rec.qp_ok
+    assert rec.U == pytest.approx(-model.com_relative(q)[0], abs=1e-12)  # U_st = -x_com, Eq. (19)
+    assert rec.fx_pred == pytest.approx(-rec.mu_used * rec.fy_pred, abs=1e-9)  # sliding contact
