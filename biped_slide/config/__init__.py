@@ -176,16 +176,20 @@ def _check(where: str, check: str, value: float) -> None:
         raise ConfigError(f"{where} must be >= 0, got {value!r}")
 
 
-def _build(cls: type, data: Any, where: str) -> Any:
+def _check_keys(data: Any, names: list[str], where: str) -> None:
+    """Raise :class:`ConfigError` unless ``data`` is a table with exactly ``names``."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be a table, got {data!r}")
-    names = [f.name for f in fields(cls)]
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; expected {names}")
     missing = [n for n in names if n not in data]
     if missing:
         raise ConfigError(f"missing key(s) {missing} in {where}")
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    _check_keys(data, [f.name for f in fields(cls)], where)
     values = {}
     for f in fields(cls):
         key = f"{where}.{f.name}"
@@ -209,13 +213,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 
 def _mode(data: dict, where: str, expected_equation: str) -> ModeParams:
-    allowed = {"equation", "epsilon", "torso", "pd_U", "pd_knee", "qp"}
-    unknown = sorted(set(data) - allowed)
-    if unknown:
-        raise ConfigError(f"unknown key(s) {unknown} in {where}; expected {sorted(allowed)}")
-    missing = sorted(allowed - set(data))
-    if missing:
-        raise ConfigError(f"missing key(s) {missing} in {where}")
+    _check_keys(data, ["equation", "epsilon", "torso", "pd_U", "pd_knee", "qp"], where)
     if data["equation"] != expected_equation:
         raise ConfigError(f"{where}.equation must be {expected_equation!r}, got {data['equation']!r}")
     epsilon = _number(f"{where}.epsilon", data["epsilon"])
@@ -284,13 +282,7 @@ def load_config(
     tree = {name: _read(path) for name, path in paths.items()}
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
-    allowed = {"knee", "limits", "friction", "switch", "stopping"}
-    unknown = sorted(set(ctrl) - allowed)
-    if unknown:
-        raise ConfigError(f"unknown key(s) {unknown} in controller ({paths['controller']}); expected {sorted(allowed)}")
-    missing = sorted(allowed - set(ctrl))
-    if missing:
-        raise ConfigError(f"missing key(s) {missing} in controller ({paths['controller']})")
+    _check_keys(ctrl, ["knee", "limits", "friction", "switch", "stopping"], f"controller ({paths['controller']})")
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding", "sliding"),
         standing=_mode(tree["standing"], "standing", "standing"),

@@ -21,7 +21,7 @@ record says what happened and the torque falls back to the last good one
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -190,13 +190,23 @@ class BalanceController:
 
     # ------------------------------------------------------------------ tick
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
+        """The safe answer to an unusable input: the last good torque, clipped."""
         tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
-        rec = TickRecord(
-            t, self.mode.value, False, _NAN, self.friction.mu, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN,
-            _NAN, _NAN, _NAN, self.config.knee.q2_ref, _NAN, _NAN, False, status, 0, True, _NAN, _NAN, _NAN, _NAN,
-            float(tau[0]), float(tau[-1]),
-        )  # fmt: skip
-        return tau, rec
+        values = {f.name: _NAN for f in fields(TickRecord)}
+        values.update(
+            t=t,
+            mode=self.mode.value,
+            switched=False,
+            mu_est=self.friction.mu,
+            q2_ref=self.config.knee.q2_ref,
+            qp_ok=False,
+            qp_status=status,
+            qp_iterations=0,
+            fallback=True,
+            tau_hip=float(tau[0]),
+            tau_knee=float(tau[-1]),
+        )
+        return tau, TickRecord(**values)
 
     def step(self, q: np.ndarray, v: np.ndarray, contact_force: np.ndarray, t: float) -> tuple[np.ndarray, TickRecord]:
         """One control tick.

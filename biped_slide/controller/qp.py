@@ -450,17 +450,7 @@ class WholeBodyQP:
         x = np.array(res.x)
         status = str(res.info.status).split(".")[-1]
         finite = bool(np.all(np.isfinite(x)))
-        if finite:
-            eq_res = float(np.max(np.abs(self.A @ x - self.b), initial=0.0))
-            cx = self.C @ x
-            viol = max(
-                float(np.max(self.l - cx, initial=0.0)),
-                float(np.max(cx - self.u, initial=0.0)),
-                float(np.max(self.lower - x, initial=0.0)),
-                float(np.max(x - self.upper, initial=0.0)),
-            )
-        else:
-            eq_res = viol = float("inf")
+        eq_res, viol = self._residuals(x) if finite else (float("inf"), float("inf"))
         ok = status == "PROXQP_SOLVED" and finite and eq_res <= 1e-6 and viol <= 1e-6
         if not ok:
             # Do not warm-start the next solve from a failed iterate.
@@ -470,6 +460,18 @@ class WholeBodyQP:
         if polished is not None:
             x, eq_res, viol = polished
         return QPSolution(ok, status, x, int(res.info.iter), eq_res, viol)
+
+    def _residuals(self, x: np.ndarray) -> tuple[float, float]:
+        """Largest equality residual and largest inequality/box violation at x."""
+        eq_res = float(np.max(np.abs(self.A @ x - self.b), initial=0.0))
+        cx = self.C @ x
+        viol = max(
+            float(np.max(self.l - cx, initial=0.0)),
+            float(np.max(cx - self.u, initial=0.0)),
+            float(np.max(self.lower - x, initial=0.0)),
+            float(np.max(x - self.upper, initial=0.0)),
+        )
+        return eq_res, viol
 
     def _polish(self, x: np.ndarray, tol: float = 1e-7) -> tuple[np.ndarray, float, float] | None:
         """Re-solve on ProxSuite's active set: the exact KKT solution, bit-for-bit reproducible.
@@ -511,14 +513,7 @@ class WholeBodyQP:
         xp = sol[:n]
         if not np.all(np.isfinite(xp)):
             return None
-        eq_res = float(np.max(np.abs(self.A @ xp - self.b), initial=0.0))
-        cxp = self.C @ xp
-        viol = max(
-            float(np.max(self.l - cxp, initial=0.0)),
-            float(np.max(cxp - self.u, initial=0.0)),
-            float(np.max(self.lower - xp, initial=0.0)),
-            float(np.max(xp - self.upper, initial=0.0)),
-        )
+        eq_res, viol = self._residuals(xp)
         if eq_res > 1e-8 or viol > 1e-8 or np.max(np.abs(xp - x)) > 1e-4 * (1.0 + np.max(np.abs(x))):
             return None
         return xp, eq_res, viol

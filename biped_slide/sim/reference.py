@@ -122,7 +122,7 @@ class ReferenceSimulator:
         D, Cv, G, J, _, J_pc, drift_pc, _, _, _, _ = self._f(q, v)
         nq = self.model.nq
         rhs = self.B @ tau - Cv[:, 0] - G[:, 0]
-        pc_pos = self.model.contact_point(q) if self.kp else None
+        pc_pos = self.model.contact_point(q)
         pc_vel = J_pc @ v
         c = self.contact
         mu = float(self.mu_fn(float(pc_pos[0])))
