@@ -110,6 +110,12 @@
   </joint>
 
   <link name="foot">
+    <!-- massless; written out because PyBullet gives a link without <inertial> 1 kg -->
+    <inertial>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <mass value="0"/>
+      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+    </inertial>
     <visual>
       <geometry><sphere radius="0.02"/></geometry>
     </visual>
