@@ -343,13 +343,16 @@ def _read_manifest(directory: Path) -> dict:
     return manifest
 
 
-def check_library(directory: str | Path, functions: Sequence[ca.Function]) -> list[str]:
+def check_library(
+    directory: str | Path, functions: Sequence[ca.Function], sources: dict[str, bytes] | None = None
+) -> list[str]:
     """Problems that make the library in ``directory`` untrustworthy (empty if none).
 
     Compares the sources the current ``functions`` generate with the
     manifest's source hashes (stale sources), the files on disk with the
     manifest (edited sources), and the library's bytes with its recorded hash
-    (corrupt or replaced library).
+    (corrupt or replaced library).  ``sources`` may pass in what
+    :func:`generate_sources` already returned for ``functions``.
     """
     directory = Path(directory)
     try:
@@ -357,7 +360,9 @@ def check_library(directory: str | Path, functions: Sequence[ca.Function]) -> li
     except CodegenError as exc:
         return [str(exc)]
     problems = []
-    expected = {name: _sha256(data) for name, data in generate_sources(functions).items()}
+    if sources is None:
+        sources = generate_sources(functions)
+    expected = {name: _sha256(data) for name, data in sources.items()}
     if manifest.get("sources") != expected:
         problems.append("sources differ from what the current model and equations generate (stale)")
     for name, digest in (manifest.get("sources") or {}).items():
@@ -384,6 +389,7 @@ def load_library(
     cc: str | None = None,
     cflags: Sequence[str] = DEFAULT_CFLAGS,
     urdf_sha256: str = "",
+    sources: dict[str, bytes] | None = None,
 ) -> TermLibrary:
     """Load the compiled library in ``directory``, checking it first.
 
@@ -399,14 +405,16 @@ def load_library(
         library is refused with a :class:`CodegenError` that says why.
     cc, cflags, urdf_sha256
         Passed to :func:`generate` on a rebuild.
+    sources : dict, optional
+        :func:`generate_sources` of ``functions``, if the caller has it.
     """
     directory = Path(directory)
-    problems = check_library(directory, functions)
+    problems = check_library(directory, functions, sources)
     if problems:
         if not rebuild:
             raise CodegenError(f"refusing compiled terms in {directory}: " + "; ".join(problems))
         generate(directory, functions, urdf_sha256=urdf_sha256, cc=cc, cflags=cflags)
-        problems = check_library(directory, functions)
+        problems = check_library(directory, functions, sources)
         if problems:  # pragma: no cover - a fresh build is consistent
             raise CodegenError(f"rebuilt library in {directory} is still inconsistent: " + "; ".join(problems))
     manifest = _read_manifest(directory)
@@ -450,7 +458,8 @@ def load_terms(
         prefer_compiled = False
     if not prefer_compiled:
         return TermLibrary({fn.name(): CasadiFunction(fn) for fn in functions}, compiled=False)
-    digest = _sha256(b"".join(generate_sources(functions).values()))[:16]
+    sources = generate_sources(functions)
+    digest = _sha256(b"".join(sources.values()))[:16]
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     urdf_hash = _sha256(model.urdf_path.read_bytes())
-    return load_library(directory / digest, functions, rebuild=True, cc=cc, urdf_sha256=urdf_hash)
+    return load_library(directory / digest, functions, rebuild=True, cc=cc, urdf_sha256=urdf_hash, sources=sources)

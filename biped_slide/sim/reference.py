@@ -89,6 +89,9 @@ class ReferenceSimulator:
         self.h = dt / substeps
         self.terms = terms or load_terms(model)
         self._f = self.terms["model_terms"]
+        index = {name: k for k, name in enumerate(self._f.output_names)}
+        self._D, self._Cv, self._G = index["D"], index["Cv"], index["G"]
+        self._J, self._J_pc, self._drift_pc = index["J"], index["J_pc"], index["drift_pc"]
         self.kp = 1.0 / baumgarte**2
         self.kd = 2.0 / baumgarte
         self.B = model.actuation_matrix()
@@ -103,8 +106,7 @@ class ReferenceSimulator:
         self.q = self.model.check_q(q).copy()
         self.v = self.model.check_v(v).copy()
         self.t = float(t)
-        _, _, _, _, _, J_pc, _, _, _, _, _ = self._f(self.q, self.v)
-        s = float(J_pc[0] @ self.v)
+        s = float(self._f(self.q, self.v)[self._J_pc][0] @ self.v)
         pc = self.model.contact_point(self.q)
         self.contact = ContactState(sticking=abs(s) < 1e-9, direction=1.0 if s >= 0 else -1.0, anchor_x=pc[0])
         self.force = np.zeros(2)
@@ -117,9 +119,10 @@ class ReferenceSimulator:
         """Friction coefficient under the foot now."""
         return float(self.mu_fn(float(self.model.contact_point(self.q)[0])))
 
-    def _accelerations(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _accelerations(self, tau: np.ndarray, terms: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         q, v = self.q, self.v
-        D, Cv, G, J, _, J_pc, drift_pc, _, _, _, _ = self._f(q, v)
+        D, Cv, G = terms[self._D], terms[self._Cv], terms[self._G]
+        J, J_pc, drift_pc = terms[self._J], terms[self._J_pc], terms[self._drift_pc]
         nq = self.model.nq
         rhs = self.B @ tau - Cv[:, 0] - G[:, 0]
         pc_pos = self.model.contact_point(q)
@@ -148,9 +151,9 @@ class ReferenceSimulator:
         sol = np.linalg.solve(K, np.concatenate([rhs, [target]]))
         return sol[:nq], dirn * sol[nq]
 
-    def _stick(self) -> None:
+    def _stick(self, terms: list[np.ndarray]) -> None:
         """Remove the contact point's horizontal velocity by an impulse through J."""
-        D, _, _, J, _, J_pc, _, _, _, _, _ = self._f(self.q, self.v)
+        D, J, J_pc = terms[self._D], terms[self._J], terms[self._J_pc]
         Dinv_JT = np.linalg.solve(D, J.T)
         impulse = np.linalg.solve(J_pc @ Dinv_JT, -(J_pc @ self.v))
         self.v = self.v + Dinv_JT @ impulse
@@ -166,18 +169,23 @@ class ReferenceSimulator:
         tau = np.asarray(tau, dtype=float)
         if not np.all(np.isfinite(tau)):
             raise BipedSlideError(f"torque must be finite, got {tau.tolist()}")
+        terms = None  # model terms at the current (q, v), evaluated once per state
         for _ in range(self.substeps):
-            qdd, F = self._accelerations(tau)
+            if terms is None:
+                terms = self._f(self.q, self.v)
+            qdd, F = self._accelerations(tau, terms)
             if F[1] < 0.0:
                 self.contact.lifted = True
             self.v = self.v + self.h * qdd
             self.q = self.q + self.h * self.v
             self.force = F
+            terms = None
             if not self.contact.sticking:
-                _, _, _, _, _, J_pc, _, _, _, _, _ = self._f(self.q, self.v)
-                s = float(J_pc[0] @ self.v)
+                terms = self._f(self.q, self.v)
+                s = float(terms[self._J_pc][0] @ self.v)
                 if s * self.contact.direction <= 0.0:
-                    self._stick()
+                    self._stick(terms)
+                    terms = None
         self.t += self.dt
         return self.force.copy()
 
