@@ -86,6 +86,7 @@ class PyBulletWorld:
         self.actuated = [self.joint_ids[i] for i in model.actuated]
         self.t = 0.0
         self.force = np.zeros(2)
+        self._read_state()
 
     def _n_joints(self) -> int:
         return pb.getNumJoints(self.robot, physicsClientId=self.client)
@@ -109,24 +110,32 @@ class PyBulletWorld:
             pb.resetJointState(self.robot, j, q[k], v[k], physicsClientId=self.client)
         self.t = 0.0
         self.force = np.zeros(2)
+        self._read_state()
         self._set_friction()
+
+    def _read_state(self) -> None:
+        """Read the joint states once per step; q, v and the friction use this copy."""
+        states = pb.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)
+        self._q = np.array([s[0] for s in states])
+        self._v = np.array([s[1] for s in states])
+        self._mu = float(self.mu_fn(float(self.model.contact_point(self._q)[0])))
 
     @property
     def q(self) -> np.ndarray:
         """Configuration in the model's coordinates."""
-        return np.array([s[0] for s in pb.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)])
+        return self._q.copy()
 
     @property
     def v(self) -> np.ndarray:
         """Velocity in the model's coordinates."""
-        return np.array([s[1] for s in pb.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)])
+        return self._v.copy()
 
     def mu_at_foot(self) -> float:
         """Friction coefficient at the contact point now."""
-        return float(self.mu_fn(float(self.model.contact_point(self.q)[0])))
+        return self._mu
 
     def _set_friction(self) -> None:
-        pb.changeDynamics(self.robot, self.foot_link, lateralFriction=self.mu_at_foot(), physicsClientId=self.client)
+        pb.changeDynamics(self.robot, self.foot_link, lateralFriction=self._mu, physicsClientId=self.client)
 
     def contact_force(self) -> np.ndarray:
         """Force of the ground on the foot, [F_x, F_y] in the paper's plane, N."""
@@ -151,12 +160,13 @@ class PyBulletWorld:
         )
         pb.stepSimulation(physicsClientId=self.client)
         self.t += self.dt
+        self._read_state()
         self.force = self.contact_force()
         return self.force.copy()
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None (torso beyond 90 degrees, another link on the ground)."""
-        if abs(self.q[N_BASE]) > math.pi / 2:
+        if abs(self._q[N_BASE]) > math.pi / 2:
             return "torso beyond 90 degrees"
         others = self.other_link_contacts()
         if others:
