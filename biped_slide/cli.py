@@ -7,6 +7,13 @@ codegen
 verify
     Check the identity dE/dt = U P (Eq. 1) of the shipped convergence
     equations at random states against the model's dynamics.
+simulate
+    Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
+    and, with --video, an animation.
+reproduce
+    Run the three scenarios in both engines and write report.md.
+bench
+    Time the 1 kHz loop stage by stage, its code paths and QP solvers.
 
 Bad input gives one line on standard error and exit status 2.
 """
@@ -111,6 +118,65 @@ def _build_parser() -> _Parser:
             "residual exceeds the tolerance."
         ),
     )
+    sim_opts = _Parser(add_help=False)
+    sim_opts.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="override a scenario key (release.speed=4.0) or a controller one (sliding.epsilon=0.03); repeatable",
+    )
+    sim_opts.add_argument(
+        "--duration", type=_positive_float, default=None, metavar="S", help="simulated time in s (default: scenario's)"
+    )
+
+    sm = sub.add_parser(
+        "simulate",
+        parents=[sim_opts],
+        help="run one scenario and write its results",
+        description=(
+            "Run a scenario (trapezoid, sine-friction, stand-recovery, or a scenario .toml file) in closed loop and "
+            "write into DIR: log.npz and log.csv (one row per tick, units in the column names), metrics.json, "
+            "scenario.json, the PNG figures of the paper's Figs. 6-18 and, with --video, video.gif."
+        ),
+    )
+    sm.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name or a scenario .toml file")
+    sm.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML file of overrides (same tables)")
+    sm.add_argument(
+        "--engine", choices=["pybullet", "reference"], default="pybullet", help="simulator (default: pybullet)"
+    )
+    sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
+    sm.add_argument("--video", action="store_true", help="also write video.gif (PyBullet's software renderer)")
+
+    rp = sub.add_parser(
+        "reproduce",
+        parents=[sim_opts],
+        help="run the paper's three experiments and write report.md",
+        description=(
+            "Run trapezoid, sine-friction and stand-recovery in each engine into DIR/<scenario>/<engine>/ and "
+            "write DIR/report.md: every number the paper reports, ours beside it, and the figures."
+        ),
+    )
+    rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    rp.add_argument(
+        "--engine",
+        action="append",
+        choices=["pybullet", "reference"],
+        default=None,
+        dest="engines",
+        help="engine to run (repeatable; default: both)",
+    )
+
+    bn = sub.add_parser(
+        "bench",
+        help="benchmark the 1 kHz loop",
+        description="Time a tick stage by stage, the term code paths, QP solvers, scaling and whole runs; "
+        "write DIR/bench.json and DIR/bench.md.",
+    )
+    bn.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR", help="output directory (default: bench)")
+    bn.add_argument("--quick", action="store_true", help="few samples (seconds, for CI); numbers are rough")
+
     vf.add_argument("--states", type=_positive_int, default=200, metavar="N", help="random states (default: 200)")
     vf.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     vf.add_argument(
@@ -164,11 +230,63 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _overrides(args: argparse.Namespace) -> dict:
+    from biped_slide.scenario import parse_assignment
+
+    return dict(parse_assignment(text) for text in args.overrides)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from biped_slide.analysis.report import ProgressBar, simulate
+    from biped_slide.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, config=args.config, overrides=_overrides(args))
+    out = args.out or Path("runs") / scenario.name
+    bar = ProgressBar(f"{scenario.name} ({args.engine})")
+    try:
+        metrics = simulate(scenario, args.engine, out, video=args.video, duration=args.duration, progress=bar)
+    finally:
+        bar.close()
+    status = f"FELL: {metrics['fall_reason']}" if metrics["fell"] else "no fall"
+    print(
+        f"wrote {out}: {status}; torso max {metrics['max_abs_torso_deg']:.1f} deg; "
+        f"QP failures {metrics['qp_failures']}; {metrics['realtime_factor']:.1f}x real time"
+    )
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from biped_slide.analysis.report import reproduce
+
+    path = reproduce(
+        args.out, engines=args.engines or ("pybullet", "reference"), duration=args.duration, overrides=_overrides(args)
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from biped_slide.bench import run_bench
+
+    result = run_bench(args.out, quick=args.quick)
+    print(
+        f"wrote {args.out / 'bench.json'} and {args.out / 'bench.md'}: "
+        f"tick median {result['tick_median_us']:.1f} us, p99 {result['tick_p99_us']:.1f} us"
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``biped-slide``; returns the exit status."""
     parser = _build_parser()
     args = parser.parse_args(argv)
-    commands = {"codegen": _cmd_codegen, "verify": _cmd_verify}
+    commands = {
+        "codegen": _cmd_codegen,
+        "verify": _cmd_verify,
+        "simulate": _cmd_simulate,
+        "reproduce": _cmd_reproduce,
+        "bench": _cmd_bench,
+    }
     try:
         return commands[args.command](args)
     except BipedSlideError as exc:

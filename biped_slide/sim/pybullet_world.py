@@ -14,15 +14,34 @@ Friction: Bullet multiplies the two bodies' coefficients, so the ground has 1
 and the foot gets mu(x) at the contact point's ground coordinate, every step.
 
 The contact force handed to the controller is summed over the engine's
-contact points between the foot and the ground, in the paper's plane: for
-``getContactPoints(robot, ground)``, body A is the robot, and the force on it
-is ``normalForce * contactNormalOnB + lateralFriction1 * lateralFrictionDir1 +
-lateralFriction2 * lateralFrictionDir2``.  The sign of the friction terms was
-checked against the measured deceleration (tests/test_pybullet.py); it is the
-opposite of what a first trial had suggested.
+contact points between the foot and the ground, in the paper's plane.  For
+``getContactPoints(robot, ground)`` PyBullet orients ``contactNormalOnB``
+for the query (from the ground to the robot) but reports the two friction
+forces as Bullet's contact manifold holds them, and the manifold's body
+order depends on the collision algorithm: a sphere on a ``GEOM_PLANE`` has
+the robot first, a sphere on a ``GEOM_BOX`` the ground first.  Bullet builds
+``lateralFrictionDir1/2`` from the manifold's own normal (``btPlaneSpace1``),
+so ``dir1 x dir2`` is that normal, and the force on the robot is
 
-Only the flat plane is built so far; the trapezoid and the scenario runner
-are issue 4's remaining work.
+    normalForce * n + s * (lateralFriction1 * dir1 + lateralFriction2 * dir2),
+    s = sign((dir1 x dir2) . n),
+
+per contact point: s = +1 on the plane, -1 on the boxes (the issue's trap is
+the box case).  Both were checked against the measured deceleration, -mu g on
+flat ground (tests/test_pybullet.py).
+
+Terrain (:mod:`biped_slide.sim.terrain`): the flat ground is a
+``GEOM_PLANE``; any other profile is one static box per straight piece, its
+top face exactly on the piece.  At a concave kink the two boxes run on past
+the kink, each under the other's face, so no edge or gap is exposed; at a
+convex kink they end at the kink line, where their top edges meet.  The
+slope changes are then the only kinks the sphere meets (no triangle mesh,
+no internal-edge bumps).
+
+A fall ends the run: the torso beyond 90 degrees, any link but the foot
+touching the ground, or the foot off the ground for longer than
+``max_airborne`` (0.3 s by default; the flights over the trapezoid's convex
+kinks last about 0.1 s).
 """
 
 from __future__ import annotations
@@ -36,10 +55,15 @@ import pybullet as pb
 from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.sim.terrain import Terrain
+
+#: Depth of the terrain boxes and their extension past a concave kink, m.
+BOX_DEPTH = 1.0
+CONCAVE_OVERLAP = 0.25
 
 
 class PyBulletWorld:
-    """A headless (or GUI) PyBullet simulation of the biped on flat ground.
+    """A headless (or GUI) PyBullet simulation of the biped on a terrain.
 
     Parameters
     ----------
@@ -51,23 +75,35 @@ class PyBulletWorld:
         Physics and control period, s.
     gui : bool
         Open PyBullet's GUI instead of ``DIRECT``.
+    terrain : Terrain, optional
+        Ground profile (default flat).
+    max_airborne : float
+        Longest time the foot may be off the ground before the run counts as a fall, s.
     """
 
     def __init__(
-        self, model: BipedModel, mu: float | Callable[[float], float], dt: float = 1e-3, gui: bool = False
+        self,
+        model: BipedModel,
+        mu: float | Callable[[float], float],
+        dt: float = 1e-3,
+        gui: bool = False,
+        terrain: Terrain | None = None,
+        max_airborne: float = 0.3,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise BipedSlideError(f"dt must be positive, got {dt!r}")
+        if not (math.isfinite(max_airborne) and max_airborne > 0):
+            raise BipedSlideError(f"max_airborne must be positive, got {max_airborne!r}")
         self.model = model
+        self.terrain = terrain or Terrain.flat()
+        self.max_airborne = max_airborne
         self.mu_fn: Callable[[float], float] = mu if callable(mu) else (lambda _x, _m=float(mu): _m)
         self.dt = dt
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         c = self.client
         pb.setGravity(0, 0, -model.gravity, physicsClientId=c)
         pb.setTimeStep(dt, physicsClientId=c)
-        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-        self.ground = pb.createMultiBody(0, plane, physicsClientId=c)
-        pb.changeDynamics(self.ground, -1, lateralFriction=1.0, physicsClientId=c)
+        self.grounds = self._build_terrain()
         self.robot = pb.loadURDF(
             str(model.urdf_path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
         )
@@ -86,7 +122,36 @@ class PyBulletWorld:
         self.actuated = [self.joint_ids[i] for i in model.actuated]
         self.t = 0.0
         self.force = np.zeros(2)
+        self.airborne_time = 0.0
+        self._points: list[tuple] = []
         self._read_state()
+
+    def _build_terrain(self) -> list[int]:
+        """Static ground bodies, friction 1 (the foot carries mu)."""
+        c = self.client
+        if self.terrain.is_flat:
+            shapes = [(pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c), [0, 0, 0], [0, 0, 0, 1])]
+        else:
+            shapes = []
+            slopes = self.terrain.slopes
+            n = len(slopes)
+            for k, (a, b) in enumerate(self.terrain.segments()):
+                d = (b - a) / np.linalg.norm(b - a)
+                start = 0.0 if k == 0 or slopes[k] < slopes[k - 1] else -CONCAVE_OVERLAP
+                end = np.linalg.norm(b - a) + (CONCAVE_OVERLAP if k < n - 1 and slopes[k + 1] > slopes[k] else 0.0)
+                normal = np.array([-d[1], d[0]])
+                mid = a + d * (start + end) / 2.0 - normal * BOX_DEPTH / 2.0
+                half = [(end - start) / 2.0, 1.0, BOX_DEPTH / 2.0]
+                shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+                # rotate the box's x axis onto the piece: about +y by -angle
+                orn = pb.getQuaternionFromEuler([0.0, -math.atan2(d[1], d[0]), 0.0])
+                shapes.append((shape, [mid[0], 0.0, mid[1]], orn))
+        bodies = []
+        for shape, pos, orn in shapes:
+            body = pb.createMultiBody(0, shape, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+            pb.changeDynamics(body, -1, lateralFriction=1.0, restitution=0.0, physicsClientId=c)
+            bodies.append(body)
+        return bodies
 
     def _n_joints(self) -> int:
         return pb.getNumJoints(self.robot, physicsClientId=self.client)
@@ -110,6 +175,8 @@ class PyBulletWorld:
             pb.resetJointState(self.robot, j, q[k], v[k], physicsClientId=self.client)
         self.t = 0.0
         self.force = np.zeros(2)
+        self.airborne_time = 0.0
+        self._points = []
         self._read_state()
         self._set_friction()
 
@@ -137,16 +204,25 @@ class PyBulletWorld:
     def _set_friction(self) -> None:
         pb.changeDynamics(self.robot, self.foot_link, lateralFriction=self._mu, physicsClientId=self.client)
 
-    def contact_force(self) -> np.ndarray:
+    def _ground_contacts(self) -> list[tuple]:
+        points: list[tuple] = []
+        for g in self.grounds:
+            points.extend(pb.getContactPoints(self.robot, g, physicsClientId=self.client))
+        return points
+
+    def contact_force(self, points: list[tuple] | None = None) -> np.ndarray:
         """Force of the ground on the foot, [F_x, F_y] in the paper's plane, N."""
         total = np.zeros(3)
-        for cp in pb.getContactPoints(self.robot, self.ground, linkIndexA=self.foot_link, physicsClientId=self.client):
-            total += cp[9] * np.array(cp[7]) + cp[10] * np.array(cp[11]) + cp[12] * np.array(cp[13])
+        for cp in self._ground_contacts() if points is None else points:
+            if cp[3] == self.foot_link:
+                n, d1, d2 = np.array(cp[7]), np.array(cp[11]), np.array(cp[13])
+                sign = 1.0 if np.cross(d1, d2) @ n >= 0.0 else -1.0
+                total += cp[9] * n + sign * (cp[10] * d1 + cp[12] * d2)
         return PLANE @ total
 
-    def other_link_contacts(self) -> list[int]:
+    def other_link_contacts(self, points: list[tuple] | None = None) -> list[int]:
         """Links other than the foot that touch the ground."""
-        links = {cp[3] for cp in pb.getContactPoints(self.robot, self.ground, physicsClientId=self.client)}
+        links = {cp[3] for cp in (self._ground_contacts() if points is None else points)}
         return sorted(links - {self.foot_link})
 
     def step(self, tau: np.ndarray) -> np.ndarray:
@@ -161,14 +237,27 @@ class PyBulletWorld:
         pb.stepSimulation(physicsClientId=self.client)
         self.t += self.dt
         self._read_state()
-        self.force = self.contact_force()
+        self._points = self._ground_contacts()
+        self.force = self.contact_force(self._points)
+        on_ground = any(cp[3] == self.foot_link for cp in self._points)
+        self.airborne_time = 0.0 if on_ground else self.airborne_time + self.dt
         return self.force.copy()
 
     def fall_reason(self) -> str | None:
-        """Why the robot has fallen, or None (torso beyond 90 degrees, another link on the ground)."""
+        """Why the robot has fallen, or None.
+
+        Torso beyond 90 degrees, another link on the ground, or the foot off
+        the ground for longer than ``max_airborne``.
+        """
         if abs(self._q[N_BASE]) > math.pi / 2:
             return "torso beyond 90 degrees"
-        others = self.other_link_contacts()
+        others = self.other_link_contacts(self._points)
         if others:
-            return f"link(s) {others} touching the ground"
+            names = [
+                "base" if j < 0 else pb.getJointInfo(self.robot, j, physicsClientId=self.client)[12].decode()
+                for j in others
+            ]
+            return f"link(s) {names} touching the ground"
+        if self.airborne_time > self.max_airborne + 1e-12:
+            return f"foot off the ground for more than {self.max_airborne} s"
         return None

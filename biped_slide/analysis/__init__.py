@@ -1,0 +1,1 @@
+"""Results of runs: log columns, metrics, figures, video and the report."""

@@ -1,0 +1,123 @@
+"""The run log as columns with units in their names, written as NPZ and CSV.
+
+One row per control tick.  Column names end in their SI unit
+(``_s``, ``_m``, ``_rad``, ``_N``, ``_N_m``, ``_kg_m2_s`` ...); a name with no
+unit suffix is dimensionless (friction coefficients, the torso recovery
+coefficients, flags, counts).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from biped_slide.model import N_BASE
+from biped_slide.scenario import ScenarioRun
+
+#: TickRecord field -> log column (unit suffixes).
+_RECORD_COLUMNS = {
+    "t": "t_s",
+    "mode": "mode",
+    "switched": "switched",
+    "foot_speed": "foot_speed_m_s",
+    "mu_est": "mu_est",
+    "mu_used": "mu_used",
+    "E": "E_kg_m2_s",
+    "U": "U_m",
+    "U_dot": "U_dot_m_s",
+    "U_ref": "U_ref_m",
+    "delta_U": "delta_U_m",
+    "beta_E": "beta_E",
+    "beta_U": "beta_U",
+    "torso_coefficient": "torso_coefficient",
+    "U_dot_ref": "U_dot_ref_m_s",
+    "U_ddot_ref": "U_ddot_ref_m_s2",
+    "q2_ref": "q2_ref_rad",
+    "qp_ok": "qp_ok",
+    "qp_iterations": "qp_iterations",
+    "fallback": "fallback",
+    "slack_U": "slack_U_m_s2",
+    "slack_q": "slack_q_rad_s2",
+    "fx_pred": "fx_pred_N",
+    "fy_pred": "fy_pred_N",
+    "tau_hip": "tau_hip_N_m",
+    "tau_knee": "tau_knee_N_m",
+}
+
+_STATE_COLUMNS = ("x_base_m", "z_base_m", "theta_rad", "q1_rad", "q2_rad")
+_VELOCITY_COLUMNS = ("x_base_dot_m_s", "z_base_dot_m_s", "theta_dot_rad_s", "q1_dot_rad_s", "q2_dot_rad_s")
+
+
+def log_columns(run: ScenarioRun) -> dict[str, np.ndarray]:
+    """Every signal the paper plots, one array per column, one row per tick.
+
+    Besides the controller's records: the state, the contact point, the
+    measured force, the true friction under the foot, the torso angle in
+    degrees (``torso_deg``, this package's counter-clockwise-positive theta;
+    the paper's clockwise-positive angle is its negative, docs/conventions.md), the
+    F_y limits alpha_min m g and alpha_max m g of the mode, and the friction
+    limits +-mu F_y.
+    """
+    log, model, ctrl = run.log, run.model, run.controller
+    n = len(log.records)
+    cols: dict[str, np.ndarray] = {}
+    for field_name, col in _RECORD_COLUMNS.items():
+        cols[col] = log.column(field_name) if n else np.zeros(0)
+    cols["mode"] = cols["mode"].astype(str)
+    q = np.array(log.q).reshape(n, model.nq)
+    v = np.array(log.v).reshape(n, model.nq)
+    for k, (name, rate) in enumerate(zip(_STATE_COLUMNS, _VELOCITY_COLUMNS, strict=True)):
+        cols[name], cols[rate] = q[:, k], v[:, k]
+    pc = np.array([model.contact_point(qk) for qk in q]).reshape(n, 2)
+    cols["foot_x_m"], cols["foot_y_m"] = pc[:, 0], pc[:, 1]
+    cols["ground_y_m"] = np.array([run.terrain.height(x) for x in pc[:, 0]])
+    cols["ground_angle_deg"] = np.degrees([run.terrain.slope_angle(x) for x in pc[:, 0]])
+    cols["ground_s_m"] = np.array([run.terrain.arc_length(x) for x in pc[:, 0]])
+    force = np.array(log.force).reshape(n, 2)
+    cols["fx_N"], cols["fy_N"] = force[:, 0], force[:, 1]
+    cols["in_contact"] = force[:, 1] > 0.0
+    cols["mu_true"] = np.array(log.mu_true)
+    cols["torso_deg"] = np.degrees(q[:, N_BASE])
+    mg = model.total_mass * model.gravity
+    alpha = {m: (ctrl.params(m).qp.alpha_min, ctrl.params(m).qp.alpha_max) for m in ctrl.qps}
+    modes = {m.value: m for m in ctrl.qps}
+    cols["fy_min_N"] = np.array([alpha[modes[m]][0] * mg for m in cols["mode"]])
+    cols["fy_max_N"] = np.array([alpha[modes[m]][1] * mg for m in cols["mode"]])
+    cols["fx_limit_N"] = cols["mu_true"] * np.maximum(force[:, 1], 0.0)
+    cols["fx_limit_ctrl_N"] = np.abs(cols["mu_used"]) * np.maximum(force[:, 1], 0.0)
+    return cols
+
+
+def write_log(columns: dict[str, np.ndarray], folder: Path, meta: dict) -> tuple[Path, Path]:
+    """Write ``log.npz`` (arrays plus a JSON ``meta`` string) and ``log.csv``; return both paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    npz = folder / "log.npz"
+    np.savez_compressed(npz, meta=np.array(json.dumps(meta, sort_keys=True)), **columns)
+    path = folder / "log.csv"
+    names = list(columns)
+    rows = zip(*(columns[k] for k in names), strict=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in rows:
+            w.writerow([_fmt(x) for x in row])
+    return npz, path
+
+
+def _fmt(x: object) -> str:
+    if isinstance(x, np.bool_ | bool):
+        return str(int(x))
+    if isinstance(x, np.floating | float):
+        return repr(float(x))
+    return str(x)
+
+
+def read_log(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Read a ``log.npz`` back: (columns, meta)."""
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        cols = {k: data[k] for k in data.files if k != "meta"}
+    return cols, meta

@@ -1,0 +1,157 @@
+"""The numbers the paper reports, computed from a run's log (``metrics.json``).
+
+Definitions (each a choice where the paper is not explicit, documented in
+docs/experiments.md):
+
+* ``stop_time_s``: the first time the foot's speed falls below the switch's
+  ``stop_speed`` and stays below it until the switch to standing;
+  ``mode_switch_time_s``: the first switch to standing (the foot has then
+  been still for ``stop_time``);
+* ``fy_min_N``, ``fy_max_N``: over the ticks with the foot on the ground
+  (``airborne_s`` counts the others);
+* ``slope_change_times_s``: when the foot's x passes each kink of the terrain;
+* ``mu_est_uphill``, ``mu_est_downhill``: median of mu* over the middle half
+  (in time) of the foot's passage over each slope;
+* ``u_recovery_times_s`` (Section 4.1): for each slope change, the time from
+  the change until |U - U_ref| is below rho_U - Delta rho_U (Table 2, the
+  error that fully activates the equilibrium buffer, Eq. 22), 0 if it never
+  exceeded it;
+* ``max_u_error_m`` and ``t_max_u_error_s``: the largest |U - U_ref| (for
+  sliding scenarios while sliding, after the first 0.1 s; for standing the
+  largest positive U - U_ref, as Section 4.3 reports);
+  ``t_u_within_1mm_s``: from when |U - U_ref| stays below 1 mm; for
+  standing also ``max_positive_u_m`` (at ``t_max_positive_u_s``) and
+  ``t_abs_u_within_1mm_s``, the same for U itself (its equilibrium is 0);
+* ``mu_est_rmse``: RMS of mu* - mu(s) under the foot while sliding;
+* ``t_torso_upright_s``: from when |torso| stays below 1 degree;
+* ``friction_cone_violations``: ticks with |F_x| > mu F_y (+1e-6 N);
+  ``foot_slip_m``: the largest horizontal travel of the contact point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from biped_slide.scenario import ScenarioRun
+
+
+def _first_from(mask: np.ndarray, t: np.ndarray) -> float | None:
+    """First time from which ``mask`` holds to the end, or None."""
+    if len(mask) == 0 or not mask[-1]:
+        return None
+    bad = np.flatnonzero(~mask)
+    return float(t[0] if len(bad) == 0 else t[bad[-1] + 1])
+
+
+def _f(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
+    """metrics.json for one run (see the module docstring for definitions)."""
+    t = cols["t_s"]
+    mode = cols["mode"]
+    s = run.scenario
+    switch = run.controller.config.switch
+    duration = float(len(t) * s["scenario.dt"])
+    contact = cols["in_contact"] & (t > 0.0)
+    stand = np.flatnonzero(mode == "standing")
+    first_stand = int(stand[0]) if len(stand) and run.scenario["scenario.initial_mode"] == "sliding" else None
+    stop_time = switch_time = None
+    if first_stand is not None:
+        switch_time = float(t[first_stand])
+        fast = np.flatnonzero(np.abs(cols["foot_speed_m_s"][: first_stand + 1]) >= switch.stop_speed)
+        stop_time = float(t[fast[-1] + 1]) if len(fast) else float(t[0])
+    fy = cols["fy_N"][contact]
+    theta = cols["torso_deg"]
+    err = cols["U_m"] - cols["U_ref_m"]
+    metrics: dict = {
+        "scenario": s.name,
+        "engine": run.engine,
+        "duration_s": duration,
+        "fell": run.log.fall_reason is not None,
+        "fall_reason": run.log.fall_reason,
+        "stop_time_s": stop_time,
+        "mode_switch_time_s": switch_time,
+        "mode_switches": [
+            {"t_s": float(t[k]), "to": str(mode[k])} for k in np.flatnonzero(cols["switched"].astype(bool))
+        ],
+        "max_abs_torso_deg": float(np.max(np.abs(theta))),
+        "final_torso_deg": float(theta[-1]),
+        "fy_min_N": _f(float(np.min(fy))) if len(fy) else None,
+        "fy_max_N": _f(float(np.max(fy))) if len(fy) else None,
+        "fy_limits_N": [float(np.min(cols["fy_min_N"])), float(np.max(cols["fy_max_N"]))],
+        "airborne_s": float(np.sum(~cols["in_contact"][1:]) * s["scenario.dt"]),
+        "qp_failures": int(np.sum(~cols["qp_ok"].astype(bool))),
+        "realtime_factor": duration / run.wall_time_s if run.wall_time_s > 0 else None,
+        "wall_time_s": run.wall_time_s,
+    }
+    sliding = mode == "sliding"
+    if s["terrain.kind"] == "trapezoid":
+        metrics.update(_trapezoid(run, cols, err))
+    if s["scenario.initial_mode"] == "sliding":
+        late = sliding & (t > 0.1)
+        k = int(np.argmax(np.abs(err) * late)) if np.any(late) else 0
+        metrics["max_u_error_m"] = float(abs(err[k])) if np.any(late) else None
+        metrics["t_max_u_error_s"] = float(t[k]) if np.any(late) else None
+        valid = sliding & contact
+        d = cols["mu_est"][valid] - cols["mu_true"][valid]
+        metrics["mu_est_rmse"] = float(np.sqrt(np.mean(d**2))) if len(d) else None
+    else:
+        k = int(np.argmax(err))
+        metrics["max_u_error_m"] = float(err[k])
+        metrics["t_max_u_error_s"] = float(t[k])
+        j = int(np.argmax(cols["U_m"]))
+        metrics["max_positive_u_m"] = float(cols["U_m"][j])
+        metrics["t_max_positive_u_s"] = float(t[j])
+        metrics["t_abs_u_within_1mm_s"] = _first_from(np.abs(cols["U_m"]) < 1e-3, t)
+        metrics["t_max_torso_s"] = float(t[int(np.argmax(np.abs(theta)))])
+        metrics["t_torso_upright_s"] = _first_from(np.abs(theta) < 1.0, t)
+        metrics["max_abs_fx_N"] = float(np.max(np.abs(cols["fx_N"])))
+        metrics["friction_cone_violations"] = int(np.sum(np.abs(cols["fx_N"]) > cols["fx_limit_N"] + 1e-6))
+        foot = cols["foot_x_m"]
+        metrics["foot_slip_m"] = float(np.max(np.abs(foot - foot[0])))
+    metrics["t_u_within_1mm_s"] = _first_from(np.abs(err) < 1e-3, t)
+    metrics["max_abs_E"] = float(np.nanmax(np.abs(cols["E_kg_m2_s"])))
+    return metrics
+
+
+def _trapezoid(run: ScenarioRun, cols: dict[str, np.ndarray], err: np.ndarray) -> dict:
+    t, x = cols["t_s"], cols["foot_x_m"]
+    kinks = run.terrain.kinks_x
+    times: list[float | None] = []
+    for xk in kinks:
+        past = np.flatnonzero(x >= xk)
+        times.append(float(t[past[0]]) if len(past) else None)
+    p = run.controller.config.sliding.torso
+    bound = p.rho_U - p.delta_rho_U
+    recoveries: list[float | None] = []
+    for tc in times:
+        if tc is None:
+            recoveries.append(None)
+            continue
+        after = np.flatnonzero(t >= tc)
+        big = np.abs(err[after]) >= bound
+        if not np.any(big):
+            recoveries.append(0.0)
+            continue
+        first_big = int(np.argmax(big))
+        small = np.flatnonzero(~big[first_big:])
+        recoveries.append(float(t[after[first_big + small[0]]] - tc) if len(small) else None)
+
+    def slope_median(i: int) -> float | None:
+        if i + 1 >= len(times) or times[i] is None or times[i + 1] is None:
+            return None
+        a, b = times[i], times[i + 1]
+        sel = (t >= a + (b - a) / 4) & (t <= b - (b - a) / 4)
+        return float(np.median(cols["mu_est"][sel])) if np.any(sel) else None
+
+    return {
+        "slope_change_times_s": times,
+        "mu_est_uphill": slope_median(0),
+        "mu_est_downhill": slope_median(2),
+        "u_recovery_times_s": recoveries,
+        "u_recovery_bound_m": bound,
+    }

@@ -1,0 +1,219 @@
+"""Simulate a scenario into a folder of results, and reproduce the paper's Section 4 as a report.
+
+``simulate`` writes into its folder: ``log.npz`` and ``log.csv`` (one row
+per tick, units in the column names), ``metrics.json``, ``scenario.json``
+(every resolved key, so the run can be repeated), the PNG figures of
+:mod:`biped_slide.analysis.plots` and, on request, ``video.gif``.
+``reproduce`` runs the three scenarios in each engine and writes
+``report.md``: for each number the paper reports, the paper's value, ours
+and the difference, with the figures inline.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from biped_slide.analysis.log import log_columns, write_log
+from biped_slide.analysis.metrics import compute_metrics
+from biped_slide.analysis.plots import FIGURES, paper_figure, write_figures
+from biped_slide.scenario import ENGINES, Scenario, load_scenario, run_scenario, scenario_names
+
+
+class ProgressBar:
+    """A one-line text progress bar on a stream (stderr by default)."""
+
+    def __init__(self, label: str, stream=None, width: int = 30) -> None:
+        self.label, self.stream, self.width = label, stream or sys.stderr, width
+        self._last = -1
+        self._start = time.perf_counter()
+
+    def __call__(self, k: int, n: int) -> None:
+        pct = int(100 * k / max(n, 1))
+        if not self.stream.isatty():
+            pct -= pct % 10  # a log file gets a line per 10 %, not a carriage-return stream
+        if pct == self._last:
+            return
+        self._last = pct
+        filled = self.width * pct // 100
+        elapsed = time.perf_counter() - self._start
+        bar = "#" * filled + "." * (self.width - filled)
+        start = "\r" if self.stream.isatty() else ""
+        self.stream.write(f"{start}{self.label} [{bar}] {pct:3d}% {elapsed:5.1f} s")
+        if k >= n or not self.stream.isatty():
+            self.stream.write("\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line if the run stopped early."""
+        if 0 <= self._last < 100 and self.stream.isatty():
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {x!r}")
+
+
+def log_digest(cols: dict[str, np.ndarray]) -> str:
+    """SHA-256 of every log column's bytes, in column order (the determinism check)."""
+    h = hashlib.sha256()
+    for name, arr in cols.items():
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
+def simulate(
+    scenario: Scenario,
+    engine: str,
+    out: Path,
+    video: bool = False,
+    duration: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Run ``scenario`` in ``engine`` and write its results into ``out``; return the metrics."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    run = run_scenario(scenario, engine, duration=duration, progress=progress, workdir=out)
+    cols = log_columns(run)
+    metrics = compute_metrics(run, cols)
+    metrics["log_sha256"] = log_digest(cols)
+    meta = {"scenario": scenario.as_tree(), "engine": engine, "source": scenario.source}
+    write_log(cols, out, meta)
+    (out / "scenario.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n")
+    write_figures(cols, out, f"{scenario.name} ({engine})")
+    if video:
+        from biped_slide.analysis.video import write_video
+
+        write_video(run.model, run.terrain, np.array(run.log.q), scenario["scenario.dt"], out / "video.gif")
+    return metrics
+
+
+def paper_results() -> dict[str, dict[str, dict]]:
+    """The numbers Section 4 reports (``config/paper_results.toml``)."""
+    with (resources.files("biped_slide.config") / "paper_results.toml").open("rb") as fh:
+        return tomllib.load(fh)
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, list):
+        return "[" + ", ".join(_fmt(v) for v in x) + "]"
+    if isinstance(x, float):
+        return f"{x:.3g}" if abs(x) < 1e4 else f"{x:.0f}"
+    return str(x)
+
+
+def _diff(paper: Any, ours: Any, kind: str) -> str:
+    if ours is None:
+        return "n/a"
+    if isinstance(paper, list):
+        if not isinstance(ours, list):
+            return "n/a"
+        return "[" + ", ".join(_diff(p, o, kind) for p, o in zip(paper, ours, strict=False)) + "]"
+    if kind == "max":
+        return "within" if ours <= paper else f"exceeds by {_fmt(ours - paper)}"
+    if kind == "min":
+        return "within" if ours >= paper else f"below by {_fmt(paper - ours)}"
+    return f"{ours - paper:+.3g}"
+
+
+def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence[str] = ()) -> Path:
+    """``report.md`` from ``results[scenario][engine]`` metrics; figures are linked from the run folders."""
+    paper = paper_results()
+    engines = sorted({e for per in results.values() for e in per}, key=ENGINES.index)
+    lines = [
+        "# Section 4 of the paper, reproduced",
+        "",
+        "Each table row is a number the paper reports: the paper's value, ours in each engine and the",
+        "difference (ours - paper; for a bound, whether ours stays within it). Metric definitions:",
+        "`biped_slide/analysis/metrics.py`; how the experiments are set up: `docs/experiments.md`.",
+        "",
+    ]
+    lines += [f"- {n}" for n in notes]
+    for name, per_engine in results.items():
+        first = per_engine[engines[0]] if engines[0] in per_engine else next(iter(per_engine.values()))
+        lines += ["", f"## {name} (Section {first.get('section', '?')})", ""]
+        header = "| quantity | paper | " + " | ".join(f"ours, {e} | diff, {e}" for e in per_engine) + " |"
+        lines += [header, "|" + "---|" * (2 + 2 * len(per_engine))]
+        general = {
+            "fell": {"value": False, "kind": "value", "text": "fell", "unit": ""},
+            "qp_failures": {"value": 0, "kind": "value", "text": "QP failures", "unit": ""},
+            "final_torso_deg": {"value": 0.0, "kind": "value", "text": "torso at the end", "unit": "deg"},
+        }
+        rows = {**paper.get(name, {}), **general}
+        for key, spec in rows.items():
+            cells = []
+            for m in per_engine.values():
+                ours = m.get(key)
+                if key == "fell":
+                    cells += [_fmt(ours) + (f" ({m.get('fall_reason')})" if ours else ""), ""]
+                else:
+                    cells += [_fmt(ours), _diff(spec["value"], ours, spec["kind"]) if key != "qp_failures" else ""]
+            unit = f" [{spec['unit']}]" if spec.get("unit") else ""
+            lines.append(f"| {spec['text']}{unit} | {_fmt(spec['value'])} | " + " | ".join(cells) + " |")
+        extra = ["stop_time_s", "mode_switch_time_s", "fy_min_N", "fy_max_N", "airborne_s", "realtime_factor"]
+        lines += [
+            "",
+            "Also measured: "
+            + "; ".join(f"{e}: " + ", ".join(f"{k} = {_fmt(m.get(k))}" for k in extra) for e, m in per_engine.items())
+            + ".",
+        ]
+        for engine in per_engine:
+            lines += ["", f"### Figures, {engine}", ""]
+            for fig, (what, _) in FIGURES.items():
+                number = paper_figure(fig, name)
+                label = f"Fig. {number}: {what}" if number else what
+                if number or fig in ("equilibrium.png", "torso.png", "fy.png"):
+                    lines.append(f"![{label}]({name}/{engine}/{fig})")
+                    lines.append("")
+    path = out / "report.md"
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path
+
+
+def reproduce(
+    out: Path,
+    engines: Sequence[str] = ENGINES,
+    scenarios: Sequence[str] | None = None,
+    duration: float | None = None,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``."""
+    out = Path(out)
+    results: dict[str, dict[str, dict]] = {}
+    for name in scenarios or scenario_names():
+        scenario = load_scenario(name, overrides=overrides)
+        for engine in engines:
+            bar = ProgressBar(f"{name:15s} {engine:9s}") if progress else None
+            try:
+                m = simulate(scenario, engine, out / name / engine, duration=duration, progress=bar)
+            finally:
+                if bar is not None:
+                    bar.close()
+            m["section"] = scenario["scenario.section"]
+            results.setdefault(name, {})[engine] = m
+    notes = []
+    if duration is not None:
+        notes.append(f"Runs shortened to {duration} s (the paper's runs are 10 s); late-time numbers are n/a.")
+    if overrides:
+        notes.append(f"Parameters overridden: {overrides}.")
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    return write_report(out, results, notes)

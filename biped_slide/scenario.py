@@ -1,0 +1,370 @@
+"""The paper's experiments as data: scenario files, overrides, and one closed-loop run.
+
+A scenario (``biped_slide/config/scenarios/<name>.toml``) holds every
+physical parameter of a run: release state, terrain, friction, foot radius,
+duration, period, seed and the fall rule.  :func:`load_scenario` reads it,
+merges an optional user file (same tables) and ``--set`` style dotted
+overrides, and validates each value against the shipped file's type.
+Overrides rooted at ``sliding``, ``standing`` or ``controller`` go to the
+controller's parameter files (:func:`biped_slide.config.load_config`).
+
+:func:`run_scenario` builds the robot, the terrain and the engine
+(``pybullet`` or ``reference``), releases the robot (Sections 4.1-4.3) and
+runs :func:`biped_slide.sim.runner.run_closed_loop`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from biped_slide.config import ConfigError, ControllerConfig, load_config
+from biped_slide.controller import BalanceController
+from biped_slide.controller.friction import Mode
+from biped_slide.model import BipedModel, default_urdf_path
+from biped_slide.sim.posture import balanced_posture, release_state
+from biped_slide.sim.runner import RunLog, run_closed_loop
+from biped_slide.sim.terrain import Friction, Terrain
+
+ENGINES = ("pybullet", "reference")
+_CONTROLLER_ROOTS = ("sliding", "standing", "controller")
+_CHOICES = {
+    "terrain.kind": ("flat", "trapezoid"),
+    "scenario.initial_mode": ("sliding", "standing"),
+}
+
+
+class ScenarioError(ConfigError):
+    """A scenario name, file, key or value that cannot be used."""
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped scenarios."""
+    folder = resources.files("biped_slide.config") / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a TOML value (number, bool, string, array), else the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"key=value"`` -> (key, parsed value)."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not re.fullmatch(r"[A-Za-z_][\w-]*(\.[A-Za-z_][\w-]*)+", key):
+        raise ScenarioError(f"--set expects KEY=VALUE with a dotted KEY such as release.speed=4.0, got {text!r}")
+    return key, parse_value(value.strip())
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _checked(key: str, value: Any, template: Any) -> Any:
+    """``value`` converted to the type of the shipped value, or a ScenarioError naming both."""
+    if isinstance(template, bool):
+        if isinstance(value, bool):
+            return value
+    elif isinstance(template, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif isinstance(template, float):
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            value = float(value)
+            if math.isfinite(value):
+                return value
+    elif isinstance(template, str):
+        if isinstance(value, str):
+            choices = _CHOICES.get(key)
+            if choices is None or value in choices:
+                return value
+            raise ScenarioError(f"scenario key {key!r} must be one of {list(choices)}, got {value!r}")
+    else:
+        return value
+    raise ScenarioError(f"scenario key {key!r} must be a {type(template).__name__}, got {value!r}")
+
+
+@dataclass
+class Scenario:
+    """One experiment: the scenario tables and the controller overrides.
+
+    Attributes
+    ----------
+    values : dict
+        Flat dotted keys (``"release.speed"``) to validated values.
+    controller_overrides : dict
+        Dotted keys rooted at ``sliding``, ``standing`` or ``controller``.
+    source : str
+        Where the scenario came from (file path).
+    """
+
+    values: dict[str, Any]
+    controller_overrides: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+    @property
+    def name(self) -> str:
+        return str(self.values["scenario.name"])
+
+    def controller_config(self) -> ControllerConfig:
+        """The controller parameters (Tables 2-3 and controller.toml) with this scenario's overrides."""
+        return load_config(overrides=self.controller_overrides)
+
+    def terrain(self) -> Terrain:
+        """The ground profile of the scenario."""
+        if self["terrain.kind"] == "flat":
+            return Terrain.flat()
+        return Terrain.trapezoid(
+            self["terrain.run_in"],
+            self["terrain.uphill"],
+            self["terrain.top"],
+            self["terrain.downhill"],
+            self["terrain.run_out"],
+            self["terrain.slope_deg"],
+        )
+
+    def friction(self) -> Friction:
+        """mu(s) along the ground."""
+        return Friction(self["friction.mean"], self["friction.amplitude"], self["friction.wavelength"])
+
+    def as_tree(self) -> dict:
+        """The scenario as nested tables (for logs and reports)."""
+        tree: dict = {}
+        for dotted, value in {**self.values, **self.controller_overrides}.items():
+            node = tree
+            *head, last = dotted.split(".")
+            for part in head:
+                node = node.setdefault(part, {})
+            node[last] = value
+        return tree
+
+
+def load_scenario(
+    name_or_path: str | Path,
+    config: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Scenario:
+    """Read a shipped scenario (by name) or a scenario file, then a user file and overrides.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``trapezoid``, ``sine-friction``, ``stand-recovery``, or a TOML file
+        with the same tables.
+    config : str or Path, optional
+        A TOML file whose tables override the scenario's (and may hold
+        ``[sliding]``, ``[standing]``, ``[controller]`` tables for the controller).
+    overrides : dict, optional
+        Dotted keys to values, applied last (the CLI's ``--set``).
+    """
+    text = str(name_or_path)
+    names = scenario_names()
+    if text in names:
+        path = Path(str(resources.files("biped_slide.config") / "scenarios" / f"{text}.toml"))
+    elif text.endswith(".toml") or Path(text).exists():
+        path = Path(text)
+    else:
+        raise ScenarioError(f"unknown scenario {text!r}; the shipped ones are {names}, or give a .toml file")
+    tree = _read_toml(path)
+    template = _read_toml(Path(str(resources.files("biped_slide.config") / "scenarios" / "trapezoid.toml")))
+    flat_template = _flatten(template)
+    updates: dict[str, Any] = {}
+    if config is not None:
+        updates.update(_flatten(_read_toml(Path(config))))
+    updates.update(overrides or {})
+    values = _flatten(tree)
+    missing = sorted(set(flat_template) - set(values))
+    if missing:
+        raise ScenarioError(f"scenario {str(path)!r} lacks the keys {missing}")
+    controller_overrides: dict[str, Any] = {}
+    for key, value in updates.items():
+        if key.split(".")[0] in _CONTROLLER_ROOTS:
+            controller_overrides[key] = value
+        elif key in values:
+            values[key] = value
+        else:
+            raise ScenarioError(
+                f"unknown scenario key {key!r}; the keys are {sorted(values)} or sliding./standing./controller."
+            )
+    for key in values:
+        values[key] = _checked(key, values[key], flat_template.get(key, values[key]))
+    scenario = Scenario(values, controller_overrides, str(path))
+    _validate(scenario)
+    return scenario
+
+
+def _validate(s: Scenario) -> None:
+    positive = ["scenario.duration", "scenario.dt", "fall.max_airborne", "friction.wavelength"]
+    nonnegative = ["release.speed", "release.perturbation", "robot.foot_radius", "friction.mean", "friction.amplitude"]
+    for key in positive:
+        if not s[key] > 0.0:
+            raise ScenarioError(f"scenario key {key!r} must be positive, got {s[key]!r}")
+    for key in nonnegative:
+        if not s[key] >= 0.0:
+            raise ScenarioError(f"scenario key {key!r} must be >= 0, got {s[key]!r}")
+    if s["scenario.seed"] < 0:
+        raise ScenarioError(f"scenario key 'scenario.seed' must be >= 0, got {s['scenario.seed']!r}")
+    if s["scenario.dt"] > 0.01:
+        raise ScenarioError(f"scenario key 'scenario.dt' must be at most 0.01 s, got {s['scenario.dt']!r}")
+    s.terrain()
+    s.friction()
+    try:
+        s.controller_config()
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+# ---------------------------------------------------------------------------- running
+def robot_model(foot_radius: float, workdir: Path | None = None) -> BipedModel:
+    """The shipped biped, with the foot sphere's radius set in its URDF (m)."""
+    path = default_urdf_path()
+    base = BipedModel(path)
+    if math.isclose(foot_radius, base.foot_radius, rel_tol=0.0, abs_tol=1e-15):
+        return base
+    text = path.read_text()
+    new, count = re.subn(r'(<sphere\s+radius=")[^"]*(")', rf"\g<1>{foot_radius!r}\g<2>", text)
+    if count != 1:
+        raise ScenarioError(f"cannot set the foot radius: {path} has {count} spheres, expected 1")
+    folder = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="biped_slide_urdf_"))
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / f"point_foot_biped_r{foot_radius:g}.urdf"
+    out.write_text(new)
+    return BipedModel(out)
+
+
+@dataclass
+class ScenarioRun:
+    """A finished run: the scenario, its pieces and the log."""
+
+    scenario: Scenario
+    engine: str
+    model: BipedModel
+    terrain: Terrain
+    friction: Friction
+    controller: BalanceController
+    log: RunLog
+    wall_time_s: float
+    release: tuple[np.ndarray, np.ndarray]
+
+
+def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarray]:
+    """The release state (q, v) of Sections 4.1-4.3.
+
+    Sliding scenarios solve the hip angle for U_sl(q_p) = x + mu y = com_offset
+    (Eq. 11) with the friction under the release point; standing ones for
+    x_com = com_offset (the CoM that far ahead of the foot).  A nonzero
+    ``release.perturbation`` adds seeded normal noise to the three angles.
+    """
+    s = scenario
+    mu = s.friction()(0.0) if s["scenario.initial_mode"] == "sliding" else 0.0
+    posture = balanced_posture(model, s["release.theta"], s["release.knee"], s["release.com_offset"], mu=mu)
+    if s["release.perturbation"] > 0.0:
+        rng = np.random.default_rng(s["scenario.seed"])
+        posture = posture + rng.normal(0.0, s["release.perturbation"], size=3)
+    return release_state(model, posture, s["release.speed"])
+
+
+def make_engine(scenario: Scenario, engine: str, model: BipedModel, terrain: Terrain, gui: bool = False):
+    """The simulator for ``engine`` ('pybullet' or 'reference')."""
+    mu = scenario.friction().on(terrain)
+    if engine == "pybullet":
+        from biped_slide.sim.pybullet_world import PyBulletWorld
+
+        return PyBulletWorld(
+            model,
+            mu,
+            dt=scenario["scenario.dt"],
+            gui=gui,
+            terrain=terrain,
+            max_airborne=scenario["fall.max_airborne"],
+        )
+    if engine == "reference":
+        from biped_slide.sim.reference import ReferenceSimulator
+
+        return ReferenceSimulator(
+            model, mu, dt=scenario["scenario.dt"], terrain=terrain, max_airborne=scenario["fall.max_airborne"]
+        )
+    raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
+
+
+def run_scenario(
+    scenario: Scenario,
+    engine: str = "pybullet",
+    duration: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    gui: bool = False,
+    workdir: Path | None = None,
+) -> ScenarioRun:
+    """Run one scenario in closed loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    engine : str
+        ``pybullet`` or ``reference``.
+    duration : float, optional
+        Simulated time, s (default: the scenario's ``scenario.duration``).
+    progress : callable, optional
+        Called as ``progress(tick, n_ticks)``.
+    gui : bool
+        PyBullet's GUI (pybullet engine only).
+    workdir : Path, optional
+        Where a modified URDF (other foot radius) is written.
+    """
+    if engine not in ENGINES:
+        raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
+    duration = scenario["scenario.duration"] if duration is None else float(duration)
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ScenarioError(f"duration must be a positive number of seconds, got {duration!r}")
+    model = robot_model(scenario["robot.foot_radius"], workdir)
+    terrain = scenario.terrain()
+    friction = scenario.friction()
+    mode = Mode(scenario["scenario.initial_mode"])
+    controller = BalanceController(model, scenario.controller_config(), dt=scenario["scenario.dt"], mode=mode)
+    controller.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
+    sim = make_engine(scenario, engine, model, terrain, gui)
+    q0, v0 = release(scenario, model)
+    try:
+        sim.reset(q0, v0)
+        start = time.perf_counter()
+        log = run_closed_loop(controller, sim, duration, progress)
+        wall = time.perf_counter() - start
+    finally:
+        if hasattr(sim, "close"):
+            sim.close()
+    return ScenarioRun(copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, wall, (q0, v0))

@@ -1,0 +1,233 @@
+"""Ground profiles and friction along the ground (Sections 4.1-4.2).
+
+The ground is a piecewise-linear profile z = h(x) in the paper's plane
+(x forward, z up; the paper's y).  It is given by its vertices; between
+them it is straight, so the slope changes are its only kinks.
+
+* :meth:`Terrain.flat` is the plane z = 0;
+* :meth:`Terrain.trapezoid` is Section 4.1's hill: a flat run-in from the
+  release point x = 0, an uphill, a flat top, a downhill and a flat
+  run-out.  The uphill and downhill lengths are measured **along the
+  slope** (the paper says "the lengths of the uphill, flat-top and downhill
+  sections are 2 m"; its slope-change times 0.23, 0.75, 1.73 and 2.97 s
+  fit a 1.1 m run-in and 2 m along each slope).
+
+Friction is a function of the ground coordinate s, the distance along the
+ground from x = 0 (on flat ground s = x): :class:`Friction` is either a
+constant or Section 4.2's mu(s) = mean + amplitude sin(2 pi s / wavelength).
+
+Both simulators use :meth:`Terrain.closest` (the point of the profile
+closest to the foot's centre, with the outward normal), so a sphere
+rolling over a convex kink follows an arc and one arriving at a concave
+kink meets the new slope with an impact, as a rigid sphere would.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from biped_slide.errors import BipedSlideError
+
+
+class TerrainError(BipedSlideError):
+    """A terrain or friction profile with a bad parameter."""
+
+
+def _check(name: str, value: float, positive: bool = True) -> float:
+    value = float(value)
+    if not math.isfinite(value) or (value <= 0.0 if positive else value < 0.0):
+        raise TerrainError(f"{name} must be {'positive' if positive else 'nonnegative'} and finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Closest:
+    """The ground point nearest to a point c, the outward unit normal there, and the distance.
+
+    ``at_vertex`` is True when the nearest point is a kink (a convex corner
+    seen from c); the normal then turns with c, which adds the curvature
+    term |t . c_dot|^2 / distance to the normal acceleration.
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    distance: float
+    at_vertex: bool
+
+    @property
+    def tangent(self) -> np.ndarray:
+        """Unit tangent pointing forward (+x), normal rotated clockwise."""
+        return np.array([self.normal[1], -self.normal[0]])
+
+
+class Terrain:
+    """A piecewise-linear ground profile z = h(x).
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 2)
+        Profile vertices (x, z) in m, x strictly increasing.  Outside the
+        first and last vertex the ground continues with the end slopes.
+    name : str
+        A label for logs and reports.
+    """
+
+    def __init__(self, vertices: np.ndarray, name: str = "terrain") -> None:
+        v = np.asarray(vertices, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 2 or not np.all(np.isfinite(v)):
+            raise TerrainError(f"terrain vertices must be an (n >= 2, 2) array of finite (x, z), got {v.tolist()}")
+        if np.any(np.diff(v[:, 0]) <= 0.0):
+            raise TerrainError(f"terrain vertex x must increase strictly, got {v[:, 0].tolist()}")
+        self.vertices = v
+        self.name = name
+        d = np.diff(v, axis=0)
+        self._lengths = np.hypot(d[:, 0], d[:, 1])
+        self._dirs = d / self._lengths[:, None]
+        self.slopes = d[:, 1] / d[:, 0]
+        # arc length of each vertex, measured from x = 0
+        s = np.concatenate([[0.0], np.cumsum(self._lengths)])
+        self._s_vertex = s - self._arc_raw(0.0, s)
+
+    @classmethod
+    def flat(cls, length: float = 200.0) -> Terrain:
+        """The plane z = 0 (from x = -length/2 to length/2, continued beyond)."""
+        half = _check("flat length", length) / 2.0
+        return cls(np.array([[-half, 0.0], [half, 0.0]]), "flat")
+
+    @classmethod
+    def trapezoid(
+        cls,
+        run_in: float,
+        uphill: float,
+        top: float,
+        downhill: float,
+        run_out: float,
+        slope_deg: float,
+        behind: float = 20.0,
+    ) -> Terrain:
+        """Section 4.1's hill; the slope lengths are along the slope, the flat lengths horizontal (m, degrees)."""
+        for name, value in (("run_in", run_in), ("top", top), ("run_out", run_out)):
+            _check(name, value, positive=False)
+        _check("uphill", uphill)
+        _check("downhill", downhill)
+        _check("behind", behind)
+        if not (math.isfinite(slope_deg) and 0.0 < abs(slope_deg) < 60.0):
+            raise TerrainError(f"slope_deg must be in (0, 60) degrees in magnitude, got {slope_deg!r}")
+        a = math.radians(slope_deg)
+        x = [-behind, 0.0, run_in]
+        z = [0.0, 0.0, 0.0]
+        for dx, dz in (
+            (uphill * math.cos(a), uphill * math.sin(a)),
+            (top, 0.0),
+            (downhill * math.cos(a), -downhill * math.sin(a)),
+            (run_out, 0.0),
+        ):
+            x.append(x[-1] + dx)
+            z.append(z[-1] + dz)
+        pts = [(xi, zi) for k, (xi, zi) in enumerate(zip(x, z, strict=True)) if k == 0 or xi > x[k - 1]]
+        return cls(np.array(pts), "trapezoid")
+
+    # ----------------------------------------------------------------- queries
+    def _segment(self, x: float) -> int:
+        k = int(np.searchsorted(self.vertices[:, 0], x, side="right")) - 1
+        return min(max(k, 0), len(self.slopes) - 1)
+
+    def height(self, x: float) -> float:
+        """Ground height h(x), m."""
+        k = self._segment(x)
+        x0, z0 = self.vertices[k]
+        return float(z0 + self.slopes[k] * (x - x0))
+
+    def slope_angle(self, x: float) -> float:
+        """Ground angle at x, rad (positive uphill)."""
+        return math.atan(self.slopes[self._segment(x)])
+
+    def _arc_raw(self, x: float, s_vertex: np.ndarray) -> float:
+        k = self._segment(x)
+        x0 = self.vertices[k, 0]
+        return float(s_vertex[k] + (x - x0) * math.hypot(1.0, self.slopes[k]))
+
+    def arc_length(self, x: float) -> float:
+        """Distance along the ground from x = 0 to x, m (negative behind the release point)."""
+        return self._arc_raw(x, self._s_vertex)
+
+    @property
+    def kinks_x(self) -> list[float]:
+        """x of the interior vertices where the slope changes, m."""
+        change = np.abs(np.diff(self.slopes)) > 1e-12
+        return [float(x) for x in self.vertices[1:-1, 0][change]]
+
+    @property
+    def is_flat(self) -> bool:
+        """True when the profile is the plane z = 0."""
+        return bool(np.all(self.vertices[:, 1] == 0.0))
+
+    def segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The straight pieces as (start, end) vertex pairs."""
+        return [(self.vertices[k], self.vertices[k + 1]) for k in range(len(self.slopes))]
+
+    def closest(self, c: np.ndarray) -> Closest:
+        """The ground point nearest to c = (x, z), the outward normal there and the signed distance.
+
+        The distance is negative when c is below the ground.
+        """
+        c = np.asarray(c, dtype=float)
+        v, dirs, lengths = self.vertices, self._dirs, self._lengths
+        rel = c - v[:-1]
+        along = np.einsum("ij,ij->i", rel, dirs)
+        # the end segments continue beyond the first and last vertex
+        lo = np.zeros_like(along)
+        hi = lengths.copy()
+        lo[0], hi[-1] = -np.inf, np.inf
+        clipped = np.clip(along, lo, hi)
+        points = v[:-1] + clipped[:, None] * dirs
+        gaps = np.hypot(*(c - points).T)
+        k = int(np.argmin(gaps))
+        point = points[k]
+        normal_k = np.array([-dirs[k, 1], dirs[k, 0]])
+        side = float((c - point) @ normal_k)
+        at_vertex = bool(clipped[k] != along[k])
+        if at_vertex and gaps[k] > 1e-12 and side > 0.0:
+            normal = (c - point) / gaps[k]
+        else:
+            normal, at_vertex = normal_k, False
+        distance = float(gaps[k]) if side >= 0.0 else -float(abs(side))
+        return Closest(point, normal, distance, at_vertex)
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Ground friction as a function of the distance s along the ground (Section 4.2).
+
+    mu(s) = mean + amplitude sin(2 pi s / wavelength); amplitude 0 is a
+    constant coefficient.
+    """
+
+    mean: float
+    amplitude: float = 0.0
+    wavelength: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check("friction mean", self.mean, positive=False)
+        _check("friction amplitude", self.amplitude, positive=False)
+        _check("friction wavelength", self.wavelength)
+        if self.amplitude > self.mean:
+            raise TerrainError(
+                f"friction amplitude {self.amplitude!r} exceeds the mean {self.mean!r}: mu would go negative"
+            )
+
+    def __call__(self, s: float) -> float:
+        """mu at ground coordinate s (m)."""
+        if self.amplitude == 0.0:
+            return self.mean
+        return self.mean + self.amplitude * math.sin(2.0 * math.pi * s / self.wavelength)
+
+    def on(self, terrain: Terrain):
+        """mu as a function of the ground x (m) on ``terrain``."""
+        if self.amplitude == 0.0:
+            mean = self.mean
+            return lambda _x: mean
+        return lambda x: self(terrain.arc_length(x))

@@ -1,0 +1,106 @@
+"""`biped-slide reproduce` end to end (both engines, full 10 s runs) and the paper's Section 4 properties.
+
+The fixture runs the command once (about three minutes on two cores); the
+tests read its ``results.json``, ``report.md`` and run folders.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biped_slide.analysis.log import read_log
+from biped_slide.analysis.report import simulate
+from biped_slide.cli import main
+from biped_slide.scenario import load_scenario
+
+ENGINES = ("pybullet", "reference")
+MG = 26.9 * 9.81
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("reproduce")
+    assert main(["reproduce", "--out", str(out)]) == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_report_lists_the_papers_numbers_with_figures(reproduced) -> None:
+    out, _ = reproduced
+    report = (out / "report.md").read_text()
+    for name in ("trapezoid", "sine-friction", "stand-recovery"):
+        assert f"## {name}" in report
+        for engine in ENGINES:
+            folder = out / name / engine
+            for f in ("log.npz", "log.csv", "metrics.json", "scenario.json", "torso.png", "fy.png"):
+                assert (folder / f).is_file(), folder / f
+    for link in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
+        assert (out / link).is_file(), link
+    assert "| torso angle stays within (Fig. 10) [deg] | 60 |" in report
+    csv_header = (out / "sine-friction" / "pybullet" / "log.csv").read_text().splitlines()[0]
+    for col in ("t_s", "mu_est", "mu_true", "U_m", "U_ref_m", "E_kg_m2_s", "torso_deg", "fy_N", "fx_N"):
+        assert col in csv_header.split(",")
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_sine_friction_slides_stops_and_stands(reproduced, engine: str) -> None:
+    out, results = reproduced
+    m = results["sine-friction"][engine]
+    assert not m["fell"] and m["duration_s"] == pytest.approx(10.0)
+    assert m["qp_failures"] == 0
+    assert 3.0 < m["stop_time_s"] < 4.0  # the paper: sliding stops after 3.6 s
+    assert m["max_abs_torso_deg"] < 40.0  # the paper: within 20 degrees (ours larger, see report)
+    assert m["max_u_error_m"] < 0.04  # the paper: at most 0.024 m (ours 0.033, at the release transient)
+    assert m["mu_est_rmse"] < 0.02
+    assert abs(m["final_torso_deg"]) < 2.0
+    cols, _ = read_log(out / "sine-friction" / engine / "log.npz")
+    mode = cols["mode"]
+    i = int(np.argmax(mode == "standing"))
+    assert i > 0 and np.all(mode[i:] == "standing")  # standing, and balanced, to the end
+    contact = cols["in_contact"][1:]
+    assert np.all(contact)
+    fy = cols["fy_N"][1:]
+    assert np.all(fy > 0.5 * MG * 0.99) and np.all(fy < 2.5 * MG * 1.01)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_stand_recovery_returns_upright_without_slip(reproduced, engine: str) -> None:
+    _, results = reproduced
+    m = results["stand-recovery"][engine]
+    assert not m["fell"] and m["qp_failures"] == 0
+    assert m["friction_cone_violations"] == 0
+    assert m["foot_slip_m"] < 0.01  # no slip: the sphere only rolls a little in PyBullet
+    assert m["max_abs_fx_N"] < 0.15 * 2.5 * MG
+    assert m["t_torso_upright_s"] is not None and m["t_torso_upright_s"] < 6.5  # the paper: after 6.0 s
+    assert 40.0 < m["max_abs_torso_deg"] < 85.0  # the paper: 78 degrees at 0.5 s
+    assert 0.3 < m["t_max_torso_s"] < 0.8
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_trapezoid_friction_estimate_absorbs_the_slope(reproduced, engine: str) -> None:
+    """Eq. (14): on a slope, mu* = -F_x / F_y settles at tan(atan mu +- slope)."""
+    _, results = reproduced
+    m = results["trapezoid"][engine]
+    up = math.tan(math.atan(0.15) + math.radians(10.0))
+    assert m["slope_change_times_s"][0] == pytest.approx(0.23, abs=0.02)  # the paper: 0.23 s
+    assert m["mu_est_uphill"] == pytest.approx(up, abs=0.01)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_same_scenario_and_seed_give_the_same_log(tmp_path, engine: str) -> None:
+    scenario = load_scenario("trapezoid", overrides={"release.perturbation": 0.01, "scenario.seed": 3})
+    a = simulate(scenario, engine, tmp_path / "a", duration=0.6)
+    b = simulate(scenario, engine, tmp_path / "b", duration=0.6)
+    assert a["log_sha256"] == b["log_sha256"]
+    other = load_scenario("trapezoid", overrides={"release.perturbation": 0.01, "scenario.seed": 4})
+    c = simulate(other, engine, tmp_path / "c", duration=0.6)
+    assert c["log_sha256"] != a["log_sha256"]
+    ca, _ = read_log(tmp_path / "a" / "log.npz")
+    cb, _ = read_log(tmp_path / "b" / "log.npz")
+    for k in ca:
+        np.testing.assert_array_equal(ca[k], cb[k])
