@@ -7,6 +7,9 @@
   drift, and L_c (Eqs. 6-8, 16, 38-51), and
 * ``<equation>_terms(qp, dqp, *params)`` for each convergence equation:
   E, U, J_E, J_U, Jdot_U qd_p, Jdot_E qd_p, J_P, P0 (Eqs. 1, 10-12, 18-20, 34-35),
+* ``qp_sliding``, ``qp_stopping``, ``qp_standing(q, v, p)``: the whole QP
+  assembly of each controller mode (A, b, C, l, u and the force map S, s0),
+  traced from the constraint objects (:mod:`biped_slide.controller.compiled_qp`),
 
 compiles them into one shared library with the system C compiler, and writes
 ``manifest.json`` (function names, input/output shapes, source and library
@@ -75,7 +78,11 @@ def controller_functions(
     names = [eq.name for eq in equations]
     if len(set(names)) != len(names):
         raise CodegenError(f"equation names must be unique, got {names}")
-    return [symbolic.dynamics_function(), *(eq.function() for eq in equations)]
+    # Imported here: the controller package imports this module.
+    from biped_slide.controller.compiled_qp import shipped_qp_functions
+
+    dynamics = symbolic.dynamics_function()
+    return [dynamics, *(eq.function() for eq in equations), *shipped_qp_functions(model, dynamics, equations)]
 
 
 def _shape(sp: ca.Sparsity) -> list[int]:

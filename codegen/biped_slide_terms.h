@@ -71,6 +71,60 @@ int standing_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define standing_terms_SZ_RES 8
 #define standing_terms_SZ_IW 0
 #define standing_terms_SZ_W 0
+int qp_sliding(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int qp_sliding_checkout(void);
+void qp_sliding_release(int mem);
+void qp_sliding_incref(void);
+void qp_sliding_decref(void);
+casadi_int qp_sliding_n_in(void);
+casadi_int qp_sliding_n_out(void);
+casadi_real qp_sliding_default_in(casadi_int i);
+const char* qp_sliding_name_in(casadi_int i);
+const char* qp_sliding_name_out(casadi_int i);
+const casadi_int* qp_sliding_sparsity_in(casadi_int i);
+const casadi_int* qp_sliding_sparsity_out(casadi_int i);
+int qp_sliding_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int qp_sliding_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define qp_sliding_SZ_ARG 3
+#define qp_sliding_SZ_RES 7
+#define qp_sliding_SZ_IW 0
+#define qp_sliding_SZ_W 0
+int qp_stopping(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int qp_stopping_checkout(void);
+void qp_stopping_release(int mem);
+void qp_stopping_incref(void);
+void qp_stopping_decref(void);
+casadi_int qp_stopping_n_in(void);
+casadi_int qp_stopping_n_out(void);
+casadi_real qp_stopping_default_in(casadi_int i);
+const char* qp_stopping_name_in(casadi_int i);
+const char* qp_stopping_name_out(casadi_int i);
+const casadi_int* qp_stopping_sparsity_in(casadi_int i);
+const casadi_int* qp_stopping_sparsity_out(casadi_int i);
+int qp_stopping_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int qp_stopping_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define qp_stopping_SZ_ARG 3
+#define qp_stopping_SZ_RES 7
+#define qp_stopping_SZ_IW 0
+#define qp_stopping_SZ_W 0
+int qp_standing(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int qp_standing_checkout(void);
+void qp_standing_release(int mem);
+void qp_standing_incref(void);
+void qp_standing_decref(void);
+casadi_int qp_standing_n_in(void);
+casadi_int qp_standing_n_out(void);
+casadi_real qp_standing_default_in(casadi_int i);
+const char* qp_standing_name_in(casadi_int i);
+const char* qp_standing_name_out(casadi_int i);
+const casadi_int* qp_standing_sparsity_in(casadi_int i);
+const casadi_int* qp_standing_sparsity_out(casadi_int i);
+int qp_standing_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int qp_standing_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define qp_standing_SZ_ARG 3
+#define qp_standing_SZ_RES 7
+#define qp_standing_SZ_IW 0
+#define qp_standing_SZ_W 0
 void biped_slide_terms_casadi_version(int* major, int* minor, int* patch);
 int biped_slide_terms_casadi_int_size(void);
 int biped_slide_terms_casadi_real_size(void);

@@ -35,12 +35,21 @@ def built(tmp_path_factory: pytest.TempPathFactory, functions: list[ca.Function]
 def _inputs(fn: ca.Function, q: np.ndarray, v: np.ndarray, mu: float) -> list:
     if fn.name() == "model_terms":
         return [q, v]
+    if fn.name().startswith("qp_"):  # p = [mu, U_ddot_ref, q2_ddot_ref, alpha_min, alpha_max]
+        return [q, v, np.array([mu, 0.3, -0.2, 0.5, 2.5])]
     return [q[2:], v[2:], mu][: fn.n_in()]
 
 
 def test_compiled_equals_casadi(built: Path, functions: list[ca.Function]) -> None:
     lib = codegen.load_library(built, functions, rebuild=False)
-    assert lib.compiled and set(lib.functions) == {"model_terms", "sliding_terms", "standing_terms"}
+    assert lib.compiled and set(lib.functions) == {
+        "model_terms",
+        "sliding_terms",
+        "standing_terms",
+        "qp_sliding",
+        "qp_stopping",
+        "qp_standing",
+    }
     rng = np.random.default_rng(0)
     for q, v in random_states(31, 30):
         mu = rng.uniform(-0.1, 0.4)
@@ -50,7 +59,9 @@ def test_compiled_equals_casadi(built: Path, functions: list[ca.Function]) -> No
             want = [np.array(x) for x in fn(*args)]
             for name, g, w in zip(lib[fn.name()].output_names, got, want, strict=True):
                 assert g.shape == w.shape
-                err = np.max(np.abs(g - w)) / max(1.0, np.max(np.abs(w)))
+                finite = np.isfinite(w)  # the friction cone's open side is -inf
+                assert np.array_equal(np.isfinite(g), finite) and np.array_equal(g[~finite], w[~finite])
+                err = np.max(np.abs(g[finite] - w[finite]), initial=0.0) / max(1.0, np.max(np.abs(w[finite])))
                 assert err <= 1e-12, f"{fn.name()}.{name}: {err:.2e}"
 
 

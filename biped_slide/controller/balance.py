@@ -13,6 +13,13 @@ In order, each :meth:`BalanceController.step`:
 5. solves the whole-body QP (Eqs. 28-35 with 39-51) with ProxSuite,
    warm-started, one QP object per mode created once.
 
+With compiled terms, the QP's matrices are written by one generated C
+function per mode (traced from the constraint objects, see
+:mod:`biped_slide.controller.compiled_qp`): the *compiled path*.  The
+*general path* (``compiled_qp=False``, or constraints that cannot be traced)
+fills a :class:`QPContext` and lets each constraint object write its rows;
+both give the same torques (tested on recorded closed-loop states).
+
 A QP that fails, or an input that is not finite, never yields NaN: the
 record says what happened and the torque falls back to the last good one
 (zero before any), clipped to the torque limits.
@@ -21,6 +28,7 @@ record says what happened and the torque falls back to the last good one
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
@@ -29,10 +37,10 @@ from biped_slide.codegen import TermLibrary, load_terms
 from biped_slide.config import ControllerConfig, ModeParams, load_config
 from biped_slide.controller.friction import FrictionEstimator, Mode, ModeSwitch
 from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.qp import Layout, QPContext, WholeBodyQP, paper_constraints
+from biped_slide.controller.qp import Constraint, Layout, QPContext, WholeBodyQP, paper_constraints
 from biped_slide.controller.stopping import should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
-from biped_slide.errors import BipedSlideError
+from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
 
 
@@ -106,6 +114,22 @@ class BalanceController:
         eliminated form; the torques are the same.
     mode : Mode
         Initial mode.
+    extra_constraints : sequence of Constraint
+        Constraint objects appended to every mode's QP (a researcher's own
+        rows, see docs/controller.md).
+    compiled_qp : bool or None
+        Assemble the QP with generated C (the compiled path).  None (the
+        default) uses it whenever the terms are compiled and the constraints
+        can be traced, else the general path; True requires it (an error
+        otherwise); False always uses the general path.  Extra constraints
+        are traced and compiled into the term cache at construction.
+
+    Attributes
+    ----------
+    compiled_path : bool
+        Whether the compiled QP assembly is in use.
+    compiled_path_reason : str
+        Why not, when it is not.
     """
 
     def __init__(
@@ -116,6 +140,8 @@ class BalanceController:
         dt: float = 1e-3,
         explicit_force: bool = False,
         mode: Mode = Mode.SLIDING,
+        extra_constraints: Sequence[Constraint] = (),
+        compiled_qp: bool | None = None,
     ) -> None:
         self.model = model or BipedModel()
         self.config = config or load_config()
@@ -130,6 +156,7 @@ class BalanceController:
                 f"controller.limits.tau_max has {len(limits.tau_max)} entries, the robot has {n_act} actuated joints"
             )
         self.tau_max = np.array(limits.tau_max)
+        self._neg_tau_max = -self.tau_max
         self.terms = terms or load_terms(m)
         self._model_terms = self.terms["model_terms"]
         standing_terms = self.terms["standing_terms"]
@@ -153,10 +180,11 @@ class BalanceController:
             lower[self.layout.force] = (-10.0 * mg, -10.0 * mg)
         upper = -lower
         # One QP per mode, created once.  Stopping: standing weights, sliding contact.
+        self.extra_constraints = list(extra_constraints)
         self.qps = {
             mode_: WholeBodyQP(
                 self.layout,
-                paper_constraints(mode_ is Mode.STANDING, explicit_force),
+                [*paper_constraints(mode_ is Mode.STANDING, explicit_force), *self.extra_constraints],
                 self.params(mode_).qp.rho_U,
                 self.params(mode_).qp.rho_q,
                 lower,
@@ -164,6 +192,7 @@ class BalanceController:
             )
             for mode_ in Mode
         }
+        self.compiled_path, self.compiled_path_reason = self._attach_compiled_qps(compiled_qp)
         self.ctx = QPContext.zeros(m.nq, n_act)
         self.ctx.B = m.actuation_matrix().copy()
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
@@ -171,6 +200,46 @@ class BalanceController:
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
         self.reset(mode)
+
+    def _attach_compiled_qps(self, wanted: bool | None) -> tuple[bool, str]:
+        """Give each mode's QP its compiled assembly when possible; (in use, reason if not)."""
+        from biped_slide.controller import compiled_qp as cq  # imports codegen lazily
+
+        if wanted is False:
+            return False, "compiled_qp=False"
+        reason = ""
+        if self.layout.explicit_force:
+            reason = "the explicit-force form has no compiled assembly"
+        elif not self.terms.compiled:
+            reason = "the terms are not compiled"
+        functions = {}
+        if not reason:
+            if self.extra_constraints:
+                try:
+                    functions = cq.compile_qp_functions(self.model, {m.value: qp for m, qp in self.qps.items()})
+                    functions = {mode_: functions[mode_.value] for mode_ in Mode}
+                except CodegenError as exc:
+                    reason = str(exc)
+            else:
+                names = {mode_: cq.qp_function_name(mode_.value) for mode_ in Mode}
+                missing = [n for n in names.values() if n not in self.terms.functions]
+                if missing:
+                    reason = f"the term library has no {missing}"
+                functions = {mode_: self.terms.functions.get(name) for mode_, name in names.items()}
+        if not reason:
+            for mode_, qp in self.qps.items():
+                try:
+                    qp.attach_compiled(functions[mode_])
+                except ValueError as exc:
+                    reason = str(exc)
+                    break
+        if reason:
+            if wanted:
+                raise BipedSlideError(f"compiled QP assembly requested but unavailable: {reason}")
+            for qp in self.qps.values():
+                qp.detach_compiled()
+            return False, reason
+        return True, ""
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
@@ -233,12 +302,14 @@ class BalanceController:
             t = float(t)
         except (TypeError, ValueError):
             return self._fallback(_NAN, "invalid_input")
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and math.isfinite(t)):
+        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(v).all()):
             return self._fallback(t, "invalid_input")
 
         m = self.model
-        ctx = self.ctx
-        D, Cv, G, J, _, J_pc, drift_pc, _, J_rel, drift_rel, _ = self._model_terms(q, v)
+        if self.compiled_path:
+            J_pc = self._model_terms(q, v)[5]
+        else:
+            D, Cv, G, J, _, J_pc, drift_pc, _, J_rel, drift_rel, _ = self._model_terms(q, v)
         foot_speed = float(J_pc[0] @ v)
         mu_est = self.friction.update(force[0], force[1])
         fy_meas = force[1] if self.friction.valid else m.total_mass * m.gravity
@@ -273,30 +344,45 @@ class BalanceController:
         q2_ref = self.config.knee.q2_ref
         q2_dot_ref, q2_ddot_ref = saturated_pd(q2_ref, q[self.knee_index], v[self.knee_index], p.pd_knee)
 
-        ctx.D[:] = D
-        ctx.h[:] = Cv[:, 0] + G[:, 0]
-        ctx.J[:] = J
-        ctx.J_pc[:] = J_pc
-        ctx.drift_pc[:] = drift_pc[:, 0]
-        ctx.J_rel[:] = J_rel
-        ctx.drift_rel[:] = drift_rel[:, 0]
-        ctx.J_U[:] = J_U
-        ctx.Jdot_U_dqp = Jdot_U_dqp
-        ctx.U_ddot_ref = U_ddot_ref
-        ctx.q2_ddot_ref = q2_ddot_ref
-        ctx.mu = mu_used
-        ctx.alpha_min, ctx.alpha_max = p.qp.alpha_min, p.qp.alpha_max
         qp = self.qps[mode]
-        qp.assemble(ctx)
+        if self.compiled_path:
+            q_in, v_in, p_in = qp.compiled_inputs
+            q_in[:] = q
+            v_in[:] = v
+            p_in[0] = mu_used
+            p_in[1] = U_ddot_ref
+            p_in[2] = q2_ddot_ref
+            p_in[3] = p.qp.alpha_min
+            p_in[4] = p.qp.alpha_max
+            qp.assemble_compiled()
+        else:
+            ctx = self.ctx
+            ctx.D[:] = D
+            ctx.h[:] = Cv[:, 0] + G[:, 0]
+            ctx.J[:] = J
+            ctx.J_pc[:] = J_pc
+            ctx.drift_pc[:] = drift_pc[:, 0]
+            ctx.J_rel[:] = J_rel
+            ctx.drift_rel[:] = drift_rel[:, 0]
+            ctx.J_U[:] = J_U
+            ctx.Jdot_U_dqp = Jdot_U_dqp
+            ctx.U_ddot_ref = U_ddot_ref
+            ctx.q2_ddot_ref = q2_ddot_ref
+            ctx.mu = mu_used
+            ctx.alpha_min, ctx.alpha_max = p.qp.alpha_min, p.qp.alpha_max
+            qp.assemble(ctx)
         sol = qp.solve()
         lay = self.layout
         if sol.ok:
             x = sol.x
-            tau = np.clip(x[lay.tau], -self.tau_max, self.tau_max)
+            tau = np.minimum(np.maximum(x[lay.tau], self._neg_tau_max), self.tau_max)
             if lay.force is not None:
                 fx_pred, fy_pred = x[lay.force]
+            elif self.compiled_path:
+                out = qp.compiled_outputs
+                fx_pred, fy_pred = out["S"] @ x[lay.qdd] + out["s0"][:, 0]
             else:
-                S, s0 = ctx.force_map(not sliding_contact)
+                S, s0 = self.ctx.force_map(not sliding_contact)
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             self._tau_last = tau
             slack_U, slack_q = float(x[lay.delta_U]), float(x[lay.delta_q])

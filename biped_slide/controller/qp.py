@@ -20,12 +20,15 @@ tick with ProxSuite's dense solver.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from proxsuite import proxqp
+from scipy.linalg import lapack
 
+from biped_slide.controller import kkt
 from biped_slide.model import N_BASE
 
 
@@ -96,7 +99,7 @@ class QPContext:
         """F = S qdd + s0 (N) of the eliminated form: returns (S, s0), S of shape (2, nq)."""
         nq = self.D.shape[0]
         m, g = self.mass, self.gravity
-        S = np.zeros((2, nq))
+        S = np.zeros((2, nq), dtype=self.D.dtype)  # object dtype when traced symbolically
         if standing:
             S[:, N_BASE:] = m * self.J_rel
             s0 = m * (self.drift_rel + np.array([0.0, g]))
@@ -306,6 +309,41 @@ class FrictionCone(Constraint):
             hi[1] = dx + mu * (dy + ctx.gravity)
 
 
+class JointAccelerationBounds(Constraint):
+    """Extra per-joint acceleration bounds -limit_k <= qdd_{j_k} <= limit_k, one row each.
+
+    Not part of the paper's QP: an example of the rows a researcher adds
+    (``BalanceController(extra_constraints=[...])``), used by the scaling
+    benchmark.  The limits are usually looser than the active ones, so the
+    rows are present but inactive.
+
+    Parameters
+    ----------
+    joints : sequence of int
+        Velocity indices (0..nq-1) of the bounded accelerations.
+    limits : sequence of float
+        The bound of each row (positive).
+    """
+
+    name = "joint_acceleration"
+    equality = False
+
+    def __init__(self, joints: Sequence[int], limits: Sequence[float]) -> None:
+        if len(joints) != len(limits) or any(not (lim > 0.0) for lim in limits):
+            raise ValueError("JointAccelerationBounds needs one positive limit per joint")
+        self.joints = [int(j) for j in joints]
+        self.limits = [float(lim) for lim in limits]
+
+    def size(self, layout: Layout) -> int:
+        return len(self.joints)
+
+    def fill(self, ctx, layout, A, lo, hi) -> None:
+        for k, (j, lim) in enumerate(zip(self.joints, self.limits, strict=True)):
+            A[k, layout.qdd.start + j] = 1.0
+            lo[k] = -lim
+            hi[k] = lim
+
+
 def paper_constraints(standing: bool, explicit_force: bool = False) -> list[Constraint]:
     """The constraint list of the paper's QP for one mode (Eq. 29)."""
     tasks: list[Constraint] = [EquilibriumTask(), KneeTask()]
@@ -358,6 +396,17 @@ class WholeBodyQP:
     sliding states in a test); they are set to 1e-12, which leaves only
     genuinely infeasible QPs reported as such.  A warm-started solve that
     fails is retried once from a cold start.
+
+    Each answer is made reproducible bit for bit by a polish (the exact
+    KKT solution on the active set); the next tick first tries that active
+    set again (the hot start, see :meth:`solve`), so ProxSuite runs only
+    when the active set changes.
+
+    The stacked matrices ``A, b, C, l, u`` are written either by
+    :meth:`assemble` (each constraint's ``fill``, the general path) or, for
+    the shipped constraint lists, by a compiled function that writes them
+    directly (:meth:`attach_compiled`, :meth:`assemble_compiled`); both
+    give the same matrices up to rounding (tested).
     """
 
     def __init__(
@@ -370,8 +419,11 @@ class WholeBodyQP:
         upper: np.ndarray,
         regularization: float = 1e-9,
         eps_abs: float = 1e-9,
+        hot_start: bool = True,
     ) -> None:
         self.layout = layout
+        self.hot_start = hot_start
+        self.last_solution: QPSolution | None = None
         self.constraints = list(constraints)
         n = layout.n
         self.eq_blocks: list[tuple[Constraint, slice]] = []
@@ -386,16 +438,17 @@ class WholeBodyQP:
                 self.in_blocks.append((c, slice(n_in, n_in + k)))
                 n_in += k
         self.n_eq, self.n_in = n_eq, n_in
-        self.H = np.zeros((n, n))
+        self.H = np.zeros((n, n), order="F")
         self.H[layout.tau, layout.tau] = regularization * np.eye(layout.n_act)
         if layout.force is not None:
             self.H[layout.force, layout.force] = regularization * np.eye(2)
         self.H[layout.delta_U, layout.delta_U] = 2.0 * rho_U  # u^T H u / 2 convention of ProxSuite
         self.H[layout.delta_q, layout.delta_q] = 2.0 * rho_q
         self.g = np.zeros(n)
-        self.A = np.zeros((n_eq, n))
+        # Column-major, as ProxSuite (Eigen) takes them without a copy.
+        self.A = np.zeros((n_eq, n), order="F")
         self.b = np.zeros(n_eq)
-        self.C = np.zeros((n_in, n))
+        self.C = np.zeros((n_in, n), order="F")
         self.l = np.zeros(n_in)
         self.u = np.zeros(n_in)
         self.lower = np.array(lower, dtype=float)
@@ -408,112 +461,269 @@ class WholeBodyQP:
         self.qp.settings.eps_primal_inf = 1e-12
         self.qp.settings.eps_dual_inf = 1e-12
         self._initialised = False
+        self._compiled = None
+        # Preallocated work of the polish: KKT matrix (H fixed in its top-left block) and right-hand side.
+        m_max = n + n_eq + n_in + n
+        self._K = np.zeros((m_max, m_max), order="F")
+        self._K[:n, :n] = self.H
+        self._rhs = np.zeros(m_max)
+        self._status_names: dict[object, str] = {}
+        self._act = np.zeros(n_in + n, dtype=np.intc)  # active set of the last polish (kkt.c's codes)
+        self._hot_valid = False
+        self._polished = False
+        self._kkt = kkt.library()
+        self._bind_kkt()
+
+    def configure(self, *, hot_start: bool | None = None, compiled_kkt: bool | None = None) -> None:
+        """Switch the hot start or the compiled KKT helper on or off (the reference path: both off).
+
+        Without the compiled helper, the polish and the stack check run in
+        NumPy and there is no hot start (it needs the helper).
+        """
+        if hot_start is not None:
+            self.hot_start = hot_start
+        if compiled_kkt is not None:
+            self._kkt = kkt.library() if compiled_kkt else None
+            self._bind_kkt()
+        self._hot_valid = False
+
+    def _bind_kkt(self) -> None:
+        """Point the compiled polish at the current stacks (called whenever they are replaced)."""
+        if self._kkt is None:
+            return
+        n = self.layout.n
+        self._dims = np.array([n, self.n_eq, self.n_in], dtype=np.intc)
+        self._x_buf = np.zeros(n)
+        self._xp_buf = np.zeros(n)
+        self._stats = np.zeros(2)
+        arrays = [self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.lower, self.upper]
+        arrays += [self._x_buf, self._xp_buf, self._stats, self._K, self._rhs]
+        for a in arrays:
+            if not (a.flags.f_contiguous and a.dtype == np.float64):
+                raise ValueError("the compiled polish needs column-major float64 buffers")
+        arrays.append(self._act)
+        self._kkt_arrays = arrays  # keep them alive while their addresses are used
+        self._ptrs = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
+        self._polish_args = (self._dims.ctypes.data, ctypes.addressof(self._ptrs))
+        self._c_polish = self._kkt.bs_kkt_polish
+        self._c_hot = self._kkt.bs_kkt_hot
+        self._c_stacks_ok = self._kkt.bs_stacks_ok
+        self._hot_valid = False
+
+    # ------------------------------------------------------------ assembly
+    def fill(self, ctx: QPContext, A: np.ndarray, b: np.ndarray, C: np.ndarray, l: np.ndarray, u: np.ndarray) -> None:
+        """Write every constraint's rows into the given stacks (zeroed first).
+
+        The stacks may be float arrays (:meth:`assemble`) or object arrays of
+        CasADi expressions, which is how the compiled assembly is generated
+        from the same constraint objects (:mod:`biped_slide.controller.compiled_qp`).
+        """
+        A[...] = 0.0
+        C[...] = 0.0
+        for c, rows in self.eq_blocks:
+            c.fill(ctx, self.layout, A[rows], b[rows], b[rows])
+        for c, rows in self.in_blocks:
+            c.fill(ctx, self.layout, C[rows], l[rows], u[rows])
 
     def assemble(self, ctx: QPContext) -> None:
         """Write every constraint's rows for this tick (no allocation of the stacks)."""
-        self.A.fill(0.0)
-        self.C.fill(0.0)
         with np.errstate(all="ignore"):  # garbage states are caught in solve(), not warned about
-            for c, rows in self.eq_blocks:
-                c.fill(ctx, self.layout, self.A[rows], self.b[rows], self.b[rows])
-            for c, rows in self.in_blocks:
-                c.fill(ctx, self.layout, self.C[rows], self.l[rows], self.u[rows])
+            self.fill(ctx, self.A, self.b, self.C, self.l, self.u)
+
+    def attach_compiled(self, function) -> None:
+        """Let ``function`` (a compiled ``qp_<mode>`` term function) write the stacks.
+
+        Its outputs A, b, C, l, u become this QP's stacks (the function's
+        buffers, overwritten at each call); :meth:`assemble_compiled` then
+        fills them from (q, v, p) in one foreign call.  The general
+        :meth:`assemble` still works and writes into the same buffers.
+        """
+        out = dict(zip(function.output_names, function.outputs, strict=True))
+        shapes = {"A": self.A.shape, "b": (self.n_eq, 1), "C": self.C.shape, "l": (self.n_in, 1), "u": (self.n_in, 1)}
+        for key, shape in shapes.items():
+            if key not in out or out[key].shape != shape:
+                got = None if key not in out else out[key].shape
+                raise ValueError(f"compiled QP function {function.name}: output {key} has shape {got}, need {shape}")
+        if self._compiled is None:
+            self._own_stacks = (self.A, self.b, self.C, self.l, self.u)
+        self.A, self.C = out["A"], out["C"]
+        self.b, self.l, self.u = out["b"][:, 0], out["l"][:, 0], out["u"][:, 0]
+        self._compiled = function
+        self.compiled_inputs = function.inputs
+        self.compiled_outputs = out
+        self._bind_kkt()
+
+    def detach_compiled(self) -> None:
+        """Go back to this QP's own stacks (the general path only)."""
+        if self._compiled is not None:
+            self.A, self.b, self.C, self.l, self.u = self._own_stacks
+            self._compiled = None
+            self._bind_kkt()
+
+    def assemble_compiled(self) -> None:
+        """Run the attached compiled assembly on the current contents of :attr:`compiled_inputs`."""
+        self._compiled.call_raw()
+
+    # -------------------------------------------------------------- solve
+    #: A row or bound within this distance of its limit at the solver's answer counts as active.
+    ACTIVE_TOL = 1e-7
+
+    def _finite(self) -> bool:
+        """Are the stacks usable? (no NaN, no infinite or huge A, b, C; l, u may hold +-inf)."""
+        if self._kkt is not None:
+            return self._c_stacks_ok(*self._polish_args) == 1
+        return self._finite_numpy()
+
+    def _finite_numpy(self) -> bool:
+        """NumPy version of the check in ``kkt.c``."""
+        return bool(
+            np.abs(self.A).max(initial=0.0) < 1e150
+            and np.abs(self.b).max(initial=0.0) < 1e150
+            and np.isfinite(self.C).all()
+            and not np.isnan(self.l).any()
+            and not np.isnan(self.u).any()
+        )
 
     def solve(self) -> QPSolution:
-        """Solve the assembled QP (warm-started; one cold retry on failure).
+        """Solve the assembled QP: hot start, else ProxSuite warm-started (one cold retry on failure).
+
+        The hot start (when the last solve was polished, and ``hot_start``):
+        the KKT system of the last active set is solved (``kkt.c``); if the
+        point satisfies the equalities, every inactive row and bound is at
+        least :attr:`ACTIVE_TOL` inside its limits and every active one has a
+        multiplier of the right sign, it is the QP's exact solution, the one
+        ProxSuite followed by the polish gives, and it is returned with
+        status ``HOT_START`` and 0 iterations.  Otherwise ProxSuite solves,
+        and its answer is polished on its active set.
 
         A QP whose matrices are not finite (garbage state) is not passed to
         the solver: it is reported as ``non_finite_qp``.
         """
-        stacks = (self.A, self.b, self.C, self.l[np.isfinite(self.l)], self.u[np.isfinite(self.u)])
-        if not all(np.all(np.isfinite(a)) for a in stacks) or not (
-            np.all(np.abs(self.A) < 1e150) and np.all(np.abs(self.b) < 1e150)
-        ):
-            return QPSolution(False, "non_finite_qp", np.full(self.layout.n, np.nan), 0, np.inf, np.inf)
+        if not self._finite():
+            self._hot_valid = False
+            sol = QPSolution(False, "non_finite_qp", np.full(self.layout.n, np.nan), 0, np.inf, np.inf)
+            self.last_solution = sol
+            return sol
+        if self._hot_valid and self._c_hot(*self._polish_args, self.ACTIVE_TOL) == 0:
+            # The last active set is still optimal: its KKT solution is the answer ProxSuite + polish would give.
+            sol = QPSolution(True, "HOT_START", self._xp_buf.copy(), 0, float(self._stats[0]), float(self._stats[1]))
+            self.last_solution = sol
+            return sol
         warm = self._initialised
         sol = self._solve_once()
         if not sol.ok and warm:
             sol = self._solve_once()  # _initialised was cleared: cold start
+        self._hot_valid = self.hot_start and self._kkt is not None and sol.ok and self._polished
+        self.last_solution = sol
         return sol
 
+    def _status(self, status: object) -> str:
+        name = self._status_names.get(status)
+        if name is None:
+            name = self._status_names[status] = str(status).split(".")[-1]
+        return name
+
     def _solve_once(self) -> QPSolution:
+        qp = self.qp
         if not self._initialised:
             # A cold start must not read a previous (or never written) result: determinism.
-            self.qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-            self.qp.init(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.lower, self.upper)
+            qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+            qp.init(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.lower, self.upper)
+            qp.solve()
+            # Only now is there a previous result to warm-start from (reading none crashes ProxSuite).
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             self._initialised = True
         else:
-            self.qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self.qp.update(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.lower, self.upper, False)
-        self.qp.solve()
-        res = self.qp.results
-        x = np.array(res.x)
-        status = str(res.info.status).split(".")[-1]
-        finite = bool(np.all(np.isfinite(x)))
-        eq_res, viol = self._residuals(x) if finite else (float("inf"), float("inf"))
-        ok = status == "PROXQP_SOLVED" and finite and eq_res <= 1e-6 and viol <= 1e-6
-        if not ok:
-            # Do not warm-start the next solve from a failed iterate.
-            self._initialised = False
-            return QPSolution(ok, status, x, int(res.info.iter), eq_res, viol)
-        polished = self._polish(x)
-        if polished is not None:
-            x, eq_res, viol = polished
-        return QPSolution(ok, status, x, int(res.info.iter), eq_res, viol)
+            # H, g and the box never change: only the constraint stacks are passed.
+            qp.update(None, None, self.A, self.b, self.C, self.l, self.u, None, None, False)
+            qp.solve()
+        res = qp.results
+        info = res.info
+        x = res.x
+        status = self._status(info.status)
+        self._polished = False
+        if status == "PROXQP_SOLVED" and np.isfinite(x).all():
+            polished = self._polish(x, self.ACTIVE_TOL)
+            self._polished = polished is not None
+            if polished is not None:
+                xp, eq_res, viol = polished
+                return QPSolution(True, status, xp, int(info.iter), eq_res, viol)
+            eq_res, viol = self._residuals(x)
+            if eq_res <= 1e-6 and viol <= 1e-6:
+                return QPSolution(True, status, x, int(info.iter), eq_res, viol)
+        else:
+            eq_res = viol = float("inf")
+        # Do not warm-start the next solve from a failed iterate.
+        self._initialised = False
+        return QPSolution(False, status, x, int(info.iter), eq_res, viol)
 
     def _residuals(self, x: np.ndarray) -> tuple[float, float]:
         """Largest equality residual and largest inequality/box violation at x."""
-        eq_res = float(np.max(np.abs(self.A @ x - self.b), initial=0.0))
+        eq_res = float(np.abs(self.A @ x - self.b).max(initial=0.0))
         cx = self.C @ x
         viol = max(
-            float(np.max(self.l - cx, initial=0.0)),
-            float(np.max(cx - self.u, initial=0.0)),
-            float(np.max(self.lower - x, initial=0.0)),
-            float(np.max(x - self.upper, initial=0.0)),
+            float((self.l - cx).max(initial=0.0)),
+            float((cx - self.u).max(initial=0.0)),
+            float((self.lower - x).max(initial=0.0)),
+            float((x - self.upper).max(initial=0.0)),
         )
         return eq_res, viol
 
     def _polish(self, x: np.ndarray, tol: float = 1e-7) -> tuple[np.ndarray, float, float] | None:
+        """Re-solve on ProxSuite's active set (compiled ``kkt.c`` when available, else NumPy).
+
+        Returns (x polished, equality residual, violation), or None to keep ProxSuite's x.
+        """
+        if self._kkt is None:
+            return self._polish_numpy(x, tol)
+        self._x_buf[:] = x
+        if self._c_polish(*self._polish_args, tol) != 0:
+            return None
+        return self._xp_buf.copy(), float(self._stats[0]), float(self._stats[1])
+
+    def _polish_numpy(self, x: np.ndarray, tol: float = 1e-7) -> tuple[np.ndarray, float, float] | None:
         """Re-solve on ProxSuite's active set: the exact KKT solution, bit-for-bit reproducible.
 
         ProxSuite's iterates depend, at the 1e-12 level, on the alignment of
         its internal buffers, so two identical runs could drift apart in
         closed loop.  Solving the equality-constrained KKT system of the
-        active constraints with LAPACK gives the same bits for the same
-        inputs, and satisfies the active rows to machine precision.  Returns
-        None (keep ProxSuite's x) if the polished point is not feasible.
+        active constraints with LAPACK (``dgesv``, on preallocated buffers)
+        gives the same bits for the same inputs, and satisfies the active
+        rows to machine precision.  Returns None (keep ProxSuite's x) if the
+        polished point is not feasible or not near ProxSuite's.
         """
-        n = self.layout.n
+        n, n_eq = self.layout.n, self.n_eq
+        K, rhs = self._K, self._rhs
         cx = self.C @ x
-        rows = [self.A]
-        rhs = [self.b]
         act_lo = cx - self.l < tol
         act_hi = self.u - cx < tol
-        act = act_lo | act_hi
-        if np.any(act):
-            rows.append(self.C[act])
-            rhs.append(np.where(act_lo[act], self.l[act], self.u[act]))
         box_lo = x - self.lower < tol
         box_hi = self.upper - x < tol
-        box = box_lo | box_hi
-        if np.any(box):
-            rows.append(np.eye(n)[box])
-            rhs.append(np.where(box_lo[box], self.lower[box], self.upper[box]))
-        Aa = np.vstack(rows)
-        ba = np.concatenate(rhs)
-        k = Aa.shape[0]
-        K = np.zeros((n + k, n + k))
-        K[:n, :n] = self.H
-        K[:n, n:] = Aa.T
-        K[n:, :n] = Aa
-        try:
-            sol = np.linalg.solve(K, np.concatenate([-self.g, ba]))
-        except np.linalg.LinAlgError:
+        k = n + n_eq
+        K[n:, :] = 0.0
+        K[:n, n:] = 0.0
+        K[n:k, :n] = self.A
+        K[:n, n:k] = self.A.T
+        rhs[:n] = -self.g
+        rhs[n:k] = self.b
+        if act_lo.any() or act_hi.any():
+            for i in np.flatnonzero(act_lo | act_hi):
+                K[k, :n] = self.C[i]
+                K[:n, k] = self.C[i]
+                rhs[k] = self.l[i] if act_lo[i] else self.u[i]
+                k += 1
+        if box_lo.any() or box_hi.any():
+            for i in np.flatnonzero(box_lo | box_hi):
+                K[k, i] = K[i, k] = 1.0
+                rhs[k] = self.lower[i] if box_lo[i] else self.upper[i]
+                k += 1
+        _, _, sol, info = lapack.dgesv(K[:k, :k], rhs[:k])
+        if info != 0:
             return None
         xp = sol[:n]
-        if not np.all(np.isfinite(xp)):
+        if not np.isfinite(xp).all():
             return None
         eq_res, viol = self._residuals(xp)
-        if eq_res > 1e-8 or viol > 1e-8 or np.max(np.abs(xp - x)) > 1e-4 * (1.0 + np.max(np.abs(x))):
+        if eq_res > 1e-8 or viol > 1e-8 or np.abs(xp - x).max() > 1e-4 * (1.0 + np.abs(x).max()):
             return None
         return xp, eq_res, viol
