@@ -159,7 +159,7 @@ int bs_kkt_polish(const int *dims, void *const *p, double tol)
 
 /* Hot start: the KKT solve of the given active set act (the previous tick's).  Accepted (0) only if the
  * point is optimal with that set and the polish of an exact solver's answer would pick the same set:
- * equality residual <= 1e-8, every inactive row and bound at least tol inside, every active one with a
+ * equality residual and violation <= 1e-8, every inactive row and bound at least tol inside, every active one with a
  * multiplier of the right sign (lower: lambda <= 0, upper: lambda >= 0, for H x + g + Aa^T lambda = 0).
  * Else 1 singular, 2 non-finite, 4 not optimal for this set (the caller solves with ProxSuite). */
 int bs_kkt_hot(const int *dims, void *const *p, double tol)
@@ -172,7 +172,7 @@ int bs_kkt_hot(const int *dims, void *const *p, double tol)
     if (solve_active(dims, p, act) < 0) return 1;
     rc = finish(dims, p);
     if (rc) return rc;
-    if (stats[0] > 1e-8) return 4;
+    if (stats[0] > 1e-8 || stats[1] > 1e-8) return 4;
     k = n + n_eq;
     for (r = 0; r < n_in; ++r) {
         if (act[r]) {
