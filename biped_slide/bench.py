@@ -752,6 +752,34 @@ def bench_scaling(model: BipedModel, rec: Recording, terms: TermLibrary, n_ticks
     return {"recording": rec.name, "ticks": len(states), "rows": rows}
 
 
+# ------------------------------------------------------ 4. realtime
+def realtime_rows(rt: dict | None) -> list[tuple[tuple[str, ...], dict]]:
+    """The realtime section as rows: (key path, leaf dict with ``realtime_factor`` ...).
+
+    Accepts any nesting, e.g. ``{scenario: {engine: {"realtime_factor": ..., "peak_memory_MiB": ...}}}``
+    (what :func:`biped_slide.analysis.throughput.realtime_factors` returns); a leaf is a dict that
+    holds ``realtime_factor``.
+    """
+    rows: list[tuple[tuple[str, ...], dict]] = []
+
+    def walk(node: object, path: tuple[str, ...]) -> None:
+        if isinstance(node, dict) and "realtime_factor" in node:
+            rows.append((path, node))
+        elif isinstance(node, dict):
+            for key, sub in node.items():
+                walk(sub, (*path, str(key)))
+
+    walk(rt or {}, ())
+    return rows
+
+
+def _peak_memory(leaf: dict) -> float | None:
+    for key in ("peak_memory_MiB", "peak_memory_mb", "peak_memory_MB"):
+        if key in leaf:
+            return float(leaf[key])
+    return None
+
+
 # -------------------------------------------------------------- targets
 def _targets(result: dict) -> list[dict]:
     stages = result["tick"]["compiled"]["stages"]
@@ -760,8 +788,13 @@ def _targets(result: dict) -> list[dict]:
         f"{k} {s['median_us']:.1f} us ({100 * s['median_us'] / total:.0f}%)"
         for k, s in sorted(stages.items(), key=lambda kv: -kv[1]["median_us"])
     )
-    p99_profile = ", ".join(
-        f"{k} {s['p99_us']:.1f} us" for k, s in sorted(stages.items(), key=lambda kv: -kv[1]["p99_us"])[:3]
+    direct = result["code_paths"]["model_terms"]["compiled_direct"]
+    p99_profile = (
+        "largest stage p99s "
+        + ", ".join(f"{k} {s['p99_us']:.1f} us" for k, s in sorted(stages.items(), key=lambda kv: -kv[1]["p99_us"])[:3])
+        + f"; QP by ProxSuite on {100 * result['tick']['compiled']['proxsuite_fraction']:.1f}% of the ticks; "
+        f"noise: load average {result['machine']['load_average']}, a pure C call (model_terms) has p99 "
+        f"{direct['p99_us'] / direct['median_us']:.1f}x its median"
     )
     solve = result["qp_solvers"].get("proxsuite_warm", {})
     prox_profile = (
@@ -771,9 +804,11 @@ def _targets(result: dict) -> list[dict]:
         f"{solve.get('resolve_unchanged_median_us', math.nan):.1f} us is the fixed cost of a call (re-solving an "
         "unchanged solved QP); the controller avoids it on most ticks with the hot start (row below)"
     )
-    rt = result.get("realtime_factor") or {}
-    pyb = [v.get("realtime_factor") for v in rt.get("pybullet", {}).values()] if isinstance(rt, dict) else []
-    pyb = [x for x in pyb if x is not None]
+    pyb = [
+        float(leaf["realtime_factor"])
+        for path, leaf in realtime_rows(result.get("realtime_factor"))
+        if "pybullet" in path and leaf.get("realtime_factor") is not None
+    ]
     checks = [
         ("whole step, compiled path, median", "tick_median_us", result["tick_median_us"], "<=", profile),
         ("whole step, compiled path, p99", "tick_p99_us", result["tick_p99_us"], "<=", p99_profile),
@@ -799,11 +834,11 @@ def _targets(result: dict) -> list[dict]:
             "ProxSuite ticks (active-set changes)",
         ),
         (
-            "PyBullet simulated s per wall s",
+            "PyBullet simulated s per wall s (slowest scenario)",
             "pybullet_realtime_factor",
             min(pyb) if pyb else None,
             ">=",
-            "see the realtime section",
+            "see section 4",
         ),
     ]
     out = []
@@ -936,16 +971,15 @@ def _markdown(r: dict) -> str:
             f"| {e['median_us'] / ref:.1f}x | {e['failures']} | {e['max_torque_diff']:.1e} |"
         )
     lines += ["", "## 4. The whole simulation", ""]
-    rt = r.get("realtime_factor")
-    if not rt:
+    rows = realtime_rows(r.get("realtime_factor"))
+    if r.get("realtime_factor") is None:
         lines.append("Skipped: run_bench was called without a `realtime` callable (the CLI provides it).")
     else:
-        lines += ["| engine | scenario | simulated s / wall s | peak memory (MB) |", "|---|---|---|---|"]
-        for engine, per in rt.items():
-            for scen, e in per.items():
-                lines.append(
-                    f"| {engine} | {scen} | {_fmt(e.get('realtime_factor'), 2)} | {_fmt(e.get('peak_memory_mb'), 1)} |"
-                )
+        lines += ["| run | simulated s / wall s | peak memory (MiB) |", "|---|---|---|"]
+        for path, leaf in rows:
+            lines.append(
+                f"| {' / '.join(path)} | {_fmt(leaf.get('realtime_factor'), 2)} | {_fmt(_peak_memory(leaf), 1)} |"
+            )
     sc = r["scaling"]
     lines += [
         "",
@@ -990,7 +1024,7 @@ def run_bench(
     out_dir: Path,
     quick: bool,
     progress: Progress | None = None,
-    realtime: Callable[[bool], dict[str, dict[str, float]]] | None = None,
+    realtime: Callable[[bool], dict] | None = None,
 ) -> dict:
     """Run every benchmark; write ``out_dir/bench.json`` and ``out_dir/bench.md``.
 
@@ -1003,9 +1037,11 @@ def run_bench(
     progress : callable, optional
         Called with a one-line message as each section starts.
     realtime : callable, optional
-        ``realtime(quick) -> {engine: {scenario: {"realtime_factor": simulated s per wall s,
-        "peak_memory_mb": ...}}}``; its result is stored under ``realtime_factor``.  When None the
-        section is skipped (``realtime_factor`` is None).
+        ``realtime(quick) -> {scenario: {engine: {"realtime_factor": simulated s per wall s,
+        "peak_memory_MiB": ..., ...}}}`` (any nesting; a leaf is a dict with ``realtime_factor``,
+        see :func:`realtime_rows`); stored as is under ``realtime_factor``, and the PyBullet target
+        is checked on the leaves whose key path names ``pybullet``.  When None the section is
+        skipped (``realtime_factor`` is None).
 
     Returns
     -------

@@ -35,8 +35,13 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     realtime_calls: list[bool] = []
 
     def realtime(quick: bool) -> dict[str, dict[str, dict[str, float]]]:
-        realtime_calls.append(quick)
-        return {"reference": {"stand-recovery": {"realtime_factor": 3.0, "peak_memory_mb": 100.0}}}
+        realtime_calls.append(quick)  # the shape of biped_slide.analysis.throughput.realtime_factors
+        return {
+            "stand-recovery": {
+                "reference": {"realtime_factor": 3.0, "peak_memory_MiB": 100.0},
+                "pybullet": {"realtime_factor": 12.0, "peak_memory_MiB": 150.0},
+            }
+        }
 
     result = run_bench(out, quick=True, progress=messages.append, realtime=realtime)
     assert messages and realtime_calls == [True]
@@ -48,11 +53,14 @@ def test_writes_json_and_markdown_with_the_keys(bench) -> None:
     data = json.loads((out / "bench.json").read_text())
     for key in KEYS:
         assert key in data, key
-    assert data["realtime_factor"]["reference"]["stand-recovery"]["realtime_factor"] == 3.0
+    assert data["realtime_factor"]["stand-recovery"]["reference"]["realtime_factor"] == 3.0
+    pybullet = next(t for t in data["targets"] if t["key"] == "pybullet_realtime_factor")
+    assert pybullet["value"] == 12.0 and pybullet["met"] is True
     md = (out / "bench.md").read_text()
     for heading in ("## Targets", "## 1. A tick", "## 2. Code paths", "## 3. QP solvers", "## 4.", "## 5. Scaling"):
         assert heading in md
     assert data["machine"]["cores"] and data["machine"]["python"] in md
+    assert "| stand-recovery / pybullet | 12.00 | 150.0 |" in md
 
 
 def test_agreement_checks_pass(bench) -> None:
