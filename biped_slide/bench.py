@@ -717,39 +717,52 @@ def bench_solvers(qps: list[RecordedQP], controller_solve: dict, n_act_slice: sl
 
 
 # ------------------------------------------------------------ 5. scaling
-def bench_scaling(model: BipedModel, rec: Recording, terms: TermLibrary, n_ticks: int) -> dict:
-    """Section 5: whole step against the number of extra inequality rows (JointAccelerationBounds)."""
+def bench_scaling(model: BipedModel, rec: Recording, terms: TermLibrary, n_ticks: int, rounds: int = 1) -> dict:
+    """Section 5: whole step against the number of extra inequality rows (JointAccelerationBounds).
+
+    Every controller is built first; then ``rounds`` rounds replay the
+    recording through each in turn, so that a change of the machine's load
+    spreads over all of them instead of biasing one.
+    """
     states = rec.states()[:n_ticks]
     short = Recording(rec.name, rec.mode, rec.mu, *map(list, zip(*states, strict=True)))
-    rows = []
+    variants = (("compiled", True, True), ("compiled_proxsuite_every_tick", True, False), ("general", False, True))
+    ctrls: dict[tuple[int, str], BalanceController] = {}
+    build: dict[tuple[int, str], float] = {}
     for k in EXTRA_ROWS:
         extra = (
             [JointAccelerationBounds([j % model.nq for j in range(k)], [400.0 + 10.0 * j for j in range(k)])]
             if k
             else []
         )
-        entry: dict = {"extra_rows": k}
-        for variant, compiled, hot in (
-            ("compiled", True, True),
-            ("compiled_proxsuite_every_tick", True, False),
-            ("general", False, True),
-        ):
+        for variant, compiled, hot in variants:
             t0 = time.perf_counter()
             ctrl = BalanceController(model, terms=terms, extra_constraints=extra, compiled_qp=compiled)
-            build_s = time.perf_counter() - t0
+            build[k, variant] = time.perf_counter() - t0
             for qp in ctrl.qps.values():
                 qp.configure(hot_start=hot)
             _replay_steps(ctrl, short)  # warm-up
-            times, _, statuses = _replay_steps(ctrl, short)
+            ctrls[k, variant] = ctrl
+    times: dict[tuple[int, str], list[int]] = {key: [] for key in ctrls}
+    statuses: dict[tuple[int, str], list[str]] = {key: [] for key in ctrls}
+    for _ in range(rounds):
+        for key, ctrl in ctrls.items():
+            t, _, st = _replay_steps(ctrl, short)
+            times[key] += t
+            statuses[key] += st
+    rows = []
+    for k in EXTRA_ROWS:
+        entry: dict = {"extra_rows": k}
+        for variant, _, _ in variants:
             entry[variant] = {
-                **_stats(times),
-                "construction_s": build_s,
-                "proxsuite_fraction": float(np.mean([s == "PROXQP_SOLVED" for s in statuses])),
+                **_stats(times[k, variant]),
+                "construction_s": build[k, variant],
+                "proxsuite_fraction": float(np.mean([s == "PROXQP_SOLVED" for s in statuses[k, variant]])),
             }
-        qp = ctrl.qps[Mode.STANDING]
+        qp = ctrls[k, "compiled"].qps[Mode.STANDING]
         entry["qp_size_standing"] = {"n": qp.layout.n, "n_eq": qp.n_eq, "n_in": qp.n_in}
         rows.append(entry)
-    return {"recording": rec.name, "ticks": len(states), "rows": rows}
+    return {"recording": rec.name, "ticks": len(states), "rounds": rounds, "rows": rows}
 
 
 # ------------------------------------------------------ 4. realtime
@@ -986,7 +999,8 @@ def _markdown(r: dict) -> str:
         "## 5. Scaling with extra inequality rows",
         "",
         f"`JointAccelerationBounds` rows (|qdd_j| <= 400 + 10 k, inactive) added through "
-        f"`BalanceController(extra_constraints=...)`, `{sc['recording']}` first {sc['ticks']} ticks. Whole step "
+        f"`BalanceController(extra_constraints=...)`, `{sc['recording']}` first {sc['ticks']} ticks, "
+        f"{sc.get('rounds', 1)} interleaved round(s). Whole step "
         "median / p99 (us). Compiled: the rows are traced into the generated QP assembly at construction "
         "(construction time includes the C build the first time); 'ProxSuite every tick': hot start off, "
         "so the solver's growth shows; general: constraint objects in NumPy.",
@@ -1089,7 +1103,9 @@ def run_bench(
     say("4/5 realtime factor" + ("" if realtime else " (skipped: no realtime callable)"))
     result["realtime_factor"] = realtime(quick) if realtime is not None else None
     say("5/5 scaling with extra rows")
-    result["scaling"] = bench_scaling(model, recordings[0], terms, n_ticks=500 if quick else 3000)
+    result["scaling"] = bench_scaling(
+        model, recordings[0], terms, n_ticks=500 if quick else 2000, rounds=1 if quick else 3
+    )
     result["agreement_ok"] = bool(
         all(e["agrees"] for e in result["code_paths"].values())
         and all(result["tick"][p]["staged_matches_step_max_torque_diff"] <= 1e-9 for p in ("compiled", "general"))
