@@ -45,6 +45,7 @@ _RECORD_COLUMNS = {
     "fy_pred": "fy_pred_N",
     "tau_hip": "tau_hip_N_m",
     "tau_knee": "tau_knee_N_m",
+    "flight": "flight",
 }
 
 _STATE_COLUMNS = ("x_base_m", "z_base_m", "theta_rad", "q1_rad", "q2_rad")

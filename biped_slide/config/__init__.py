@@ -133,6 +133,13 @@ class StoppingParams:
 
 
 @dataclass(frozen=True)
+class FlightParams:
+    """When the foot counts as off the ground (biped_slide's, not the paper's)."""
+
+    fy_max: float = _field(_NONNEGATIVE, "N: measured F_y at or below this is flight")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Everything :class:`~biped_slide.controller.BalanceController` needs."""
 
@@ -143,6 +150,7 @@ class ControllerConfig:
     friction: FrictionParams
     switch: SwitchParams
     stopping: StoppingParams
+    flight: FlightParams
 
 
 def default_path(name: str) -> Path:
@@ -282,7 +290,9 @@ def load_config(
     tree = {name: _read(path) for name, path in paths.items()}
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
-    _check_keys(ctrl, ["knee", "limits", "friction", "switch", "stopping"], f"controller ({paths['controller']})")
+    _check_keys(
+        ctrl, ["knee", "limits", "friction", "switch", "stopping", "flight"], f"controller ({paths['controller']})"
+    )
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding", "sliding"),
         standing=_mode(tree["standing"], "standing", "standing"),
@@ -291,6 +301,7 @@ def load_config(
         friction=_build(FrictionParams, ctrl["friction"], "controller.friction"),
         switch=_build(SwitchParams, ctrl["switch"], "controller.switch"),
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
+        flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
     )
     if config.switch.slip_speed <= config.switch.stop_speed:
         raise ConfigError(

@@ -23,6 +23,11 @@ both give the same torques (tested on recorded closed-loop states).
 A QP that fails, or an input that is not finite, never yields NaN: the
 record says what happened and the torque falls back to the last good one
 (zero before any), clipped to the torque limits.
+
+While the foot is off the ground (measured F_y <= ``flight.fy_max`` after
+the first contact) the torque is zero: every mode's QP assumes the contact
+(Eqs. 39-47, P_sl = F_y > 0), so its torque would act on a force that does
+not exist (docs/controller.md, "Flight").
 """
 
 from __future__ import annotations
@@ -85,6 +90,7 @@ class TickRecord:
     fy_pred: float
     tau_hip: float
     tau_knee: float
+    flight: bool
 
     def as_dict(self) -> dict:
         """The record as a plain dict."""
@@ -256,6 +262,7 @@ class BalanceController:
         self.switch.reset(mode)
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
+        self._contact_seen = False
 
     # ------------------------------------------------------------------ tick
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
@@ -274,6 +281,7 @@ class BalanceController:
             fallback=True,
             tau_hip=float(tau[0]),
             tau_knee=float(tau[-1]),
+            flight=False,
         )
         return tau, TickRecord(**values)
 
@@ -312,6 +320,11 @@ class BalanceController:
             D, Cv, G, J, _, J_pc, drift_pc, _, J_rel, drift_rel, _ = self._model_terms(q, v)
         foot_speed = float(J_pc[0] @ v)
         mu_est = self.friction.update(force[0], force[1])
+        # Flight: no contact force although the foot has touched the ground before
+        # (the first tick of a run has no measurement yet).
+        in_contact = math.isfinite(force[1]) and force[1] > self.config.flight.fy_max
+        flight = self._contact_seen and not in_contact
+        self._contact_seen = self._contact_seen or in_contact
         fy_meas = force[1] if self.friction.valid else m.total_mass * m.gravity
         decel = abs(mu_est) * fy_meas / m.total_mass
         prepare = should_prepare_stop(self.config.stopping, foot_speed, decel)
@@ -389,6 +402,8 @@ class BalanceController:
         else:
             tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
             fx_pred = fy_pred = slack_U = slack_q = _NAN
+        if flight:
+            tau = np.zeros_like(tau)
         rec = TickRecord(
             t=t,
             mode=mode.value,
@@ -419,5 +434,6 @@ class BalanceController:
             fy_pred=float(fy_pred),
             tau_hip=float(tau[0]),
             tau_knee=float(tau[-1]),
+            flight=flight,
         )
         return tau, rec
