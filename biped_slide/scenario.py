@@ -258,8 +258,8 @@ def robot_model(foot_radius: float, workdir: Path | None = None) -> BipedModel:
         return base
     text = path.read_text()
     new, count = re.subn(r'(<sphere\s+radius=")[^"]*(")', rf"\g<1>{foot_radius!r}\g<2>", text)
-    if count != 1:
-        raise ScenarioError(f"cannot set the foot radius: {path} has {count} spheres, expected 1")
+    if count == 0:
+        raise ScenarioError(f"cannot set the foot radius: {path} has no <sphere> (the foot's visual and collision)")
     folder = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="biped_slide_urdf_"))
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / f"point_foot_biped_r{foot_radius:g}.urdf"
@@ -301,7 +301,8 @@ def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarr
 
 def make_engine(scenario: Scenario, engine: str, model: BipedModel, terrain: Terrain, gui: bool = False):
     """The simulator for ``engine`` ('pybullet' or 'reference')."""
-    mu = scenario.friction().on(terrain)
+    friction = scenario.friction()
+    mu = friction.mean if friction.amplitude == 0.0 else friction.on(terrain)
     if engine == "pybullet":
         from biped_slide.sim.pybullet_world import PyBulletWorld
 

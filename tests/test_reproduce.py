@@ -87,8 +87,28 @@ def test_trapezoid_friction_estimate_absorbs_the_slope(reproduced, engine: str) 
     _, results = reproduced
     m = results["trapezoid"][engine]
     up = math.tan(math.atan(0.15) + math.radians(10.0))
-    assert m["slope_change_times_s"][0] == pytest.approx(0.23, abs=0.02)  # the paper: 0.23 s
-    assert m["mu_est_uphill"] == pytest.approx(up, abs=0.01)
+    down = math.tan(math.atan(0.15) - math.radians(10.0))
+    assert m["mu_est_uphill"] == pytest.approx(up, abs=0.005)  # the paper: 0.338
+    assert m["mu_est_downhill"] == pytest.approx(down, abs=0.005)  # the paper: -0.025
+    # the paper's slope changes: 0.23, 0.75, 1.73, 2.97 s
+    np.testing.assert_allclose(m["slope_change_times_s"], [0.23, 0.75, 1.73, 2.97], atol=0.15)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_trapezoid_crossed_without_a_fall_then_stands(reproduced, engine: str) -> None:
+    out, results = reproduced
+    m = results["trapezoid"][engine]
+    assert not m["fell"] and m["duration_s"] == pytest.approx(10.0) and m["qp_failures"] == 0
+    assert m["max_abs_torso_deg"] < 60.0  # the paper: within 60 degrees
+    assert all(0.0 <= r < 0.25 for r in m["u_recovery_times_s"])  # the paper: 0.12-0.18 s
+    assert m["fy_p1_N"] > 0.5 * MG * 0.95 and m["fy_p99_N"] < 2.5 * MG * 1.05  # [132, 659] N but impacts
+    assert 0.0 < m["airborne_s"] < 0.3  # brief flights over the convex kinks, zero torque (docs/controller.md)
+    assert abs(m["final_torso_deg"]) < 2.0
+    cols, _ = read_log(out / "trapezoid" / engine / "log.npz")
+    mode = cols["mode"]
+    i = int(np.argmax(mode == "standing"))
+    assert i > 0 and np.all(mode[i:] == "standing") and cols["t_s"][i] > 3.0
+    assert np.all(cols["in_contact"][i:])  # standing, balanced, to the end
 
 
 @pytest.mark.parametrize("engine", ENGINES)

@@ -8,7 +8,9 @@ docs/experiments.md):
   ``mode_switch_time_s``: the first switch to standing (the foot has then
   been still for ``stop_time``);
 * ``fy_min_N``, ``fy_max_N``: over the ticks with the foot on the ground
-  (``airborne_s`` counts the others);
+  (``airborne_s`` counts the others), impacts included; ``fy_p1_N`` and
+  ``fy_p99_N`` are the 1st and 99th percentiles over the same ticks, and
+  ``fy_outside_limits_ticks`` counts contact ticks beyond alpha m g +- 1 N;
 * ``slope_change_times_s``: when the foot's x passes each kink of the terrain;
 * ``mu_est_uphill``, ``mu_est_downhill``: median of mu* over the middle half
   (in time) of the foot's passage over each slope;
@@ -82,7 +84,13 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         "final_torso_deg": float(theta[-1]),
         "fy_min_N": _f(float(np.min(fy))) if len(fy) else None,
         "fy_max_N": _f(float(np.max(fy))) if len(fy) else None,
+        "fy_p1_N": float(np.percentile(fy, 1.0)) if len(fy) else None,
+        "fy_p99_N": float(np.percentile(fy, 99.0)) if len(fy) else None,
+        "fy_outside_limits_ticks": int(
+            np.sum(contact & ((cols["fy_N"] < cols["fy_min_N"] - 1.0) | (cols["fy_N"] > cols["fy_max_N"] + 1.0)))
+        ),
         "fy_limits_N": [float(np.min(cols["fy_min_N"])), float(np.max(cols["fy_max_N"]))],
+        "flight_ticks": int(np.sum(cols["flight"].astype(bool))),
         "airborne_s": float(np.sum(~cols["in_contact"][1:]) * s["scenario.dt"]),
         "qp_failures": int(np.sum(~cols["qp_ok"].astype(bool))),
         "realtime_factor": duration / run.wall_time_s if run.wall_time_s > 0 else None,

@@ -98,6 +98,7 @@ class PyBulletWorld:
         self.terrain = terrain or Terrain.flat()
         self.max_airborne = max_airborne
         self.mu_fn: Callable[[float], float] = mu if callable(mu) else (lambda _x, _m=float(mu): _m)
+        self._mu_const = None if callable(mu) else float(mu)  # no contact point needed each step
         self.dt = dt
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         c = self.client
@@ -185,7 +186,10 @@ class PyBulletWorld:
         states = pb.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)
         self._q = np.array([s[0] for s in states])
         self._v = np.array([s[1] for s in states])
-        self._mu = float(self.mu_fn(float(self.model.contact_point(self._q)[0])))
+        if self._mu_const is None:
+            self._mu = float(self.mu_fn(float(self.model.contact_point(self._q)[0])))
+        else:
+            self._mu = self._mu_const
 
     @property
     def q(self) -> np.ndarray:
@@ -212,13 +216,21 @@ class PyBulletWorld:
 
     def contact_force(self, points: list[tuple] | None = None) -> np.ndarray:
         """Force of the ground on the foot, [F_x, F_y] in the paper's plane, N."""
-        total = np.zeros(3)
+        fx = fy = fz = 0.0
         for cp in self._ground_contacts() if points is None else points:
             if cp[3] == self.foot_link:
-                n, d1, d2 = np.array(cp[7]), np.array(cp[11]), np.array(cp[13])
-                sign = 1.0 if np.cross(d1, d2) @ n >= 0.0 else -1.0
-                total += cp[9] * n + sign * (cp[10] * d1 + cp[12] * d2)
-        return PLANE @ total
+                n, d1, d2 = cp[7], cp[11], cp[13]
+                # sign((d1 x d2) . n): is the manifold's normal the query's?
+                triple = (
+                    n[0] * (d1[1] * d2[2] - d1[2] * d2[1])
+                    + n[1] * (d1[2] * d2[0] - d1[0] * d2[2])
+                    + n[2] * (d1[0] * d2[1] - d1[1] * d2[0])
+                )
+                f1, f2 = (cp[10], cp[12]) if triple >= 0.0 else (-cp[10], -cp[12])
+                fx += cp[9] * n[0] + f1 * d1[0] + f2 * d2[0]
+                fy += cp[9] * n[1] + f1 * d1[1] + f2 * d2[1]
+                fz += cp[9] * n[2] + f1 * d1[2] + f2 * d2[2]
+        return PLANE @ np.array([fx, fy, fz])
 
     def other_link_contacts(self, points: list[tuple] | None = None) -> list[int]:
         """Links other than the foot that touch the ground."""
