@@ -129,3 +129,23 @@ def test_cli_engine_choice_is_checked(capsys) -> None:
         main(["simulate", "trapezoid", "--engine", "mujoco"])
     assert exc.value.code == 2
     assert "mujoco" in capsys.readouterr().err
+
+
+def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    argv = ["simulate", "stand-recovery", "--engine", "pybullet", "--out", str(out), "--duration", "0.3", "--video",
+            "--set", "release.com_offset=0.01"]
+    assert main(argv) == 0
+    assert "no fall" in capsys.readouterr().out
+    for name in ("log.npz", "log.csv", "metrics.json", "scenario.json", "video.gif", "friction.png", "fx.png"):
+        assert (out / name).stat().st_size > 0, name
+    import json
+
+    meta = json.loads((out / "scenario.json").read_text())
+    assert meta["scenario"]["release"]["com_offset"] == 0.01
+    rows = (out / "log.csv").read_text().splitlines()
+    assert len(rows) == 1 + 300
+    from PIL import Image
+
+    with Image.open(out / "video.gif") as gif:
+        assert gif.n_frames == 8  # 0.3 s at 25 frames per second

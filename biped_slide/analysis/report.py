@@ -147,6 +147,21 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence
         "",
     ]
     lines += [f"- {n}" for n in notes]
+    lines += [
+        "",
+        "## Set-up",
+        "",
+        "- Both engines run the same scenario files (`biped_slide/config/scenarios/`) and the same controller",
+        "  parameters: Table 2 (`sliding.toml`), Table 3 (`standing.toml`) as printed. **No parameter was changed",
+        "  for PyBullet.**",
+        "- Choices the paper leaves open (`controller.toml`, `docs/controller.md`): the knee reference (-90 deg),",
+        "  torque, acceleration and slack limits, the mu* filter and F_y guard, the sliding/standing switch,",
+        "  the stopping phase (the last 0.3 s of a predicted slide runs the standing equation), and flight:",
+        "  zero torque while the measured F_y <= 1 N (the paper's QP assumes contact throughout; without this",
+        "  rule the trapezoid falls after the foot's 15-100 ms flight over the convex kink to the flat top).",
+        "- Terrain: a 1.1 m run-in (puts the first slope change at the paper's 0.23 s), slope lengths along the",
+        "  slope; the foot is a 0.02 m sphere (the paper's point foot has no radius).",
+    ]
     for name, per_engine in results.items():
         first = per_engine[engines[0]] if engines[0] in per_engine else next(iter(per_engine.values()))
         lines += ["", f"## {name} (Section {first.get('section', '?')})", ""]
