@@ -225,6 +225,9 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
     foot_speed = float(J_pc[0] @ v)
     t1 = pc()
     mu_est = ctrl.friction.update(force[0], force[1])
+    in_contact = math.isfinite(force[1]) and force[1] > ctrl.config.flight.fy_max
+    flight = ctrl._contact_seen and not in_contact
+    ctrl._contact_seen = ctrl._contact_seen or in_contact
     fy_meas = force[1] if ctrl.friction.valid else m.total_mass * m.gravity
     decel = abs(mu_est) * fy_meas / m.total_mass
     prepare = should_prepare_stop(ctrl.config.stopping, foot_speed, decel)
@@ -295,6 +298,8 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
         ctrl._tau_last = tau
     else:
         tau = np.clip(ctrl._tau_last, -ctrl.tau_max, ctrl.tau_max)
+    if flight:
+        tau = np.zeros_like(tau)
     t8 = pc()
     for key, a, b in (
         ("model_terms", t0, t1),
