@@ -139,3 +139,18 @@ def test_untraceable_constraint_falls_back_to_the_general_path(model: BipedModel
     assert all(r.qp_ok for r in recs)
     with pytest.raises(BipedSlideError, match="compiled QP assembly requested but unavailable"):
         BalanceController(model, mode=mode, extra_constraints=[_NotTraceable()], compiled_qp=True)
+
+
+def test_switching_the_kkt_helper_mid_run_keeps_the_answers(model: BipedModel, recorded) -> None:
+    mode, states = recorded["slide"]
+    states = states[3000:3400]
+    ref, _ = _replay(_reference(model, mode), mode, states)
+    ctrl = BalanceController(model, mode=mode)
+    ctrl.reset(mode=mode, mu=MU)
+    taus = []
+    for k, (q, v, f, t) in enumerate(states):
+        if k % 50 == 0:  # alternate compiled / NumPy polish after solves have used the work buffers
+            for qp in ctrl.qps.values():
+                qp.configure(compiled_kkt=k % 100 == 0, hot_start=False)
+        taus.append(ctrl.step(q, v, f, t)[0].copy())
+    assert np.max(np.abs(np.array(taus) - ref)) <= 1e-9

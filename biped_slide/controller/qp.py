@@ -462,10 +462,9 @@ class WholeBodyQP:
         self.qp.settings.eps_dual_inf = 1e-12
         self._initialised = False
         self._compiled = None
-        # Preallocated work of the polish: KKT matrix (H fixed in its top-left block) and right-hand side.
+        # Preallocated work of the polish: KKT matrix and right-hand side.
         m_max = n + n_eq + n_in + n
         self._K = np.zeros((m_max, m_max), order="F")
-        self._K[:n, :n] = self.H
         self._rhs = np.zeros(m_max)
         self._status_names: dict[object, str] = {}
         self._act = np.zeros(n_in + n, dtype=np.intc)  # active set of the last polish (kkt.c's codes)
@@ -700,6 +699,7 @@ class WholeBodyQP:
         box_lo = x - self.lower < tol
         box_hi = self.upper - x < tol
         k = n + n_eq
+        K[:n, :n] = self.H  # kkt.c leaves its factors in K
         K[n:, :] = 0.0
         K[:n, n:] = 0.0
         K[n:k, :n] = self.A
