@@ -79,7 +79,7 @@ class Recording:
     Attributes
     ----------
     name : str
-        Which run (``slide`` stands in for the ``trapezoid`` scenario, ``stand-recovery``).
+        Which scenario's log (``trapezoid``, ``stand-recovery``).
     mode : Mode
         The controller's initial mode.
     mu : float
@@ -107,37 +107,28 @@ class Recording:
 def recorded_inputs(quick: bool) -> list[Recording]:
     """Recorded (q, v, force, t) sequences on which every benchmark runs.
 
-    Until the scenario logs are wired in, two closed-loop runs in the
-    reference simulator on mu = 0.15 (as in tests/test_controller.py):
+    The logs of two shipped scenarios run in PyBullet (issue 5: states and
+    contact forces replayed from real runs, so each QP is one the controller
+    meets):
 
-    * ``slide``: released at 5 m/s from the balanced posture (quick: 1 m/s),
-      sliding -> stopping -> standing;
-    * ``stand-recovery``: released at rest with the CoM 0.02 m ahead of the
-      foot, Table 3 (Section 4.3).
+    * ``trapezoid`` (Section 4.1): sliding over the slopes, the flights over
+      the convex kinks, stopping, then standing (quick: the first 1.2 s);
+    * ``stand-recovery`` (Section 4.3): Table 3, the friction cone active
+      (quick: the first 0.6 s).
 
-    So both QP forms (sliding contact, standing contact with the friction
-    cone) appear.  This is the one function to swap for scenario logs.
+    Full runs replay 10 s each.  Both use the shipped controller parameters,
+    period and robot, as the replay does.
     """
-    from biped_slide.sim import ReferenceSimulator, balanced_posture, release_state
-    from biped_slide.sim.runner import run_closed_loop
+    from biped_slide.scenario import load_scenario, run_scenario
 
-    model = BipedModel()
-    runs = []
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
-    q, v = release_state(model, posture, 1.0 if quick else 5.0)
-    v[2] = 0.5
-    runs.append(("slide", Mode.SLIDING, q, v, 1.2 if quick else 5.0))
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.02, mu=0.0)
-    q, v = release_state(model, posture, 0.0)
-    runs.append(("stand-recovery", Mode.STANDING, q, v, 0.6 if quick else 3.0))
     out = []
-    for name, mode, q0, v0, duration in runs:
-        ctrl = BalanceController(model, mode=mode)
-        ctrl.reset(mode=mode, mu=MU)
-        sim = ReferenceSimulator(model, MU)
-        sim.reset(q0, v0)
-        log = run_closed_loop(ctrl, sim, duration)
-        out.append(Recording(name, mode, MU, list(log.q), list(log.v), list(log.force), [float(x) for x in log.t]))
+    for name, quick_duration in (("trapezoid", 1.2), ("stand-recovery", 0.6)):
+        scenario = load_scenario(name)
+        run = run_scenario(scenario, "pybullet", duration=quick_duration if quick else None)
+        mode = Mode(scenario["scenario.initial_mode"])
+        mu = run.friction(0.0) if mode is Mode.SLIDING else run.controller.config.friction.mu_0
+        log = run.log
+        out.append(Recording(name, mode, mu, list(log.q), list(log.v), list(log.force), [float(x) for x in log.t]))
     return out
 
 

@@ -266,9 +266,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from biped_slide.analysis.throughput import realtime_factors
     from biped_slide.bench import run_bench
 
-    result = run_bench(args.out, quick=args.quick)
+    result = run_bench(
+        args.out, quick=args.quick, progress=lambda msg: print(msg, file=sys.stderr), realtime=realtime_factors
+    )
     print(
         f"wrote {args.out / 'bench.json'} and {args.out / 'bench.md'}: "
         f"tick median {result['tick_median_us']:.1f} us, p99 {result['tick_p99_us']:.1f} us"

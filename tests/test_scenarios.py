@@ -39,8 +39,13 @@ def test_overrides_are_typed_and_checked() -> None:
         "scenario.seed": "must be a int",
         "sliding.epsilon": "sliding.epsilon",
     }
-    values = {"release.sped": 1.0, "release.speed": -1.0, "terrain.kind": "hill", "scenario.seed": 1.5,
-              "sliding.epsilon": -2.0}
+    values = {
+        "release.sped": 1.0,
+        "release.speed": -1.0,
+        "terrain.kind": "hill",
+        "scenario.seed": 1.5,
+        "sliding.epsilon": -2.0,
+    }
     for key, message in cases.items():
         with pytest.raises(ScenarioError, match=message.replace("(", r"\(")):
             load_scenario("trapezoid", overrides={key: values[key]})
@@ -133,8 +138,19 @@ def test_cli_engine_choice_is_checked(capsys) -> None:
 
 def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> None:
     out = tmp_path / "run"
-    argv = ["simulate", "stand-recovery", "--engine", "pybullet", "--out", str(out), "--duration", "0.3", "--video",
-            "--set", "release.com_offset=0.01"]
+    argv = [
+        "simulate",
+        "stand-recovery",
+        "--engine",
+        "pybullet",
+        "--out",
+        str(out),
+        "--duration",
+        "0.3",
+        "--video",
+        "--set",
+        "release.com_offset=0.01",
+    ]
     assert main(argv) == 0
     assert "no fall" in capsys.readouterr().out
     for name in ("log.npz", "log.csv", "metrics.json", "scenario.json", "video.gif", "friction.png", "fx.png"):

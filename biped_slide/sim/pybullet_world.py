@@ -105,6 +105,8 @@ class PyBulletWorld:
         pb.setGravity(0, 0, -model.gravity, physicsClientId=c)
         pb.setTimeStep(dt, physicsClientId=c)
         self.grounds = self._build_terrain()
+        self._ground_set = frozenset(self.grounds)
+        self._mu_set: float | None = None
         self.robot = pb.loadURDF(
             str(model.urdf_path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
         )
@@ -186,8 +188,11 @@ class PyBulletWorld:
         states = pb.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)
         self._q = np.array([s[0] for s in states])
         self._v = np.array([s[1] for s in states])
-        if self._mu_const is None:
-            self._mu = float(self.mu_fn(float(self.model.contact_point(self._q)[0])))
+        if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
+            foot = pb.getLinkState(
+                self.robot, self.foot_link, computeForwardKinematics=True, physicsClientId=self.client
+            )[4]
+            self._mu = float(self.mu_fn(float(foot[0])))
         else:
             self._mu = self._mu_const
 
@@ -206,13 +211,14 @@ class PyBulletWorld:
         return self._mu
 
     def _set_friction(self) -> None:
-        pb.changeDynamics(self.robot, self.foot_link, lateralFriction=self._mu, physicsClientId=self.client)
+        if self._mu != self._mu_set:  # only when it changes: one engine call fewer per step on uniform ground
+            pb.changeDynamics(self.robot, self.foot_link, lateralFriction=self._mu, physicsClientId=self.client)
+            self._mu_set = self._mu
 
     def _ground_contacts(self) -> list[tuple]:
-        points: list[tuple] = []
-        for g in self.grounds:
-            points.extend(pb.getContactPoints(self.robot, g, physicsClientId=self.client))
-        return points
+        """The robot's contact points with the ground bodies (one engine query for all of them)."""
+        grounds = self._ground_set
+        return [cp for cp in pb.getContactPoints(self.robot, physicsClientId=self.client) if cp[2] in grounds]
 
     def contact_force(self, points: list[tuple] | None = None) -> np.ndarray:
         """Force of the ground on the foot, [F_x, F_y] in the paper's plane, N."""

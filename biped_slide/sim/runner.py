@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -48,6 +49,20 @@ def run_closed_loop(
     """
     log = RunLog()
     n = round(duration / controller.dt)
+    # The log keeps every tick's record; the cyclic garbage collector would walk
+    # them all every few thousand allocations (ms-long pauses in a 1 kHz loop).
+    # Nothing in the loop makes reference cycles, so it is paused for the run.
+    gc_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        _loop(controller, sim, n, log, progress)
+    finally:
+        if gc_enabled:
+            gc.enable()
+    return log
+
+
+def _loop(controller: BalanceController, sim, n: int, log: RunLog, progress) -> None:
     force = np.array(sim.force, dtype=float)
     for k in range(n):
         t = sim.t
@@ -65,4 +80,3 @@ def run_closed_loop(
             break
         if progress is not None:
             progress(k + 1, n)
-    return log
