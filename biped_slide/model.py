@@ -316,11 +316,17 @@ class BipedModel:
         J6 = pin.getFrameJacobian(self.model, self.data, self.foot_frame_id, pin.LOCAL_WORLD_ALIGNED)
         return np.array(self.data.oMf[self.foot_frame_id].translation), np.array(J6)
 
+    def foot_centre(self, q: object) -> np.ndarray:
+        """Paper-plane position [x, y] of the foot sphere's centre, m (kinematics only, no Jacobian)."""
+        q = self.check_q(q)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return PLANE @ np.asarray(self.data.oMf[self.foot_frame_id].translation)
+
     def contact_point(self, q: object) -> np.ndarray:
         """Paper-plane position [x, y] of the contact point (sphere's lowest point), m."""
         q = self.check_q(q)
-        p, _ = self._foot(q)
-        return PLANE @ (p + self._rho)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return PLANE @ (np.asarray(self.data.oMf[self.foot_frame_id].translation) + self._rho)
 
     def contact_point_jacobian(self, q: object) -> np.ndarray:
         """Jacobian (2 x nq) of the geometric contact point p_c(q) = p_foot - r UP."""

@@ -132,14 +132,21 @@ class ReferenceSimulator:
         self.force = np.zeros(2)
         self.contact = ContactState()
         self.airborne_time = 0.0
+        self._update_geometry()
 
     # ----------------------------------------------------------------- geometry
-    def centre(self, q: np.ndarray | None = None) -> np.ndarray:
+    def centre(self) -> np.ndarray:
         """Centre of the foot sphere [x, z], m."""
-        return self.model.contact_point(self.q if q is None else q) + np.array([0.0, self.r])
+        return self._c.copy()
+
+    def _update_geometry(self) -> None:
+        """The sphere's centre and the nearest ground point, once per new configuration."""
+        self._c = self.model.foot_centre(self.q)
+        self._g = self.terrain.closest(self._c)
+        self._mu = float(self.mu_fn(float(self._c[0])))
 
     def _ground(self) -> Closest:
-        return self.terrain.closest(self.centre())
+        return self._g
 
     def _force_jacobian(self, J_pc: np.ndarray, n: np.ndarray) -> np.ndarray:
         """Jacobian of the material point c - r n (where the ground pushes)."""
@@ -150,6 +157,7 @@ class ReferenceSimulator:
         self.q = self.model.check_q(q).copy()
         self.v = self.model.check_v(v).copy()
         self.t = float(t)
+        self._update_geometry()
         g = self._ground()
         cdot = self._f(self.q, self.v)[self._J_pc] @ self.v
         s = float(g.tangent @ cdot)
@@ -169,7 +177,7 @@ class ReferenceSimulator:
 
     def mu_at_foot(self) -> float:
         """Friction coefficient under the foot now."""
-        return float(self.mu_fn(float(self.model.contact_point(self.q)[0])))
+        return self._mu
 
     # ----------------------------------------------------------------- dynamics
     def _accelerations(self, tau: np.ndarray, terms: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -182,10 +190,10 @@ class ReferenceSimulator:
             return np.linalg.solve(D, rhs), np.zeros(2)
         g = self._ground()
         n, tan = g.normal, g.tangent
-        cpos = self.centre()
+        cpos = self._c
         cdot = J_pc @ self.v
         J_f = self._force_jacobian(J_pc, n)
-        mu = float(self.mu_fn(float(cpos[0])))
+        mu = self._mu
         if c.sticking:
             K = np.zeros((nq + 2, nq + 2))
             K[:nq, :nq] = D
@@ -230,7 +238,7 @@ class ReferenceSimulator:
         A = J_pc @ Dinv_JT
         cdot = J_pc @ self.v
         c = self.contact
-        mu = float(self.mu_fn(float(self.centre()[0])))
+        mu = self._mu
         if not stop:
             s = float(tan @ cdot)
             direction = 1.0 if s >= 0 else -1.0
@@ -263,6 +271,7 @@ class ReferenceSimulator:
             qdd, F = self._accelerations(tau, terms)
             self.v = self.v + self.h * qdd
             self.q = self.q + self.h * self.v
+            self._update_geometry()
             self.force = F
             terms = self._f(self.q, self.v)
             g = self._ground()

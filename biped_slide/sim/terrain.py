@@ -87,6 +87,10 @@ class Terrain:
         self._lengths = np.hypot(d[:, 0], d[:, 1])
         self._dirs = d / self._lengths[:, None]
         self.slopes = d[:, 1] / d[:, 0]
+        self._pieces = [
+            ((float(a[0]), float(a[1])), (float(u[0]), float(u[1])), float(n))
+            for a, u, n in zip(v[:-1], self._dirs, self._lengths, strict=True)
+        ]
         # arc length of each vertex, measured from x = 0
         s = np.concatenate([[0.0], np.cumsum(self._lengths)])
         self._s_vertex = s - self._arc_raw(0.0, s)
@@ -174,28 +178,29 @@ class Terrain:
 
         The distance is negative when c is below the ground.
         """
-        c = np.asarray(c, dtype=float)
-        v, dirs, lengths = self.vertices, self._dirs, self._lengths
-        rel = c - v[:-1]
-        along = np.einsum("ij,ij->i", rel, dirs)
-        # the end segments continue beyond the first and last vertex
-        lo = np.zeros_like(along)
-        hi = lengths.copy()
-        lo[0], hi[-1] = -np.inf, np.inf
-        clipped = np.clip(along, lo, hi)
-        points = v[:-1] + clipped[:, None] * dirs
-        gaps = np.hypot(*(c - points).T)
-        k = int(np.argmin(gaps))
-        point = points[k]
-        normal_k = np.array([-dirs[k, 1], dirs[k, 0]])
-        side = float((c - point) @ normal_k)
-        at_vertex = bool(clipped[k] != along[k])
-        if at_vertex and gaps[k] > 1e-12 and side > 0.0:
-            normal = (c - point) / gaps[k]
+        cx, cz = float(c[0]), float(c[1])
+        best = (math.inf, 0, 0.0, 0.0, False)  # gap, segment, point x, point z, clipped
+        last = len(self._lengths) - 1
+        for k, ((x0, z0), (dx, dz), length) in enumerate(self._pieces):
+            along = (cx - x0) * dx + (cz - z0) * dz
+            clipped = along
+            if k > 0 and clipped < 0.0:
+                clipped = 0.0
+            if k < last and clipped > length:
+                clipped = length
+            px, pz = x0 + clipped * dx, z0 + clipped * dz
+            gap = math.hypot(cx - px, cz - pz)
+            if gap < best[0]:
+                best = (gap, k, px, pz, clipped != along)
+        gap, k, px, pz, at_vertex = best
+        dx, dz = self._pieces[k][1]
+        side = (cx - px) * -dz + (cz - pz) * dx
+        if at_vertex and gap > 1e-12 and side > 0.0:
+            normal = np.array([(cx - px) / gap, (cz - pz) / gap])
         else:
-            normal, at_vertex = normal_k, False
-        distance = float(gaps[k]) if side >= 0.0 else -float(abs(side))
-        return Closest(point, normal, distance, at_vertex)
+            normal, at_vertex = np.array([-dz, dx]), False
+        distance = gap if side >= 0.0 else -abs(side)
+        return Closest(np.array([px, pz]), normal, distance, at_vertex)
 
 
 @dataclass(frozen=True)
