@@ -165,3 +165,26 @@ def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> 
 
     with Image.open(out / "video.gif") as gif:
         assert gif.n_frames == 8  # 0.3 s at 25 frames per second
+
+
+@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+def test_coulomb_friction_along_the_slope(tmp_path, engine: str) -> None:
+    """On the uphill, the force is Coulomb in the slope's frame (F_t = -mu F_n) and the foot moves along the slope."""
+    from biped_slide.analysis.log import log_columns
+    from biped_slide.scenario import run_scenario
+
+    run = run_scenario(load_scenario("trapezoid"), engine, duration=0.6, workdir=tmp_path)
+    cols = log_columns(run)
+    on_slope = (cols["ground_angle_deg"] > 9.99) & (cols["t_s"] > 0.3) & cols["in_contact"]
+    assert np.sum(on_slope) > 200
+    a = np.radians(cols["ground_angle_deg"][on_slope])
+    fx, fy = cols["fx_N"][on_slope], cols["fy_N"][on_slope]
+    f_n = -np.sin(a) * fx + np.cos(a) * fy
+    f_t = np.cos(a) * fx + np.sin(a) * fy
+    np.testing.assert_allclose(f_t / f_n, -0.15, atol=2e-3)
+    # the foot centre's velocity is along the slope
+    q = np.array(run.log.q)[on_slope]
+    v = np.array(run.log.v)[on_slope]
+    J = np.array([run.model.contact_point_jacobian(qk) for qk in q])
+    vel = np.einsum("kij,kj->ki", J, v)
+    np.testing.assert_allclose(np.degrees(np.arctan2(vel[:, 1], vel[:, 0])), 10.0, atol=0.5)
