@@ -160,7 +160,9 @@ class Scenario:
 
     def friction(self) -> Friction:
         """mu(s) along the ground."""
-        return Friction(self["friction.mean"], self["friction.amplitude"], self["friction.wavelength"])
+        return Friction(
+            self["friction.mean"], self["friction.amplitude"], self["friction.wavelength"], self["friction.phase"]
+        )
 
     def as_tree(self) -> dict:
         """The scenario as nested tables (for logs and reports)."""

@@ -23,7 +23,10 @@ docs/experiments.md):
   largest positive U - U_ref, as Section 4.3 reports);
   ``t_u_within_1mm_s``: from when |U - U_ref| stays below 1 mm; for
   standing also ``max_positive_u_m`` (at ``t_max_positive_u_s``) and
-  ``t_abs_u_within_1mm_s``, the same for U itself (its equilibrium is 0);
+  ``t_abs_u_within_1mm_s``, the same for U itself (its equilibrium is 0), and
+  ``t_abs_u_first_within_1mm_s``, the first time after that peak that abs(U) < 1 mm;
+* ``max_abs_torso_sliding_deg`` and ``max_abs_torso_after_slide_deg`` (sliding
+  scenarios): the largest abs(torso) while the mode is sliding, and after it;
 * ``mu_est_rmse``: RMS of mu* - mu(s) under the foot while sliding;
 * ``t_torso_upright_s``: from when |torso| stays below 1 degree;
 * ``friction_cone_violations``: ticks with |F_x| > mu F_y (+1e-6 N);
@@ -104,6 +107,10 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         k = int(np.argmax(np.abs(err) * late)) if np.any(late) else 0
         metrics["max_u_error_m"] = float(abs(err[k])) if np.any(late) else None
         metrics["t_max_u_error_s"] = float(t[k]) if np.any(late) else None
+        # Sec. 4.2 bounds the torso "throughout the sliding process"; the stop and
+        # the standing recovery after it are biped_slide's own (docs/controller.md).
+        metrics["max_abs_torso_sliding_deg"] = float(np.max(np.abs(theta[sliding]))) if np.any(sliding) else None
+        metrics["max_abs_torso_after_slide_deg"] = float(np.max(np.abs(theta[~sliding]))) if np.any(~sliding) else None
         valid = sliding & contact
         d = cols["mu_est"][valid] - cols["mu_true"][valid]
         metrics["mu_est_rmse"] = float(np.sqrt(np.mean(d**2))) if len(d) else None
@@ -115,6 +122,10 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         metrics["max_positive_u_m"] = float(cols["U_m"][j])
         metrics["t_max_positive_u_s"] = float(t[j])
         metrics["t_abs_u_within_1mm_s"] = _first_from(np.abs(cols["U_m"]) < 1e-3, t)
+        # Fig. 16's "converges to within 0.001 m at t = 0.66 s": the first time after the
+        # positive peak (a later dip of ~1 mm while the torso settles would move the above to seconds later).
+        back = np.flatnonzero((np.abs(cols["U_m"]) < 1e-3) & (t > t[j]))
+        metrics["t_abs_u_first_within_1mm_s"] = float(t[back[0]]) if len(back) else None
         metrics["t_max_torso_s"] = float(t[int(np.argmax(np.abs(theta)))])
         metrics["t_torso_upright_s"] = _first_from(np.abs(theta) < 1.0, t)
         metrics["max_abs_fx_N"] = float(np.max(np.abs(cols["fx_N"])))

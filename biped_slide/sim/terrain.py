@@ -207,18 +207,21 @@ class Terrain:
 class Friction:
     """Ground friction as a function of the distance s along the ground (Section 4.2).
 
-    mu(s) = mean + amplitude sin(2 pi s / wavelength); amplitude 0 is a
-    constant coefficient.
+    mu(s) = mean + amplitude sin(2 pi s / wavelength + phase); amplitude 0
+    is a constant coefficient.
     """
 
     mean: float
     amplitude: float = 0.0
     wavelength: float = 2.0
+    phase: float = 0.0
 
     def __post_init__(self) -> None:
         _check("friction mean", self.mean, positive=False)
         _check("friction amplitude", self.amplitude, positive=False)
         _check("friction wavelength", self.wavelength)
+        if not math.isfinite(self.phase):
+            raise TerrainError(f"friction phase must be finite, got {self.phase!r}")
         if self.amplitude > self.mean:
             raise TerrainError(
                 f"friction amplitude {self.amplitude!r} exceeds the mean {self.mean!r}: mu would go negative"
@@ -228,7 +231,7 @@ class Friction:
         """mu at ground coordinate s (m)."""
         if self.amplitude == 0.0:
             return self.mean
-        return self.mean + self.amplitude * math.sin(2.0 * math.pi * s / self.wavelength)
+        return self.mean + self.amplitude * math.sin(2.0 * math.pi * s / self.wavelength + self.phase)
 
     def on(self, terrain: Terrain):
         """mu as a function of the ground x (m) on ``terrain``."""
