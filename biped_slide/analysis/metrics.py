@@ -14,10 +14,15 @@ docs/experiments.md):
 * ``slope_change_times_s``: when the foot's x passes each kink of the terrain;
 * ``mu_est_uphill``, ``mu_est_downhill``: median of mu* over the middle half
   (in time) of the foot's passage over each slope;
-* ``u_recovery_times_s`` (Section 4.1): for each slope change, the time from
-  the change until |U - U_ref| is below rho_U - Delta rho_U (Table 2, the
-  error that fully activates the equilibrium buffer, Eq. 22), 0 if it never
-  exceeded it;
+* ``u_recovery_times_s`` (Section 4.1): for each slope change, the time
+  "from mutation to a reduction in the tracking error to less than
+  rho_U - Delta rho_U" (Table 2: 0.02 m, the error that fully activates the
+  equilibrium buffer, Eq. 22): from the first tick after the change at which
+  |U - U_ref| reaches that bound (U jumps with mu*, after the foot's flight
+  over a convex kink) to the first tick it is below it again; 0 if it never
+  reached it; ``u_mutation_times_s`` are those first ticks;
+* ``max_abs_E``: the largest |E| while sliding (Fig. 8's "in the sliding
+  process"); ``max_abs_E_run`` over the whole run, the stop included;
 * ``max_u_error_m`` and ``t_max_u_error_s``: the largest |U - U_ref| (for
   sliding scenarios while sliding, after the first 0.1 s; for standing the
   largest positive U - U_ref, as Section 4.3 reports);
@@ -133,7 +138,9 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         foot = cols["foot_x_m"]
         metrics["foot_slip_m"] = float(np.max(np.abs(foot - foot[0])))
     metrics["t_u_within_1mm_s"] = _first_from(np.abs(err) < 1e-3, t)
-    metrics["max_abs_E"] = float(np.nanmax(np.abs(cols["E_kg_m2_s"])))
+    E = np.abs(cols["E_kg_m2_s"])
+    metrics["max_abs_E"] = float(np.nanmax(E[sliding])) if np.any(sliding) else float(np.nanmax(E))
+    metrics["max_abs_E_run"] = float(np.nanmax(E))
     return metrics
 
 
@@ -147,18 +154,22 @@ def _trapezoid(run: ScenarioRun, cols: dict[str, np.ndarray], err: np.ndarray) -
     p = run.controller.config.sliding.torso
     bound = p.rho_U - p.delta_rho_U
     recoveries: list[float | None] = []
+    mutations: list[float | None] = []
     for tc in times:
         if tc is None:
             recoveries.append(None)
+            mutations.append(None)
             continue
         after = np.flatnonzero(t >= tc)
         big = np.abs(err[after]) >= bound
         if not np.any(big):
             recoveries.append(0.0)
+            mutations.append(None)
             continue
-        first_big = int(np.argmax(big))
+        mutations.append(float(t[after[int(np.argmax(big))]]))
+        first_big = int(np.argmax(big))  # the mutation: U jumps with mu* (after any flight over the kink)
         small = np.flatnonzero(~big[first_big:])
-        recoveries.append(float(t[after[first_big + small[0]]] - tc) if len(small) else None)
+        recoveries.append(float(t[after[first_big + small[0]]] - t[after[first_big]]) if len(small) else None)
 
     def slope_median(i: int) -> float | None:
         if i + 1 >= len(times) or times[i] is None or times[i + 1] is None:
@@ -172,5 +183,6 @@ def _trapezoid(run: ScenarioRun, cols: dict[str, np.ndarray], err: np.ndarray) -
         "mu_est_uphill": slope_median(0),
         "mu_est_downhill": slope_median(2),
         "u_recovery_times_s": recoveries,
+        "u_mutation_times_s": mutations,
         "u_recovery_bound_m": bound,
     }
