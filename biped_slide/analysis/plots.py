@@ -36,9 +36,13 @@ def _axes(title: str, ylabel: str):
 
 def _mark_switches(ax, cols: dict[str, np.ndarray]) -> None:
     t, mode = cols["t_s"], cols["mode"]
+    last = -np.inf
+    span = (t[-1] - t[0]) if len(t) > 1 else 1.0
     for k in np.flatnonzero(cols["switched"].astype(bool)):
         ax.axvline(t[k], color="0.6", lw=0.8, ls=":")
-        ax.text(t[k], ax.get_ylim()[1], f" {mode[k]}", fontsize=7, color="0.4", va="top", rotation=90)
+        if t[k] - last > 0.03 * span:  # label switches that are apart, not each of a burst
+            ax.text(t[k], ax.get_ylim()[1], f" {mode[k]}", fontsize=7, color="0.4", va="top", rotation=90)
+            last = t[k]
 
 
 def _save(fig, ax, cols, path: Path) -> Path:
