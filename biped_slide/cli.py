@@ -148,6 +148,7 @@ def _build_parser() -> _Parser:
     )
     sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
     sm.add_argument("--video", action="store_true", help="also write video.gif (PyBullet's software renderer)")
+    sm.add_argument("--gui", action="store_true", help="show PyBullet's GUI while running (needs a display)")
 
     rp = sub.add_parser(
         "reproduce",
@@ -244,7 +245,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / scenario.name
     bar = ProgressBar(f"{scenario.name} ({args.engine})")
     try:
-        metrics = simulate(scenario, args.engine, out, video=args.video, duration=args.duration, progress=bar)
+        if args.gui and args.engine != "pybullet":
+            raise BipedSlideError("--gui needs --engine pybullet")
+        metrics = simulate(
+            scenario, args.engine, out, video=args.video, duration=args.duration, progress=bar, gui=args.gui
+        )
     finally:
         bar.close()
     status = f"FELL: {metrics['fall_reason']}" if metrics["fell"] else "no fall"

@@ -82,11 +82,12 @@ def simulate(
     video: bool = False,
     duration: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    gui: bool = False,
 ) -> dict:
     """Run ``scenario`` in ``engine`` and write its results into ``out``; return the metrics."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run = run_scenario(scenario, engine, duration=duration, progress=progress, workdir=out)
+    run = run_scenario(scenario, engine, duration=duration, progress=progress, workdir=out, gui=gui)
     cols = log_columns(run)
     metrics = compute_metrics(run, cols)
     metrics["log_sha256"] = log_digest(cols)
