@@ -112,7 +112,9 @@ def recorded_inputs(quick: bool) -> list[Recording]:
     meets):
 
     * ``trapezoid`` (Section 4.1): sliding over the slopes, the flights over
-      the convex kinks, stopping, then standing (quick: the first 1.2 s);
+      the convex kinks, stopping, then standing (quick: the first 1.2 s, and
+      as ``trapezoid-stop`` the 0.6 s around the stop, replayed from there
+      with the logged mu*);
     * ``stand-recovery`` (Section 4.3): Table 3, the friction cone active
       (quick: the first 0.6 s).
 
@@ -124,11 +126,20 @@ def recorded_inputs(quick: bool) -> list[Recording]:
     out = []
     for name, quick_duration in (("trapezoid", 1.2), ("stand-recovery", 0.6)):
         scenario = load_scenario(name)
-        run = run_scenario(scenario, "pybullet", duration=quick_duration if quick else None)
+        run = run_scenario(scenario, "pybullet")
         mode = Mode(scenario["scenario.initial_mode"])
         mu = run.friction(0.0) if mode is Mode.SLIDING else run.controller.config.friction.mu_0
         log = run.log
-        out.append(Recording(name, mode, mu, list(log.q), list(log.v), list(log.force), [float(x) for x in log.t]))
+        n = round(quick_duration / scenario["scenario.dt"]) if quick else len(log.records)
+        t = [float(x) for x in log.t]
+        out.append(Recording(name, mode, mu, list(log.q[:n]), list(log.v[:n]), list(log.force[:n]), t[:n]))
+        modes = log.column("mode")
+        if quick and mode is Mode.SLIDING and np.any(modes == "standing"):
+            k = int(np.argmax(modes != "sliding"))  # the stopping phase begins
+            a, b = max(k - 300, 0), k + 300
+            mu_k = float(log.records[a].mu_est)
+            window = (list(log.q[a:b]), list(log.v[a:b]), list(log.force[a:b]), t[a:b])
+            out.append(Recording(f"{name}-stop", Mode.SLIDING, mu_k, *window))
     return out
 
 
@@ -219,8 +230,10 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
     in_contact = math.isfinite(force[1]) and force[1] > ctrl.config.flight.fy_max
     flight = ctrl._contact_seen and not in_contact
     ctrl._contact_seen = ctrl._contact_seen or in_contact
-    fy_meas = force[1] if ctrl.friction.valid else m.total_mass * m.gravity
-    decel = abs(mu_est) * fy_meas / m.total_mass
+    # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
+    # slide; the measured F_y carries the controller's own transients (tens of percent
+    # over ~10 ms), which made the prediction, and the mode, flip every tick.
+    decel = abs(mu_est) * m.gravity
     prepare = should_prepare_stop(ctrl.config.stopping, foot_speed, decel)
     if ctrl.switch.update(foot_speed, t, prepare):
         ctrl._u_error_prev = math.inf

@@ -108,6 +108,8 @@ def test_trapezoid_crossed_without_a_fall_then_stands(reproduced, engine: str) -
     mode = cols["mode"]
     i = int(np.argmax(mode == "standing"))
     assert i > 0 and np.all(mode[i:] == "standing") and cols["t_s"][i] > 3.0
+    # sliding -> stopping -> standing, once each: the stop prediction does not chatter (docs/controller.md)
+    assert [s["to"] for s in m["mode_switches"]] == ["stopping", "standing"]
     assert np.all(cols["in_contact"][i:])  # standing, balanced, to the end
 
 

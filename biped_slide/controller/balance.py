@@ -325,8 +325,10 @@ class BalanceController:
         in_contact = math.isfinite(force[1]) and force[1] > self.config.flight.fy_max
         flight = self._contact_seen and not in_contact
         self._contact_seen = self._contact_seen or in_contact
-        fy_meas = force[1] if self.friction.valid else m.total_mass * m.gravity
-        decel = abs(mu_est) * fy_meas / m.total_mass
+        # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
+        # slide; the measured F_y carries the controller's own transients (tens of percent
+        # over ~10 ms), which made the prediction, and the mode, flip every tick.
+        decel = abs(mu_est) * m.gravity
         prepare = should_prepare_stop(self.config.stopping, foot_speed, decel)
         switched = self.switch.update(foot_speed, t, prepare)
         if switched:
