@@ -1,7 +1,9 @@
 """Whole-simulation throughput: simulated seconds per wall-clock second and peak memory, per scenario and engine.
 
-Each run is a fresh Python process, so its peak resident memory
-(``ru_maxrss``) is that run's alone and no state is shared between runs.
+Each run is a fresh Python process, so its peak resident memory (the
+process image's ``VmHWM``; ``ru_maxrss`` would include the parent's, which
+Linux carries over fork and exec) is that run's alone and no state is
+shared between runs.
 The simulation loop alone is timed (model loading and term compilation are
 not), the same clock as ``realtime_factor`` in ``metrics.json``.
 """
@@ -21,7 +23,11 @@ from biped_slide.scenario import load_scenario, run_scenario
 name, engine, duration = sys.argv[1], sys.argv[2], float(sys.argv[3])
 run = run_scenario(load_scenario(name), engine, duration=duration)
 sim = len(run.log.records) * run.scenario["scenario.dt"]
-rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:  # this process image's own high-water mark (ru_maxrss would carry the parent's over fork + exec)
+    with open("/proc/self/status") as fh:
+        rss_kib = next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({"simulated_s": sim, "wall_s": run.wall_time_s, "realtime_factor": sim / run.wall_time_s,
                   "peak_memory_MiB": rss_kib / 1024.0, "fell": run.log.fall_reason is not None}))
 """
