@@ -126,3 +126,30 @@ def test_same_scenario_and_seed_give_the_same_log(tmp_path, engine: str) -> None
     cb, _ = read_log(tmp_path / "b" / "log.npz")
     for k in ca:
         np.testing.assert_array_equal(ca[k], cb[k])
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_same_log_in_separate_processes(tmp_path, engine: str) -> None:
+    """Two processes (fresh solver workspaces, fresh memory layout) write the same log, bit for bit."""
+    import subprocess
+    import sys
+
+    digests = []
+    for k in range(2):
+        out = tmp_path / str(k)
+        cmd = [
+            sys.executable,
+            "-m",
+            "biped_slide.cli",
+            "simulate",
+            "trapezoid",
+            "--engine",
+            engine,
+            "--duration",
+            "3",
+            "--out",
+            str(out),
+        ]
+        subprocess.run(cmd, check=True, capture_output=True)
+        digests.append(json.loads((out / "metrics.json").read_text())["log_sha256"])
+    assert digests[0] == digests[1]

@@ -1,6 +1,9 @@
 """The run log as columns with units in their names, written as NPZ and CSV.
 
-One row per control tick.  Column names end in their SI unit
+One row per control tick; the same scenario, config and seed give the same
+log bit for bit.  (ProxSuite's iteration count is left out: it varies from
+process to process by an iteration now and then, although its polished
+solutions do not; ``metrics.json`` summarises it.)  Column names end in their SI unit
 (``_s``, ``_m``, ``_rad``, ``_N``, ``_N_m``, ``_kg_m2_s`` ...); a name with no
 unit suffix is dimensionless (friction coefficients, the torso recovery
 coefficients, flags, counts).
@@ -37,7 +40,6 @@ _RECORD_COLUMNS = {
     "U_ddot_ref": "U_ddot_ref_m_s2",
     "q2_ref": "q2_ref_rad",
     "qp_ok": "qp_ok",
-    "qp_iterations": "qp_iterations",
     "fallback": "fallback",
     "slack_U": "slack_U_m_s2",
     "slack_q": "slack_q_rad_s2",

@@ -101,6 +101,7 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         "flight_ticks": int(np.sum(cols["flight"].astype(bool))),
         "airborne_s": float(np.sum(~cols["in_contact"][1:]) * s["scenario.dt"]),
         "qp_failures": int(np.sum(~cols["qp_ok"].astype(bool))),
+        "qp_proxsuite_iterations_max": int(max((r.qp_iterations for r in run.log.records), default=0)),
         "realtime_factor": duration / run.wall_time_s if run.wall_time_s > 0 else None,
         "wall_time_s": run.wall_time_s,
     }

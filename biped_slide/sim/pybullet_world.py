@@ -124,6 +124,7 @@ class PyBulletWorld:
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
         self.actuated = [self.joint_ids[i] for i in model.actuated]
         self.t = 0.0
+        self._ticks = 0  # t = ticks * dt, not a running sum (no drift of the time stamps)
         self.force = np.zeros(2)
         self.airborne_time = 0.0
         self._points: list[tuple] = []
@@ -177,6 +178,7 @@ class PyBulletWorld:
         for k, j in enumerate(self.joint_ids):
             pb.resetJointState(self.robot, j, q[k], v[k], physicsClientId=self.client)
         self.t = 0.0
+        self._ticks = 0  # t = ticks * dt, not a running sum (no drift of the time stamps)
         self.force = np.zeros(2)
         self.airborne_time = 0.0
         self._points = []
@@ -253,7 +255,8 @@ class PyBulletWorld:
             self.robot, self.actuated, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
         )
         pb.stepSimulation(physicsClientId=self.client)
-        self.t += self.dt
+        self._ticks += 1
+        self.t = self._ticks * self.dt
         self._read_state()
         self._points = self._ground_contacts()
         self.force = self.contact_force(self._points)

@@ -129,6 +129,7 @@ class ReferenceSimulator:
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nq)
         self.t = 0.0
+        self._t0, self._ticks = 0.0, 0  # t = t0 + ticks * dt, not a running sum
         self.force = np.zeros(2)
         self.contact = ContactState()
         self.airborne_time = 0.0
@@ -157,6 +158,7 @@ class ReferenceSimulator:
         self.q = self.model.check_q(q).copy()
         self.v = self.model.check_v(v).copy()
         self.t = float(t)
+        self._t0, self._ticks = self.t, 0
         self._update_geometry()
         g = self._ground()
         cdot = self._f(self.q, self.v)[self._J_pc] @ self.v
@@ -288,7 +290,8 @@ class ReferenceSimulator:
                 if s * c.direction <= 0.0:
                     self._impulse(terms, g, stop=True)
                     terms = None
-        self.t += self.dt
+        self._ticks += 1
+        self.t = self._t0 + self._ticks * self.dt
         self.airborne_time = self.airborne_time + self.dt if c.airborne else 0.0
         return self.force.copy()
 
