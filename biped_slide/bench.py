@@ -49,7 +49,7 @@ from biped_slide.controller import BalanceController, Mode
 from biped_slide.controller.compiled_qp import QP_PARAMETERS
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.qp import JointAccelerationBounds
-from biped_slide.controller.stopping import should_prepare_stop
+from biped_slide.controller.stopping import paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
 from biped_slide.model import N_BASE, BipedModel
 
@@ -221,10 +221,12 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
     force = np.asarray(force, dtype=float).reshape(2)
     m = ctrl.model
     if ctrl.compiled_path:
-        J_pc = ctrl._model_terms(q, v)[5]
+        terms = ctrl._model_terms(q, v)
+        J_pc, com_rel, J_rel = terms[5], terms[7], terms[8]
     else:
-        D, Cv, G, J, _, J_pc, drift_pc, _, J_rel, drift_rel, _ = ctrl._model_terms(q, v)
+        D, Cv, G, J, _, J_pc, drift_pc, com_rel, J_rel, drift_rel, _ = ctrl._model_terms(q, v)
     foot_speed = float(J_pc[0] @ v)
+    com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
     t1 = pc()
     mu_est = ctrl.friction.update(force[0], force[1])
     in_contact = math.isfinite(force[1]) and force[1] > ctrl.config.flight.fy_max
@@ -234,7 +236,9 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
     # slide; the measured F_y carries the controller's own transients (tens of percent
     # over ~10 ms), which made the prediction, and the mode, flip every tick.
     decel = abs(mu_est) * m.gravity
-    prepare = should_prepare_stop(ctrl.config.stopping, foot_speed, decel)
+    prepare = should_prepare_stop(
+        ctrl.config.stopping, foot_speed, decel, ctrl.switch.mode is Mode.STOPPING, com_speed
+    )
     if ctrl.switch.update(foot_speed, t, prepare):
         ctrl._u_error_prev = math.inf
     mode = ctrl.switch.mode
@@ -255,6 +259,10 @@ def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[in
     beta_E, beta_U = torso_recovery_coefficient(E, ctrl._u_error_prev, p.torso)
     delta_U = equilibrium_offset(q[N_BASE], v[N_BASE], beta_E * beta_U, p.torso)
     U_ref = -p.epsilon * E - delta_U
+    if mode is Mode.STOPPING:
+        U_ref = paced_target(
+            ctrl.config.stopping, U_ref, mu_est, float(com_rel[1, 0]), com_speed, foot_speed, decel
+        )
     ctrl._u_error_prev = U_ref - U
     t4 = pc()
     _, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)

@@ -130,6 +130,9 @@ class StoppingParams:
 
     enabled: bool
     duration: float = _field(doc="s")
+    pace_shift: bool
+    exit_duration: float = _field(doc="s")
+    pace_speed: float = _field(_NONNEGATIVE, "m/s")
 
 
 @dataclass(frozen=True)
@@ -303,6 +306,11 @@ def load_config(
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
     )
+    if config.stopping.exit_duration < config.stopping.duration:
+        raise ConfigError(
+            f"controller.stopping.exit_duration ({config.stopping.exit_duration!r}) must not be below duration "
+            f"({config.stopping.duration!r})"
+        )
     if config.switch.slip_speed <= config.switch.stop_speed:
         raise ConfigError(
             f"controller.switch.slip_speed ({config.switch.slip_speed!r}) must exceed stop_speed "

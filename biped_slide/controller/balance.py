@@ -43,7 +43,7 @@ from biped_slide.config import ControllerConfig, ModeParams, load_config
 from biped_slide.controller.friction import FrictionEstimator, Mode, ModeSwitch
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.qp import Constraint, Layout, QPContext, WholeBodyQP, paper_constraints
-from biped_slide.controller.stopping import should_prepare_stop
+from biped_slide.controller.stopping import paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
@@ -315,10 +315,12 @@ class BalanceController:
 
         m = self.model
         if self.compiled_path:
-            J_pc = self._model_terms(q, v)[5]
+            terms = self._model_terms(q, v)
+            J_pc, com_rel, J_rel = terms[5], terms[7], terms[8]
         else:
-            D, Cv, G, J, _, J_pc, drift_pc, _, J_rel, drift_rel, _ = self._model_terms(q, v)
+            D, Cv, G, J, _, J_pc, drift_pc, com_rel, J_rel, drift_rel, _ = self._model_terms(q, v)
         foot_speed = float(J_pc[0] @ v)
+        com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
         mu_est = self.friction.update(force[0], force[1])
         # Flight: no contact force although the foot has touched the ground before
         # (the first tick of a run has no measurement yet).
@@ -329,7 +331,9 @@ class BalanceController:
         # slide; the measured F_y carries the controller's own transients (tens of percent
         # over ~10 ms), which made the prediction, and the mode, flip every tick.
         decel = abs(mu_est) * m.gravity
-        prepare = should_prepare_stop(self.config.stopping, foot_speed, decel)
+        prepare = should_prepare_stop(
+            self.config.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed
+        )
         switched = self.switch.update(foot_speed, t, prepare)
         if switched:
             self._u_error_prev = math.inf
@@ -353,6 +357,10 @@ class BalanceController:
         theta, thetadot = q[N_BASE], v[N_BASE]
         delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso)
         U_ref = -p.epsilon * E - delta_U
+        if mode is Mode.STOPPING:
+            U_ref = paced_target(
+                self.config.stopping, U_ref, mu_est, float(com_rel[1, 0]), com_speed, foot_speed, decel
+            )
         self._u_error_prev = U_ref - U
 
         U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
