@@ -95,6 +95,41 @@ class QPContext:
             J_U=np.zeros(npost),
         )
 
+    def set_tick(
+        self,
+        D: np.ndarray,
+        Cv: np.ndarray,
+        G: np.ndarray,
+        J: np.ndarray,
+        J_pc: np.ndarray,
+        drift_pc: np.ndarray,
+        J_rel: np.ndarray,
+        drift_rel: np.ndarray,
+        J_U: np.ndarray,
+        Jdot_U_dqp: float,
+        U_ddot_ref: float,
+        q2_ddot_ref: float,
+        mu: float,
+        alpha_min: float,
+        alpha_max: float,
+    ) -> None:
+        """Overwrite the per-tick numbers in place.
+
+        ``D`` to ``drift_rel`` are the ``model_terms`` outputs as they come
+        (vectors as columns); ``J_U`` is the equation's Jacobian row.
+        """
+        self.D[:] = D
+        self.h[:] = Cv[:, 0] + G[:, 0]
+        self.J[:] = J
+        self.J_pc[:] = J_pc
+        self.drift_pc[:] = drift_pc[:, 0]
+        self.J_rel[:] = J_rel
+        self.drift_rel[:] = drift_rel[:, 0]
+        self.J_U[:] = J_U
+        self.Jdot_U_dqp = Jdot_U_dqp
+        self.U_ddot_ref, self.q2_ddot_ref = U_ddot_ref, q2_ddot_ref
+        self.mu, self.alpha_min, self.alpha_max = mu, alpha_min, alpha_max
+
     def force_map(self, standing: bool) -> tuple[np.ndarray, np.ndarray]:
         """F = S qdd + s0 (N) of the eliminated form: returns (S, s0), S of shape (2, nq)."""
         nq = self.D.shape[0]
