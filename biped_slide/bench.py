@@ -46,11 +46,9 @@ import numpy as np
 
 from biped_slide.codegen import TermLibrary, controller_functions, load_terms
 from biped_slide.controller import BalanceController, Mode
+from biped_slide.controller.balance import STAGE_MARKS
 from biped_slide.controller.compiled_qp import QP_PARAMETERS
-from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.qp import JointAccelerationBounds
-from biped_slide.controller.stopping import paced_target, should_prepare_stop
-from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
 from biped_slide.model import N_BASE, BipedModel
 
 #: Targets of issue 5 (us, except the realtime factor).
@@ -209,121 +207,18 @@ STAGES = ("model_terms", "convergence_terms", "friction_torso", "pd", "qp_assemb
 
 
 def _staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[int]]) -> np.ndarray:
-    """One tick, as :meth:`BalanceController.step` does it, each stage timed (returns tau).
+    """One :meth:`BalanceController.step` with its stage marks (returns tau).
 
-    Mirrors step's valid-input path line by line; run_bench checks that it
-    returns step's torques.
+    The marks of ``step`` (:data:`~biped_slide.controller.balance.STAGE_MARKS`)
+    are binned into :data:`STAGES`: the friction estimate, the mode switch
+    and the torso recovery together make ``friction_torso``.  run_bench
+    checks that the marked pass returns the unmarked pass's torques.
     """
-    pc = time.perf_counter_ns
-    t0 = pc()
-    q = np.asarray(q, dtype=float).reshape(ctrl.model.nq)
-    v = np.asarray(v, dtype=float).reshape(ctrl.model.nq)
-    force = np.asarray(force, dtype=float).reshape(2)
-    m = ctrl.model
-    if ctrl.compiled_path:
-        terms = ctrl._model_terms(q, v)
-        J_pc, com_rel, J_rel = terms[5], terms[7], terms[8]
-    else:
-        D, Cv, G, J, _, J_pc, drift_pc, com_rel, J_rel, drift_rel, _ = ctrl._model_terms(q, v)
-    foot_speed = float(J_pc[0] @ v)
-    com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
-    t1 = pc()
-    mu_est = ctrl.friction.update(force[0], force[1])
-    in_contact = math.isfinite(force[1]) and force[1] > ctrl.config.flight.fy_max
-    flight = ctrl._contact_seen and not in_contact
-    ctrl._contact_seen = ctrl._contact_seen or in_contact
-    # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
-    # slide; the measured F_y carries the controller's own transients (tens of percent
-    # over ~10 ms), which made the prediction, and the mode, flip every tick.
-    decel = abs(mu_est) * m.gravity
-    prepare = should_prepare_stop(
-        ctrl.config.stopping, foot_speed, decel, ctrl.switch.mode is Mode.STOPPING, com_speed
-    )
-    if ctrl.switch.update(foot_speed, t, prepare):
-        ctrl._u_error_prev = math.inf
-    mode = ctrl.switch.mode
-    p = ctrl.params(mode)
-    fr = ctrl.config.friction
-    sliding_contact = mode is not Mode.STANDING
-    mu_used = mu_est if sliding_contact else fr.friction_margin * fr.mu_0
-    t2 = pc()
-    qp_, dqp = q[N_BASE:], v[N_BASE:]
-    if mode is Mode.SLIDING:
-        E, U, _, J_U, Jdot_U_dqp, *_ = ctrl._eq_terms[mode](qp_, dqp, mu_used)
-    else:
-        E, U, _, J_U, Jdot_U_dqp, *_ = ctrl._eq_terms[mode](qp_, dqp)
-    E, U, Jdot_U_dqp = float(E[0, 0]), float(U[0, 0]), float(Jdot_U_dqp[0, 0])
-    J_U = J_U[0]
-    U_dot = float(J_U @ dqp)
-    t3 = pc()
-    beta_E, beta_U = torso_recovery_coefficient(E, ctrl._u_error_prev, p.torso)
-    delta_U = equilibrium_offset(q[N_BASE], v[N_BASE], beta_E * beta_U, p.torso)
-    U_ref = -p.epsilon * E - delta_U
-    if mode is Mode.STOPPING:
-        U_ref = paced_target(
-            ctrl.config.stopping, U_ref, mu_est, float(com_rel[1, 0]), com_speed, foot_speed, decel
-        )
-    ctrl._u_error_prev = U_ref - U
-    t4 = pc()
-    _, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
-    _, q2_ddot_ref = saturated_pd(ctrl.config.knee.q2_ref, q[ctrl.knee_index], v[ctrl.knee_index], p.pd_knee)
-    t5 = pc()
-    qp = ctrl.qps[mode]
-    if ctrl.compiled_path:
-        q_in, v_in, p_in = qp.compiled_inputs
-        q_in[:] = q
-        v_in[:] = v
-        p_in[0] = mu_used
-        p_in[1] = U_ddot_ref
-        p_in[2] = q2_ddot_ref
-        p_in[3] = p.qp.alpha_min
-        p_in[4] = p.qp.alpha_max
-        qp.assemble_compiled()
-    else:
-        ctx = ctrl.ctx
-        ctx.D[:] = D
-        ctx.h[:] = Cv[:, 0] + G[:, 0]
-        ctx.J[:] = J
-        ctx.J_pc[:] = J_pc
-        ctx.drift_pc[:] = drift_pc[:, 0]
-        ctx.J_rel[:] = J_rel
-        ctx.drift_rel[:] = drift_rel[:, 0]
-        ctx.J_U[:] = J_U
-        ctx.Jdot_U_dqp = Jdot_U_dqp
-        ctx.U_ddot_ref = U_ddot_ref
-        ctx.q2_ddot_ref = q2_ddot_ref
-        ctx.mu = mu_used
-        ctx.alpha_min, ctx.alpha_max = p.qp.alpha_min, p.qp.alpha_max
-        qp.assemble(ctx)
-    t6 = pc()
-    sol = qp.solve()
-    t7 = pc()
-    lay = ctrl.layout
-    if sol.ok:
-        tau = np.minimum(np.maximum(sol.x[lay.tau], -ctrl.tau_max), ctrl.tau_max)
-        if ctrl.compiled_path:
-            out = qp.compiled_outputs
-            out["S"] @ sol.x[lay.qdd] + out["s0"][:, 0]
-        else:
-            S, s0 = ctx.force_map(not sliding_contact)
-            S @ sol.x[lay.qdd] + s0
-        ctrl._tau_last = tau
-    else:
-        tau = np.clip(ctrl._tau_last, -ctrl.tau_max, ctrl.tau_max)
-    if flight:
-        tau = np.zeros_like(tau)
-    t8 = pc()
-    for key, a, b in (
-        ("model_terms", t0, t1),
-        ("friction_torso", t1, t2),
-        ("convergence_terms", t2, t3),
-        ("pd", t4, t5),
-        ("qp_assembly", t5, t6),
-        ("qp_solve", t6, t7),
-        ("output", t7, t8),
-    ):
-        acc[key].append(b - a)
-    acc["friction_torso"][-1] += t4 - t3
+    marks: list[int] = []
+    tau, _ = ctrl.step(q, v, force, t, marks=marks)
+    d = dict(zip(STAGE_MARKS, np.diff(marks).tolist(), strict=True))
+    for key in STAGES:
+        acc[key].append(d["friction_switch"] + d["torso"] if key == "friction_torso" else d[key])
     return tau
 
 
@@ -475,18 +370,11 @@ def _context(ctrl: BalanceController, terms: TermLibrary, q, v, mode: Mode, p: n
     eq_args = (q[N_BASE:], v[N_BASE:], p[0]) if mode is Mode.SLIDING else (q[N_BASE:], v[N_BASE:])
     _, _, _, J_U, Jdot_U_dqp, *_ = (o.copy() for o in eq(*eq_args))
     ctx = deepcopy(ctrl.ctx)
-    ctx.D[:] = D
-    ctx.h[:] = Cv[:, 0] + G[:, 0]
-    ctx.J[:] = J
-    ctx.J_pc[:] = J_pc
-    ctx.drift_pc[:] = drift_pc[:, 0]
-    ctx.J_rel[:] = J_rel
-    ctx.drift_rel[:] = drift_rel[:, 0]
-    ctx.J_U[:] = J_U[0]
-    ctx.Jdot_U_dqp = float(Jdot_U_dqp[0, 0])
     par = dict(zip(QP_PARAMETERS, p, strict=True))
-    ctx.mu, ctx.U_ddot_ref, ctx.q2_ddot_ref = par["mu"], par["U_ddot_ref"], par["q2_ddot_ref"]
-    ctx.alpha_min, ctx.alpha_max = par["alpha_min"], par["alpha_max"]
+    ctx.set_tick(
+        D, Cv, G, J, J_pc, drift_pc, J_rel, drift_rel, J_U[0], float(Jdot_U_dqp[0, 0]),
+        par["U_ddot_ref"], par["q2_ddot_ref"], par["mu"], par["alpha_min"], par["alpha_max"],
+    )  # fmt: skip
     return ctx
 
 
@@ -932,7 +820,7 @@ def _markdown(r: dict) -> str:
         "## 1. A tick, stage by stage",
         "",
         "`BalanceController.step` over the recorded states, and the same tick with each stage timed "
-        "(`bench._staged_step`, checked to give step's torques).",
+        "(the stage marks of `step` itself, checked to give the unmarked step's torques).",
         "",
         "| stage | compiled path | general path | general / compiled (median) |",
         "|---|---|---|---|",
@@ -954,7 +842,8 @@ def _markdown(r: dict) -> str:
         "",
         f"QP answered by the hot start in {100 * tick['compiled']['hot_start_fraction']:.1f}% of the ticks, "
         f"by ProxSuite in {100 * tick['compiled']['proxsuite_fraction']:.1f}%. "
-        "The rest of the whole step over the stages: input checks, the TickRecord.",
+        "The stages cover the whole step: the input checks count to model_terms, the TickRecord to output "
+        "(medians do not add up to the whole step's median).",
         "",
         "## 2. Code paths of the symbolic terms",
         "",

@@ -33,6 +33,7 @@ not exist (docs/controller.md, "Flight").
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 
@@ -98,6 +99,19 @@ class TickRecord:
 
 
 _NAN = float("nan")
+_ns = time.perf_counter_ns
+
+#: What lies between consecutive ``marks`` of :meth:`BalanceController.step`.
+STAGE_MARKS = (
+    "model_terms",  # input checks, model terms, foot and CoM speed
+    "friction_switch",  # mu* estimate, flight, stop prediction, mode switch
+    "convergence_terms",  # E, U, J_U and the drift of the mode's equation
+    "torso",  # torso recovery coefficient and offset, U_ref (Eqs. 21-27)
+    "pd",  # the saturated PDs (Eqs. 36-37)
+    "qp_assembly",
+    "qp_solve",
+    "output",  # torque, predicted force, the TickRecord
+)
 
 
 class BalanceController:
@@ -285,7 +299,14 @@ class BalanceController:
         )
         return tau, TickRecord(**values)
 
-    def step(self, q: np.ndarray, v: np.ndarray, contact_force: np.ndarray, t: float) -> tuple[np.ndarray, TickRecord]:
+    def step(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        contact_force: np.ndarray,
+        t: float,
+        marks: list[int] | None = None,
+    ) -> tuple[np.ndarray, TickRecord]:
         """One control tick.
 
         Parameters
@@ -296,6 +317,10 @@ class BalanceController:
             Measured contact force [F_x, F_y] on the robot, N.
         t : float
             Time, s.
+        marks : list of int, optional
+            If given, ``time.perf_counter_ns()`` is appended at the start and
+            after each stage of :data:`STAGE_MARKS`, for the benchmarks; the
+            result does not depend on it.
 
         Returns
         -------
@@ -303,6 +328,8 @@ class BalanceController:
             Joint torques (hip, knee), N m, always finite and within limits.
         record : TickRecord
         """
+        if marks is not None:
+            marks.append(_ns())
         try:
             q = np.asarray(q, dtype=float).reshape(self.model.nq)
             v = np.asarray(v, dtype=float).reshape(self.model.nq)
@@ -321,6 +348,8 @@ class BalanceController:
             D, Cv, G, J, _, J_pc, drift_pc, com_rel, J_rel, drift_rel, _ = self._model_terms(q, v)
         foot_speed = float(J_pc[0] @ v)
         com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
+        if marks is not None:
+            marks.append(_ns())
         mu_est = self.friction.update(force[0], force[1])
         # Flight: no contact force although the foot has touched the ground before
         # (the first tick of a run has no measurement yet).
@@ -342,6 +371,8 @@ class BalanceController:
         fr = self.config.friction
         sliding_contact = mode is not Mode.STANDING
         mu_used = mu_est if sliding_contact else fr.friction_margin * fr.mu_0
+        if marks is not None:
+            marks.append(_ns())
 
         qp_, dqp = q[N_BASE:], v[N_BASE:]
         if mode is Mode.SLIDING:
@@ -351,6 +382,8 @@ class BalanceController:
         E, U, Jdot_U_dqp = float(E[0, 0]), float(U[0, 0]), float(Jdot_U_dqp[0, 0])
         J_U = J_U[0]
         U_dot = float(J_U @ dqp)
+        if marks is not None:
+            marks.append(_ns())
 
         beta_E, beta_U = torso_recovery_coefficient(E, self._u_error_prev, p.torso)
         coefficient = beta_E * beta_U
@@ -362,10 +395,14 @@ class BalanceController:
                 self.config.stopping, U_ref, mu_est, float(com_rel[1, 0]), com_speed, foot_speed, decel
             )
         self._u_error_prev = U_ref - U
+        if marks is not None:
+            marks.append(_ns())
 
         U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
         q2_ref = self.config.knee.q2_ref
         q2_dot_ref, q2_ddot_ref = saturated_pd(q2_ref, q[self.knee_index], v[self.knee_index], p.pd_knee)
+        if marks is not None:
+            marks.append(_ns())
 
         qp = self.qps[mode]
         if self.compiled_path:
@@ -379,22 +416,16 @@ class BalanceController:
             p_in[4] = p.qp.alpha_max
             qp.assemble_compiled()
         else:
-            ctx = self.ctx
-            ctx.D[:] = D
-            ctx.h[:] = Cv[:, 0] + G[:, 0]
-            ctx.J[:] = J
-            ctx.J_pc[:] = J_pc
-            ctx.drift_pc[:] = drift_pc[:, 0]
-            ctx.J_rel[:] = J_rel
-            ctx.drift_rel[:] = drift_rel[:, 0]
-            ctx.J_U[:] = J_U
-            ctx.Jdot_U_dqp = Jdot_U_dqp
-            ctx.U_ddot_ref = U_ddot_ref
-            ctx.q2_ddot_ref = q2_ddot_ref
-            ctx.mu = mu_used
-            ctx.alpha_min, ctx.alpha_max = p.qp.alpha_min, p.qp.alpha_max
-            qp.assemble(ctx)
+            self.ctx.set_tick(
+                D, Cv, G, J, J_pc, drift_pc, J_rel, drift_rel, J_U, Jdot_U_dqp,
+                U_ddot_ref, q2_ddot_ref, mu_used, p.qp.alpha_min, p.qp.alpha_max,
+            )  # fmt: skip
+            qp.assemble(self.ctx)
+        if marks is not None:
+            marks.append(_ns())
         sol = qp.solve()
+        if marks is not None:
+            marks.append(_ns())
         lay = self.layout
         if sol.ok:
             x = sol.x
@@ -446,4 +477,6 @@ class BalanceController:
             tau_knee=float(tau[-1]),
             flight=flight,
         )
+        if marks is not None:
+            marks.append(_ns())
         return tau, rec
