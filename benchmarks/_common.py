@@ -1,21 +1,26 @@
-"""Shared bits of the benchmark programs: arguments, inputs, a table printer."""
+"""Shared bits of the benchmark programs: arguments, the model, its terms, the recorded inputs, a table printer."""
 
 from __future__ import annotations
 
 import argparse
 
-from biped_slide.bench import Recording, recorded_inputs
-from biped_slide.codegen import TermLibrary, load_terms
+from biped_slide.bench.inputs import Recording, recorded_inputs
+from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
 from biped_slide.model import BipedModel
+from biped_slide.providers import LibraryProvider, compiled_provider
+from biped_slide.symbolic import SymbolicModel
 
 
-def setup(description: str) -> tuple[argparse.Namespace, BipedModel, TermLibrary, list[Recording]]:
-    """Parse ``--quick``, build the model and terms, record the inputs."""
+def setup(
+    description: str,
+) -> tuple[argparse.Namespace, BipedModel, list[ConvergenceEquation], LibraryProvider, list[Recording]]:
+    """Parse ``--quick``; build the model, the shipped equations and their compiled terms; record the inputs."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--quick", action="store_true", help="short inputs, few repeats")
     args = parser.parse_args()
     model = BipedModel()
-    return args, model, load_terms(model), recorded_inputs(args.quick)
+    equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
+    return args, model, equations, compiled_provider(model, equations), recorded_inputs(args.quick)
 
 
 def row(label: str, stats: dict | None) -> str:

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 from _common import row, setup
 
-from biped_slide.bench import bench_solvers, recorded_qps
+from biped_slide.bench.solvers import bench_solvers, recorded_qps
 from biped_slide.controller import BalanceController
 
-args, model, terms, recordings = setup(__doc__)
-qps = recorded_qps(model, recordings, terms, limit=300 if args.quick else 10**9)
-layout = BalanceController(model, terms=terms).layout
-result = bench_solvers(qps, {"median_us": float("nan"), "p99_us": float("nan"), "max_us": float("nan")}, layout.tau)
+args, model, equations, provider, recordings = setup(__doc__)
+qps = recorded_qps(model, recordings, provider, limit=300 if args.quick else 10**9)
+layout = BalanceController(model, provider=provider).layout
+result = bench_solvers(qps, {"median_us": math.nan, "p99_us": math.nan, "max_us": math.nan}, layout.tau)
 for key, e in result.items():
     if key == "controller":
         continue

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from _common import row, setup
 
-from biped_slide.bench import bench_scaling
+from biped_slide.bench.scaling import bench_scaling
 
-args, model, terms, recordings = setup(__doc__)
-result = bench_scaling(model, recordings[0], terms, n_ticks=500 if args.quick else 2000, rounds=1 if args.quick else 3)
+args, model, equations, provider, recordings = setup(__doc__)
+result = bench_scaling(
+    model, recordings[0], provider, n_ticks=500 if args.quick else 2000, rounds=1 if args.quick else 3
+)
 for e in result["rows"]:
     for variant in ("compiled", "compiled_proxsuite_every_tick", "general"):
         print(row(f"{e['extra_rows']} rows, {variant}", e[variant]))

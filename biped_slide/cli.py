@@ -194,9 +194,10 @@ def _load_model(args: argparse.Namespace):
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
     from biped_slide import codegen
+    from biped_slide.controller.compiled_qp import controller_functions
 
     model = _load_model(args)
-    functions = codegen.controller_functions(model)
+    functions = controller_functions(model)
     urdf_hash = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
     try:
         cflags = shlex.split(args.cflags)

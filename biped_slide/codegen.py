@@ -1,38 +1,40 @@
-"""Generated C for the controller's per-tick terms, and its runtime.
+"""Generated C for the per-tick terms: sources, manifest, hash checks and the direct-call runtime.
 
-``generate`` writes CasADi-generated C sources and a header for
+``generate`` writes CasADi-generated C sources and a header for a list of
+``casadi.Function`` objects, compiles them into one shared library
+(:mod:`biped_slide.build`), and writes ``manifest.json`` (function names,
+input/output shapes, source and library hashes, compiler and flags).
+:func:`term_functions` gives the functions of the model and its convergence
+equations:
 
-* ``model_terms(q, v)``: D, C qd, G, J, Jdot qd, the contact point's
-  Jacobian J_pc and drift, the relative CoM, its Jacobian [J_x; J_y] and
-  drift, and L_c (Eqs. 6-8, 16, 38-51), and
+* ``model_terms(q, v)``: every :class:`~biped_slide.terms.ModelTerms` field
+  (D, C qd, G, J, Jdot qd, J_pc and its drift, the relative CoM, its
+  Jacobian [J_x; J_y] and drift, L_c; Eqs. 6-8, 16, 38-51), and
 * ``<equation>_terms(qp, dqp, *params)`` for each convergence equation:
-  E, U, J_E, J_U, Jdot_U qd_p, Jdot_E qd_p, J_P, P0 (Eqs. 1, 10-12, 18-20, 34-35),
-* ``qp_sliding``, ``qp_stopping``, ``qp_standing(q, v, p)``: the whole QP
-  assembly of each controller mode (A, b, C, l, u and the force map S, s0),
-  traced from the constraint objects (:mod:`biped_slide.controller.compiled_qp`),
+  every :class:`~biped_slide.terms.EquationTerms` field (E, U, J_E, J_U,
+  Jdot_U qd_p, Jdot_E qd_p, J_P, P0; Eqs. 1, 10-12, 18-20, 34-35).
 
-compiles them into one shared library with the system C compiler, and writes
-``manifest.json`` (function names, input/output shapes, source and library
-hashes, compiler and flags).  Nothing in the output depends on the time or on
-absolute paths, so the same inputs regenerate the same files.
+The controller adds its compiled QP assembly to the same library
+(:mod:`biped_slide.controller.compiled_qp`).  Nothing in the output depends
+on the time or on absolute paths, so the same inputs regenerate the same
+files.
 
-At run time :class:`CompiledLibrary` loads the library with ``ctypes`` and
-calls each function directly on preallocated buffers (about 1 us a call,
-against about 20 us for ``casadi.Function.__call__``).  A library whose
-sources no longer match the current equations, or whose bytes no longer match
-the manifest, is detected by hash and rebuilt (``rebuild=True``) or refused.
-:func:`load_terms` builds into a cache and falls back, with a warning, to
-in-process CasADi when no C compiler is found.
+At run time :class:`CompiledFunction` calls each function directly through
+``ctypes`` on preallocated buffers (about 1 us a call, against about 20 us
+for ``casadi.Function.__call__``).  A library whose sources no longer match
+the current functions, or whose bytes no longer match the manifest, is
+detected by hash and rebuilt (``rebuild=True``) or refused.
+:func:`load_functions` builds into the cache of :mod:`biped_slide.build` and
+falls back, with a warning, to in-process CasADi when no C compiler is
+found.  The outputs are read by name (:class:`CompiledFunction.named`),
+never by position.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
 import os
-import shutil
-import subprocess
 import tempfile
 import warnings
 from collections.abc import Sequence
@@ -42,27 +44,23 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from biped_slide import build
 from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
 from biped_slide.errors import CodegenError
+from biped_slide.files import prepare_output_dir, write_bytes_atomic
 from biped_slide.model import BipedModel
 from biped_slide.symbolic import SymbolicModel
 
 #: Base name of the generated source, header and library.
 LIBRARY_STEM = "biped_slide_terms"
 #: Default compiler flags (position-independent shared library, optimised).
-DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
+DEFAULT_CFLAGS: tuple[str, ...] = build.DEFAULT_CFLAGS
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
 
 
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def controller_functions(
-    model: BipedModel, equations: Sequence[ConvergenceEquation] | None = None
-) -> list[ca.Function]:
-    """The ``casadi.Function`` objects the controller evaluates each tick.
+def term_functions(model: BipedModel, equations: Sequence[ConvergenceEquation] | None = None) -> list[ca.Function]:
+    """``model_terms`` and one ``<equation>_terms`` per equation, as ``casadi.Function`` objects.
 
     Parameters
     ----------
@@ -78,11 +76,7 @@ def controller_functions(
     names = [eq.name for eq in equations]
     if len(set(names)) != len(names):
         raise CodegenError(f"equation names must be unique, got {names}")
-    # Imported here: the controller package imports this module.
-    from biped_slide.controller.compiled_qp import shipped_qp_functions
-
-    dynamics = symbolic.dynamics_function()
-    return [dynamics, *(eq.function() for eq in equations), *shipped_qp_functions(model, dynamics, equations)]
+    return [symbolic.model_terms_function(), *(eq.function() for eq in equations)]
 
 
 def _shape(sp: ca.Sparsity) -> list[int]:
@@ -113,41 +107,12 @@ def generate_sources(functions: Sequence[ca.Function]) -> dict[str, bytes]:
 
 def find_compiler(cc: str | None = None) -> str | None:
     """The C compiler to use: ``cc``, else ``$CC``, else ``cc``; None if absent."""
-    candidate = cc or os.environ.get("CC") or "cc"
-    return shutil.which(candidate)
-
-
-def _compiler_version(compiler: str) -> str:
-    try:
-        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30, check=False)
-    except OSError as exc:
-        raise CodegenError(f"cannot run C compiler {compiler!r}: {exc}") from None
-    return (out.stdout or out.stderr).splitlines()[0].strip() if (out.stdout or out.stderr) else "unknown"
+    return build.find_compiler(cc)
 
 
 def library_name() -> str:
     """File name of the shared library on this platform."""
-    return f"lib{LIBRARY_STEM}.dylib" if os.uname().sysname == "Darwin" else f"lib{LIBRARY_STEM}.so"
-
-
-def _prepare_dir(out_dir: Path) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CodegenError(f"cannot create output directory {out_dir}: {exc.strerror or exc}") from None
-    if not out_dir.is_dir():
-        raise CodegenError(f"output path {out_dir} is not a directory")
-    if not os.access(out_dir, os.W_OK | os.X_OK):
-        raise CodegenError(f"output directory {out_dir} is not writable")
-
-
-def _write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise CodegenError(f"cannot write {path}: {exc.strerror or exc}") from None
+    return build.shared_library_name(LIBRARY_STEM)
 
 
 def generate(
@@ -186,40 +151,32 @@ def generate(
     CodegenError
         If the directory is not writable, no compiler is found, or the build fails.
     """
-    out = Path(out_dir)
-    _prepare_dir(out)
+    out = prepare_output_dir(out_dir)
     sources = generate_sources(functions)
     for name, data in sources.items():
-        _write(out / name, data)
+        write_bytes_atomic(out / name, data)
     manifest: dict = {
         "format": MANIFEST_FORMAT,
         "casadi_version": ca.__version__,
         "urdf_sha256": urdf_sha256,
         "functions": [_signature(fn) for fn in functions],
-        "sources": {name: _sha256(data) for name, data in sources.items()},
+        "sources": {name: build.sha256(data) for name, data in sources.items()},
         "library": None,
         "compiler": None,
     }
     if compile:
-        compiler = find_compiler(cc)
+        compiler = build.find_compiler(cc)
         if compiler is None:
             raise CodegenError(f"no C compiler found (tried {cc or os.environ.get('CC') or 'cc'!r}); use --no-compile")
         lib = out / library_name()
-        tmp_lib = out / (library_name() + ".tmp")
-        cmd = [compiler, *cflags, "-o", tmp_lib.name, f"{LIBRARY_STEM}.c", "-lm"]
-        proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            tmp_lib.unlink(missing_ok=True)
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise CodegenError(f"C compiler failed ({' '.join(cmd)}): {first}")
-        os.replace(tmp_lib, lib)
-        manifest["library"] = {"file": lib.name, "sha256": _sha256(lib.read_bytes())}
+        build.compile_shared([f"{LIBRARY_STEM}.c"], lib, cwd=out, cc=compiler, cflags=cflags)
+        manifest["library"] = {"file": lib.name, "sha256": build.sha256(lib.read_bytes())}
         manifest["compiler"] = {
             "command": Path(compiler).name,
-            "version": _compiler_version(compiler),
+            "version": build.compiler_version(compiler),
             "flags": list(cflags),
         }
-    _write(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
+    write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
     return manifest
 
 
@@ -231,9 +188,9 @@ class CompiledFunction:
     """A generated C function called through ``ctypes`` on fixed buffers.
 
     Calling ``f(*inputs)`` copies each input into its buffer, makes one
-    foreign call and returns the output buffers (NumPy arrays of the output
-    shapes).  The returned arrays are overwritten by the next call: copy
-    them to keep them.
+    foreign call and returns the outputs by name (:attr:`named`, NumPy
+    arrays of the output shapes).  The arrays are the function's own
+    buffers, overwritten by the next call: copy them to keep them.
 
     Parameters
     ----------
@@ -241,7 +198,18 @@ class CompiledFunction:
         The loaded library.
     signature : dict
         The function's entry of the manifest.
+
+    Attributes
+    ----------
+    inputs : list of numpy.ndarray
+        The input buffers, in the function's argument order (:attr:`input_names`).
+    named_inputs : dict[str, numpy.ndarray]
+        The same buffers by argument name.
+    named : dict[str, numpy.ndarray]
+        The output buffers by output name.
     """
+
+    compiled = True
 
     def __init__(self, lib: ctypes.CDLL, signature: dict) -> None:
         self.name: str = signature["name"]
@@ -257,14 +225,16 @@ class CompiledFunction:
         self.input_names = [i["name"] for i in signature["inputs"]]
         self.output_names = [o["name"] for o in signature["outputs"]]
         self.inputs = [np.zeros(int(np.prod(i["shape"]))) for i in signature["inputs"]]
-        self.outputs = [np.zeros(tuple(o["shape"]), order="F") for o in signature["outputs"]]
+        outputs = [np.zeros(tuple(o["shape"]), order="F") for o in signature["outputs"]]
+        self.named_inputs = dict(zip(self.input_names, self.inputs, strict=True))
+        self.named = dict(zip(self.output_names, outputs, strict=True))
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(sz_w, 1))
         self._arg = (ctypes.c_void_p * max(sz_arg, len(self.inputs)))()
-        self._res = (ctypes.c_void_p * max(sz_res, len(self.outputs)))()
+        self._res = (ctypes.c_void_p * max(sz_res, len(outputs)))()
         for k, buf in enumerate(self.inputs):
             self._arg[k] = buf.ctypes.data
-        for k, buf in enumerate(self.outputs):
+        for k, buf in enumerate(outputs):
             self._res[k] = buf.ctypes.data
         self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         self._fn.restype = ctypes.c_int
@@ -276,7 +246,7 @@ class CompiledFunction:
             0,
         )
 
-    def __call__(self, *inputs: object) -> list[np.ndarray]:
+    def __call__(self, *inputs: object) -> dict[str, np.ndarray]:
         bufs = self.inputs
         if len(inputs) != len(bufs):
             raise CodegenError(f"{self.name} takes {len(bufs)} inputs {self.input_names}, got {len(inputs)}")
@@ -284,16 +254,21 @@ class CompiledFunction:
             bufs[k][:] = inputs[k]
         if self._fn(*self._call_args) != 0:
             raise CodegenError(f"{self.name} returned an error")
-        return self.outputs
+        return self.named
 
-    def call_raw(self) -> list[np.ndarray]:
+    def call_raw(self) -> dict[str, np.ndarray]:
         """Call on the current contents of :attr:`inputs` (no copies, no checks)."""
         self._fn(*self._call_args)
-        return self.outputs
+        return self.named
 
 
 class CasadiFunction:
-    """In-process ``casadi.Function`` with the interface of :class:`CompiledFunction`."""
+    """In-process ``casadi.Function`` with the interface of :class:`CompiledFunction`.
+
+    Each call returns new arrays (:attr:`named` holds those of the last call).
+    """
+
+    compiled = False
 
     def __init__(self, fn: ca.Function) -> None:
         self._fn = fn
@@ -301,25 +276,31 @@ class CasadiFunction:
         self.input_names = [fn.name_in(i) for i in range(fn.n_in())]
         self.output_names = [fn.name_out(i) for i in range(fn.n_out())]
         self.inputs = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
+        self.named_inputs = dict(zip(self.input_names, self.inputs, strict=True))
+        self.named = {name: np.zeros((fn.size1_out(i), fn.size2_out(i))) for i, name in enumerate(self.output_names)}
 
-    def __call__(self, *inputs: object) -> list[np.ndarray]:
+    def _named(self, values: Sequence[ca.DM]) -> dict[str, np.ndarray]:
+        self.named = {name: np.array(x) for name, x in zip(self.output_names, values, strict=True)}
+        return self.named
+
+    def __call__(self, *inputs: object) -> dict[str, np.ndarray]:
         if len(inputs) != len(self.inputs):
             raise CodegenError(f"{self.name} takes {len(self.inputs)} inputs {self.input_names}, got {len(inputs)}")
-        return [np.array(x) for x in self._fn(*inputs)]
+        return self._named(self._fn(*inputs))
 
-    def call_raw(self) -> list[np.ndarray]:
+    def call_raw(self) -> dict[str, np.ndarray]:
         """Call on the current contents of :attr:`inputs`."""
-        return [np.array(x) for x in self._fn(*self.inputs)]
+        return self._named(self._fn(*self.inputs))
 
 
 @dataclass
 class TermLibrary:
-    """The controller's term functions by name, compiled or in-process.
+    """Generated functions by name, compiled or in-process.
 
     Attributes
     ----------
     functions : dict[str, CompiledFunction | CasadiFunction]
-        By function name (``model_terms``, ``sliding_terms``, ...).
+        By function name (``model_terms``, ``sliding_terms``, ``qp_sliding`` ...).
     compiled : bool
         True when the functions are the compiled C library.
     directory : Path or None
@@ -335,6 +316,9 @@ class TermLibrary:
             return self.functions[name]
         except KeyError:
             raise CodegenError(f"no term function {name!r}; have {sorted(self.functions)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.functions
 
 
 def _read_manifest(directory: Path) -> dict:
@@ -369,12 +353,12 @@ def check_library(
     problems = []
     if sources is None:
         sources = generate_sources(functions)
-    expected = {name: _sha256(data) for name, data in sources.items()}
+    expected = {name: build.sha256(data) for name, data in sources.items()}
     if manifest.get("sources") != expected:
         problems.append("sources differ from what the current model and equations generate (stale)")
     for name, digest in (manifest.get("sources") or {}).items():
         path = directory / name
-        if not path.is_file() or _sha256(path.read_bytes()) != digest:
+        if not path.is_file() or build.sha256(path.read_bytes()) != digest:
             problems.append(f"{name} does not match its hash in the manifest")
     lib = manifest.get("library")
     if not lib:
@@ -383,7 +367,7 @@ def check_library(
         path = directory / lib["file"]
         if not path.is_file():
             problems.append(f"library {lib['file']} is missing")
-        elif _sha256(path.read_bytes()) != lib["sha256"]:
+        elif build.sha256(path.read_bytes()) != lib["sha256"]:
             problems.append(f"library {lib['file']} does not match its hash in the manifest (corrupt)")
     return problems
 
@@ -425,40 +409,36 @@ def load_library(
         if problems:  # pragma: no cover - a fresh build is consistent
             raise CodegenError(f"rebuilt library in {directory} is still inconsistent: " + "; ".join(problems))
     manifest = _read_manifest(directory)
-    try:
-        lib = ctypes.CDLL(str((directory / manifest["library"]["file"]).resolve()))
-    except OSError as exc:
-        raise CodegenError(f"cannot load {directory / manifest['library']['file']}: {exc}") from None
+    lib = build.load_library(directory / manifest["library"]["file"])
     funcs = {sig["name"]: CompiledFunction(lib, sig) for sig in manifest["functions"]}
     return TermLibrary(funcs, compiled=True, directory=directory)
 
 
 def default_cache_dir() -> Path:
     """Cache for runtime builds: ``$BIPED_SLIDE_CACHE`` or ``~/.cache/biped_slide``."""
-    env = os.environ.get("BIPED_SLIDE_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "biped_slide"
+    return build.default_cache_dir()
 
 
-def load_terms(
-    model: BipedModel,
-    equations: Sequence[ConvergenceEquation] | None = None,
+def load_functions(
+    functions: Sequence[ca.Function],
     *,
     cache_dir: str | Path | None = None,
     cc: str | None = None,
     prefer_compiled: bool = True,
+    urdf_sha256: str = "",
+    label: str = "terms",
 ) -> TermLibrary:
-    """The controller's terms: compiled when possible, in-process CasADi otherwise.
+    """``functions`` compiled into one library when possible, in-process CasADi otherwise.
 
     The library is built on first use into ``cache_dir`` (default
     :func:`default_cache_dir`) under a folder named by the sources' hash, so
-    different robots and equations never share a build.  Without a C
-    compiler a ``RuntimeWarning`` is issued and the in-process CasADi
-    functions are returned (same values, about 20 times slower a call).
+    different robots, equations and constraint sets never share a build.
+    Without a C compiler a ``RuntimeWarning`` is issued and the in-process
+    CasADi functions are returned (same values, about 20 times slower a call).
     """
-    functions = controller_functions(model, equations)
-    if prefer_compiled and find_compiler(cc) is None:
+    if prefer_compiled and build.find_compiler(cc) is None:
         warnings.warn(
-            "no C compiler found: using in-process CasADi for the controller terms (slower)",
+            f"no C compiler found: using in-process CasADi for the controller {label} (slower)",
             RuntimeWarning,
             stacklevel=2,
         )
@@ -466,7 +446,29 @@ def load_terms(
     if not prefer_compiled:
         return TermLibrary({fn.name(): CasadiFunction(fn) for fn in functions}, compiled=False)
     sources = generate_sources(functions)
-    digest = _sha256(b"".join(sources.values()))[:16]
+    digest = build.cache_key(list(sources.values()))
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    urdf_hash = _sha256(model.urdf_path.read_bytes())
-    return load_library(directory / digest, functions, rebuild=True, cc=cc, urdf_sha256=urdf_hash, sources=sources)
+    return load_library(directory / digest, functions, rebuild=True, cc=cc, urdf_sha256=urdf_sha256, sources=sources)
+
+
+def load_terms(
+    model: BipedModel,
+    equations: Sequence[ConvergenceEquation] | None = None,
+    *,
+    extra_functions: Sequence[ca.Function] = (),
+    cache_dir: str | Path | None = None,
+    cc: str | None = None,
+    prefer_compiled: bool = True,
+) -> TermLibrary:
+    """The model's and the equations' terms (:func:`term_functions`), plus ``extra_functions``, in one library.
+
+    See :func:`load_functions` for the cache and the fallback without a C compiler.
+    """
+    functions = [*term_functions(model, equations), *extra_functions]
+    return load_functions(
+        functions,
+        cache_dir=cache_dir,
+        cc=cc,
+        prefer_compiled=prefer_compiled,
+        urdf_sha256=build.sha256(model.urdf_path.read_bytes()),
+    )

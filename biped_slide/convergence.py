@@ -20,6 +20,7 @@ that mu* of Eq. 15 can be fed in) and :func:`standing_equation` (Eqs. 18-20).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -29,6 +30,10 @@ import numpy as np
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import EQUATION_TERM_NAMES, EquationTerms, equation_function_name, term_shape
+
+#: A NumPy twin of an equation's terms: (model, qp, dqp, parameters) -> EquationTerms, from Pinocchio's numbers.
+NumericTwin = Callable[[BipedModel, np.ndarray, np.ndarray, dict[str, float]], EquationTerms]
 
 
 class Contact(Enum):
@@ -153,6 +158,11 @@ class ConvergenceEquation:
         coefficient of F_x = -mu F_y.
     description : str
         One line for reports.
+    numeric : callable, optional
+        A NumPy twin of the terms, ``numeric(model, qp, dqp, params) ->
+        EquationTerms``, written from Pinocchio's quantities independently
+        of the CasADi derivation; the provider contract test checks every
+        provider against it.  The shipped equations have one.
 
     Raises
     ------
@@ -171,6 +181,7 @@ class ConvergenceEquation:
         parameters: dict[str, ca.SX] | None = None,
         friction_parameter: str | None = None,
         description: str = "",
+        numeric: NumericTwin | None = None,
     ) -> None:
         if not name.isidentifier():
             raise BipedSlideError(f"equation name must be an identifier, got {name!r}")
@@ -179,6 +190,7 @@ class ConvergenceEquation:
         self.contact = Contact(contact)
         self.parameters: dict[str, ca.SX] = dict(parameters or {})
         self.description = description
+        self.numeric = numeric
         for key, sym in self.parameters.items():
             if not (isinstance(sym, ca.SX) and sym.is_symbolic() and sym.numel() == 1):
                 raise BipedSlideError(f"parameter {key!r} must be a scalar casadi.SX symbol")
@@ -216,12 +228,15 @@ class ConvergenceEquation:
         self._check = ca.Function(
             f"{name}_check", [*args, s.ddqp], [self.E_dot, self.J_E @ s.ddqp, self.Jdot_E_dqp, U, P]
         )
+        outputs = self.term_outputs()
+        if tuple(outputs) != EQUATION_TERM_NAMES:  # pragma: no cover - a programming error, caught by the tests
+            raise RuntimeError(f"term outputs {list(outputs)} are not EquationTerms' {list(EQUATION_TERM_NAMES)}")
         self._terms = ca.Function(
-            f"{name}_terms",
+            equation_function_name(name),
             args,
-            [ca.densify(x) for x in self.term_outputs().values()],
+            [ca.densify(x) for x in outputs.values()],
             names,
-            list(self.term_outputs()),
+            list(outputs),
         )
 
     # ----------------------------------------------------------------- terms
@@ -246,8 +261,8 @@ class ConvergenceEquation:
         """``casadi.Function`` (qp, dqp, *parameters) -> :meth:`term_outputs`."""
         return self._terms
 
-    def evaluate(self, qp: np.ndarray, dqp: np.ndarray, **params: float) -> dict[str, np.ndarray | float]:
-        """Evaluate the terms in-process (CasADi).
+    def evaluate(self, qp: np.ndarray, dqp: np.ndarray, **params: float) -> EquationTerms:
+        """Evaluate the terms in-process (CasADi), as :class:`~biped_slide.terms.EquationTerms`.
 
         Scalars (E, U, the drifts, P0) come back as ``float``, the 1 x n
         Jacobians (J_E, J_U, J_P) as 1-D arrays of length n.
@@ -256,8 +271,13 @@ class ConvergenceEquation:
         out: dict[str, np.ndarray | float] = {}
         for key, value in zip(self.term_outputs(), values, strict=True):
             arr = np.array(value)
-            out[key] = float(arr[0, 0]) if arr.size == 1 else arr.ravel()
-        return out
+            out[key] = float(arr[0, 0]) if term_shape(EquationTerms, key, 0, self.symbols.n) == () else arr.ravel()
+        return EquationTerms(**out)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The parameters' names, in the order of the generated function's inputs after qp and dqp."""
+        return tuple(self.parameters)
 
     def _param_values(self, params: dict[str, float]) -> list[float]:
         unknown = sorted(set(params) - set(self.parameters))
@@ -365,6 +385,58 @@ class ConvergenceEquation:
         return VerificationReport(self.name, n_states, worst, tolerance, worst_state)
 
 
+def _posture_state(model: BipedModel, qp: np.ndarray, dqp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    q = np.zeros(model.nq)
+    v = np.zeros(model.nq)
+    q[N_BASE:], v[N_BASE:] = qp, dqp
+    return q, v
+
+
+def _relative_com(model: BipedModel, q: np.ndarray, v: np.ndarray) -> tuple:
+    """x, y, J_x, J_y, Jdot_x qd_p, Jdot_y qd_p, L_c row (posture columns) and its drift, from Pinocchio."""
+    x, y = model.com_relative(q)
+    J_x, J_y = model.com_relative_jacobian(q)
+    dx, dy = model.com_relative_drift(q, v)
+    row = model.centroidal_momentum_jacobian(q)[N_BASE:]
+    return x, y, J_x, J_y, dx, dy, row, model.centroidal_momentum_drift(q, v)
+
+
+def _sliding_numeric(model: BipedModel, qp: np.ndarray, dqp: np.ndarray, params: dict[str, float]) -> EquationTerms:
+    """Eqs. (10)-(12) from Pinocchio's relative CoM and centroidal momentum matrix."""
+    q, v = _posture_state(model, qp, dqp)
+    mu = float(params["mu"])
+    x, y, J_x, J_y, dx, dy, row, drift = _relative_com(model, q, v)
+    m, g = model.total_mass, model.gravity
+    return EquationTerms(
+        E=float(row @ dqp),
+        U=-(mu * y + x),
+        J_E=row,
+        J_U=-(mu * J_y + J_x),
+        Jdot_U_dqp=-(mu * dy + dx),
+        Jdot_E_dqp=drift,
+        J_P=m * J_y,
+        P0=m * (dy + g),
+    )
+
+
+def _standing_numeric(model: BipedModel, qp: np.ndarray, dqp: np.ndarray, params: dict[str, float]) -> EquationTerms:
+    """Eqs. (18)-(20) from Pinocchio: E is the angular momentum about the contact point."""
+    q, v = _posture_state(model, qp, dqp)
+    x, y, J_x, J_y, dx, dy, row, drift = _relative_com(model, q, v)
+    m, g = model.total_mass, model.gravity
+    J_E = row + m * (x * J_y - y * J_x)
+    return EquationTerms(
+        E=float(J_E @ dqp),
+        U=-x,
+        J_E=J_E,
+        J_U=-J_x,
+        Jdot_U_dqp=-dx,
+        Jdot_E_dqp=drift + m * (x * dy - y * dx),
+        J_P=np.zeros(model.n_posture),
+        P0=m * g,
+    )
+
+
 def sliding_equation(symbols: PostureSymbols) -> ConvergenceEquation:
     """The sliding equation, Eqs. (10)-(12).
 
@@ -384,6 +456,7 @@ def sliding_equation(symbols: PostureSymbols) -> ConvergenceEquation:
         parameters={"mu": mu},
         friction_parameter="mu",
         description="Eqs. (10)-(12): E = L_c, U = -(mu y_com + x_com), P = F_y",
+        numeric=_sliding_numeric,
     )
 
 
@@ -402,6 +475,7 @@ def standing_equation(symbols: PostureSymbols) -> ConvergenceEquation:
         P=ca.SX(s.m * s.g),
         contact=Contact.STANDING,
         description="Eqs. (18)-(20): E = L_c + m(x yd - y xd), U = -x_com, P = m g",
+        numeric=_standing_numeric,
     )
 
 

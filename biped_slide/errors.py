@@ -23,3 +23,7 @@ class StateError(BipedSlideError):
 
 class CodegenError(BipedSlideError):
     """Generated code cannot be written, built, or trusted."""
+
+
+class OutputError(BipedSlideError):
+    """An output directory or file cannot be created or written."""

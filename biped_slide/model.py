@@ -39,6 +39,7 @@ import pinocchio as pin
 
 from biped_slide.conventions import FORWARD, NORMAL, PLANE, UP
 from biped_slide.errors import ModelError, StateError
+from biped_slide.terms import ModelTerms
 
 #: Joint types of a URDF that biped_slide supports.
 SUPPORTED_URDF_JOINTS = ("revolute", "prismatic", "fixed")
@@ -397,6 +398,39 @@ class BipedModel:
         q, v = self.check_q(q), self.check_v(v)
         h = pin.computeCentroidalMomentum(self.model, self.data, q, v)
         return float(np.dot(np.array(h.angular), NORMAL))
+
+    def centroidal_momentum_jacobian(self, q: object) -> np.ndarray:
+        """dL_c/dqd (nq,): the angular row of the centroidal momentum matrix, counter-clockwise positive.
+
+        L_c = row @ qd (Eq. 6).  The base columns vanish: translating the
+        whole robot moves every body and the CoM together.
+        """
+        q = self.check_q(q)
+        Ag = np.array(pin.computeCentroidalMap(self.model, self.data, q))
+        return NORMAL @ Ag[3:]
+
+    def centroidal_momentum_drift(self, q: object, v: object) -> float:
+        """d/dt(dL_c/dqd) qd, so that dL_c/dt = row @ qdd + drift, kg m^2/s^2."""
+        q, v = self.check_q(q), self.check_v(v)
+        dAg = np.array(pin.computeCentroidalMapTimeVariation(self.model, self.data, q, v))
+        return float(NORMAL @ (dAg[3:] @ v))
+
+    def terms(self, q: object, v: object) -> ModelTerms:
+        """Every :class:`~biped_slide.terms.ModelTerms` field at (q, qd), from Pinocchio's algorithms."""
+        q, v = self.check_q(q), self.check_v(v)
+        return ModelTerms(
+            D=self.mass_matrix(q),
+            Cv=self.coriolis_vector(q, v),
+            G=self.gravity_vector(q),
+            J=self.contact_jacobian(q),
+            Jdot_v=self.contact_drift(q, v),
+            J_pc=self.contact_point_jacobian(q),
+            drift_pc=self.contact_point_drift(q, v),
+            com_rel=self.com_relative(q),
+            J_com_rel=self.com_relative_jacobian(q),
+            com_rel_drift=self.com_relative_drift(q, v),
+            Lc=self.centroidal_angular_momentum(q, v),
+        )
 
     def neutral(self) -> np.ndarray:
         """Configuration of zeros (the robot straight up, hip at the origin)."""

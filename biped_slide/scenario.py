@@ -19,7 +19,6 @@ import copy
 import math
 import re
 import tempfile
-import time
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,12 +29,16 @@ from typing import Any
 import numpy as np
 
 from biped_slide.config import ConfigError, ControllerConfig, load_config
-from biped_slide.controller import BalanceController
-from biped_slide.controller.friction import Mode
+from biped_slide.controller import BalanceController, Mode
+from biped_slide.convergence import PostureSymbols, shipped_equations
 from biped_slide.model import BipedModel, default_urdf_path
+from biped_slide.providers import compiled_provider
+from biped_slide.sim.engine import Engine
 from biped_slide.sim.posture import balanced_posture, release_state
 from biped_slide.sim.runner import RunLog, run_closed_loop
 from biped_slide.sim.terrain import Friction, Terrain
+from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import TermProvider
 
 ENGINES = ("pybullet", "reference")
 _CONTROLLER_ROOTS = ("sliding", "standing", "controller")
@@ -271,7 +274,25 @@ def robot_model(foot_radius: float, workdir: Path | None = None) -> BipedModel:
 
 @dataclass
 class ScenarioRun:
-    """A finished run: the scenario, its pieces and the log."""
+    """A finished run: the scenario, its pieces and the log.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The resolved scenario (a copy).
+    engine : str
+        ``pybullet`` or ``reference``.
+    model : BipedModel
+        The robot that ran.
+    terrain : Terrain
+    friction : Friction
+    controller : BalanceController
+        The controller after the run.
+    log : RunLog
+        Every tick.
+    q0, v0 : numpy.ndarray
+        The release state.
+    """
 
     scenario: Scenario
     engine: str
@@ -280,8 +301,13 @@ class ScenarioRun:
     friction: Friction
     controller: BalanceController
     log: RunLog
-    wall_time_s: float
-    release: tuple[np.ndarray, np.ndarray]
+    q0: np.ndarray
+    v0: np.ndarray
+
+    @property
+    def wall_time_s(self) -> float:
+        """Wall-clock time of the simulation loop, s."""
+        return self.log.wall_time_s
 
 
 def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarray]:
@@ -301,8 +327,15 @@ def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarr
     return release_state(model, posture, s["release.speed"])
 
 
-def make_engine(scenario: Scenario, engine: str, model: BipedModel, terrain: Terrain, gui: bool = False):
-    """The simulator for ``engine`` ('pybullet' or 'reference')."""
+def make_engine(
+    scenario: Scenario,
+    engine: str,
+    model: BipedModel,
+    terrain: Terrain,
+    gui: bool = False,
+    provider: TermProvider | None = None,
+) -> Engine:
+    """The simulator for ``engine`` ('pybullet' or 'reference'); ``provider`` gives the reference its model terms."""
     friction = scenario.friction()
     mu = friction.mean if friction.amplitude == 0.0 else friction.on(terrain)
     if engine == "pybullet":
@@ -320,7 +353,12 @@ def make_engine(scenario: Scenario, engine: str, model: BipedModel, terrain: Ter
         from biped_slide.sim.reference import ReferenceSimulator
 
         return ReferenceSimulator(
-            model, mu, dt=scenario["scenario.dt"], terrain=terrain, max_airborne=scenario["fall.max_airborne"]
+            model,
+            mu,
+            dt=scenario["scenario.dt"],
+            terrain=terrain,
+            max_airborne=scenario["fall.max_airborne"],
+            provider=provider,
         )
     raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
 
@@ -358,16 +396,18 @@ def run_scenario(
     terrain = scenario.terrain()
     friction = scenario.friction()
     mode = Mode(scenario["scenario.initial_mode"])
-    controller = BalanceController(model, scenario.controller_config(), dt=scenario["scenario.dt"], mode=mode)
+    equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
+    provider = compiled_provider(model, equations)
+    controller = BalanceController(
+        model, scenario.controller_config(), provider=provider, dt=scenario["scenario.dt"], mode=mode,
+        equations=equations,
+    )  # fmt: skip
     controller.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
-    sim = make_engine(scenario, engine, model, terrain, gui)
+    sim = make_engine(scenario, engine, model, terrain, gui, provider=provider)
     q0, v0 = release(scenario, model)
     try:
         sim.reset(q0, v0)
-        start = time.perf_counter()
-        log = run_closed_loop(controller, sim, duration, progress)
-        wall = time.perf_counter() - start
+        log = run_closed_loop(controller, sim, duration, progress, engine=engine)
     finally:
-        if hasattr(sim, "close"):
-            sim.close()
-    return ScenarioRun(copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, wall, (q0, v0))
+        sim.close()
+    return ScenarioRun(copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, q0, v0)

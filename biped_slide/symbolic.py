@@ -25,6 +25,7 @@ import numpy as np
 
 from biped_slide.conventions import NORMAL, PLANE
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.terms import MODEL_FUNCTION, MODEL_TERM_NAMES
 
 
 def _skew(w: ca.SX) -> ca.SX:
@@ -180,24 +181,24 @@ class SymbolicModel:
             list(outputs),
         )
 
-    def dynamics_function(self) -> ca.Function:
-        """(q, v) -> D, Cv, G, J, Jdot_v, J_pc, drift_pc, com_rel, J_com_rel, com_rel_drift, Lc."""
-        return self.function(
-            "model_terms",
-            {
-                "D": self.D,
-                "Cv": self.Cv,
-                "G": self.G,
-                "J": self.J_contact,
-                "Jdot_v": self.contact_drift,
-                "J_pc": self.J_contact_point,
-                "drift_pc": self.contact_point_drift,
-                "com_rel": self.com_relative,
-                "J_com_rel": self.J_com_relative,
-                "com_rel_drift": self.com_relative_drift,
-                "Lc": self.Lc,
-            },
-        )
+    def model_terms_function(self) -> ca.Function:
+        """(q, v) -> every :class:`~biped_slide.terms.ModelTerms` field, by name (``model_terms``)."""
+        expressions = {
+            "D": self.D,
+            "Cv": self.Cv,
+            "G": self.G,
+            "J": self.J_contact,
+            "Jdot_v": self.contact_drift,
+            "J_pc": self.J_contact_point,
+            "drift_pc": self.contact_point_drift,
+            "com_rel": self.com_relative,
+            "J_com_rel": self.J_com_relative,
+            "com_rel_drift": self.com_relative_drift,
+            "Lc": self.Lc,
+        }
+        if tuple(expressions) != MODEL_TERM_NAMES:  # pragma: no cover - a programming error, caught by the tests
+            raise RuntimeError(f"the mirror's terms {list(expressions)} are not ModelTerms' {list(MODEL_TERM_NAMES)}")
+        return self.function(MODEL_FUNCTION, expressions)
 
     def posture_substitution(self, qp: ca.SX, dqp: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Full (q, v) with zero base position and velocity, posture from (qp, dqp)."""

@@ -1,4 +1,4 @@
-"""The benchmarks run (quick) and report what issue 5 asks for; timings are never asserted."""
+"""The benchmarks run (quick) and report every section and target; timings are never asserted."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-import biped_slide.bench as bench_module
 from biped_slide.bench import run_bench
+from biped_slide.bench.report import markdown
 
 KEYS = (
     "tick_median_us",
@@ -84,8 +84,11 @@ def test_solvers_and_scaling_are_reported(bench) -> None:
     solvers = result["qp_solvers"]
     assert solvers["proxsuite_warm"]["installed"] and solvers["proxsuite_warm"]["failures"] == 0
     assert solvers["proxsuite_warm"]["max_torque_diff"] < 1e-5  # ProxSuite without the polish, same QP
+    assert solvers["proxsuite_polished"]["max_torque_diff"] <= 1e-12  # with the polish: the controller's answer
     for key in ("osqp", "quadprog", "daqp"):
         assert key in solvers  # installed or not, each has its row
+        if solvers[key]["installed"] and solvers[key].get("n"):
+            assert solvers[key]["max_dual_residual"] < 1e-5  # their multipliers in the one sign convention
     assert [r["extra_rows"] for r in result["scaling"]["rows"]] == [0, 1, 2, 4, 8]
     sizes = [r["qp_size_standing"]["n_in"] for r in result["scaling"]["rows"]]
     assert sizes == [3, 4, 5, 7, 11]
@@ -93,5 +96,5 @@ def test_solvers_and_scaling_are_reported(bench) -> None:
 
 def test_without_realtime_the_section_is_skipped(bench) -> None:
     _, result = bench
-    md = bench_module._markdown({**result, "realtime_factor": None})
+    md = markdown({**result, "realtime_factor": None})
     assert "Skipped: run_bench was called without a `realtime` callable" in md

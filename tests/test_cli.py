@@ -65,6 +65,10 @@ def test_verify_command() -> None:
         (["verify", "--tolerance", "-1"], "expected a positive number, got '-1'"),
         (["verify", "--foot-frame", "toe"], "no frame 'toe'"),
         (["walk"], "invalid choice: 'walk'"),
+        (["bench", "--quick", "--out", "/proc/x"], "cannot create output directory /proc/x"),
+        (["reproduce", "--out", "/proc/x", "--duration", "0.01"], "cannot create output directory /proc/x"),
+        (["reproduce", "--out", "{blocker}"], "is not a directory"),
+        (["simulate", "stand-recovery", "--out", "{blocker}/sub", "--duration", "0.01"], "cannot create output"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], message: str) -> None:

@@ -10,9 +10,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from biped_slide import codegen
+from biped_slide import build, codegen
+from biped_slide.controller.compiled_qp import controller_functions
 from biped_slide.convergence import Contact, ConvergenceEquation, PostureSymbols, shipped_equations
-from biped_slide.errors import CodegenError
+from biped_slide.errors import CodegenError, OutputError
 from biped_slide.model import BipedModel
 from biped_slide.symbolic import SymbolicModel
 from tests.conftest import random_states
@@ -22,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def functions(model: BipedModel) -> list[ca.Function]:
-    return codegen.controller_functions(model)
+    return controller_functions(model)
 
 
 @pytest.fixture(scope="module")
@@ -57,29 +58,14 @@ def test_compiled_equals_casadi(built: Path, functions: list[ca.Function]) -> No
             args = _inputs(fn, q, v, mu)
             got = lib[fn.name()](*args)
             want = [np.array(x) for x in fn(*args)]
-            for name, g, w in zip(lib[fn.name()].output_names, got, want, strict=True):
+            for k, w in enumerate(want):
+                name = fn.name_out(k)
+                g = got[name]
                 assert g.shape == w.shape
                 finite = np.isfinite(w)  # the friction cone's open side is -inf
                 assert np.array_equal(np.isfinite(g), finite) and np.array_equal(g[~finite], w[~finite])
                 err = np.max(np.abs(g[finite] - w[finite]), initial=0.0) / max(1.0, np.max(np.abs(w[finite])))
                 assert err <= 1e-12, f"{fn.name()}.{name}: {err:.2e}"
-
-
-def test_compiled_model_terms_equal_pinocchio(built: Path, functions: list[ca.Function], model: BipedModel) -> None:
-    f = codegen.load_library(built, functions, rebuild=False)["model_terms"]
-    q, v = random_states(32, 1)[0]
-    D, Cv, G, J, Jdot_v, J_pc, drift_pc, rel, Jrel, drift, Lc = f(q, v)
-    np.testing.assert_allclose(D, model.mass_matrix(q), atol=1e-10)
-    np.testing.assert_allclose(Cv.ravel(), model.coriolis_vector(q, v), atol=1e-10)
-    np.testing.assert_allclose(G.ravel(), model.gravity_vector(q), atol=1e-10)
-    np.testing.assert_allclose(J, model.contact_jacobian(q), atol=1e-12)
-    np.testing.assert_allclose(Jdot_v.ravel(), model.contact_drift(q, v), atol=1e-10)
-    np.testing.assert_allclose(J_pc, model.contact_point_jacobian(q), atol=1e-12)
-    np.testing.assert_allclose(drift_pc.ravel(), model.contact_point_drift(q, v), atol=1e-10)
-    np.testing.assert_allclose(rel.ravel(), model.com_relative(q), atol=1e-12)
-    np.testing.assert_allclose(Jrel, model.com_relative_jacobian(q), atol=1e-12)
-    np.testing.assert_allclose(drift.ravel(), model.com_relative_drift(q, v), atol=1e-10)
-    assert float(Lc[0, 0]) == pytest.approx(model.centroidal_angular_momentum(q, v), abs=1e-10)
 
 
 def test_manifest(built: Path, functions: list[ca.Function]) -> None:
@@ -91,8 +77,8 @@ def test_manifest(built: Path, functions: list[ca.Function]) -> None:
     assert {o["name"]: o["shape"] for o in sig["sliding_terms"]["outputs"]}["J_U"] == [1, 3]
     assert manifest["compiler"]["flags"] == list(codegen.DEFAULT_CFLAGS)
     for name, digest in manifest["sources"].items():
-        assert codegen._sha256((built / name).read_bytes()) == digest
-    assert codegen._sha256((built / manifest["library"]["file"]).read_bytes()) == manifest["library"]["sha256"]
+        assert build.sha256((built / name).read_bytes()) == digest
+    assert build.sha256((built / manifest["library"]["file"]).read_bytes()) == manifest["library"]["sha256"]
     assert codegen.check_library(built, functions) == []
 
 
@@ -102,17 +88,43 @@ def test_generation_is_reproducible(tmp_path: Path, built: Path, functions: list
         assert (tmp_path / name).read_bytes() == (built / name).read_bytes(), name
 
 
-def test_committed_codegen_folder_is_up_to_date(model: BipedModel, functions: list[ca.Function]) -> None:
+def test_committed_codegen_folder_is_up_to_date(tmp_path: Path, functions: list[ca.Function]) -> None:
+    """codegen/ holds what ``biped-slide codegen --out codegen`` writes now, on every CasADi that pyproject allows.
+
+    With the CasADi that wrote it, the sources must be byte for byte what the
+    current functions generate.  Whatever the version, the committed sources
+    are compiled here and every output of every function must equal the
+    current functions' to 1e-12 at seeded states, with the same signatures:
+    another CasADi may print other C for the same functions, never other numbers.
+    """
     folder = REPO / "codegen"
     manifest = json.loads((folder / "manifest.json").read_text())
-    if manifest["casadi_version"] != ca.__version__:
-        pytest.skip(f"codegen/ was made with CasADi {manifest['casadi_version']}, this is {ca.__version__}")
     sources = codegen.generate_sources(functions)
-    for name, data in sources.items():
-        assert (folder / name).read_bytes() == data, f"codegen/{name} is stale: run biped-slide codegen --out codegen"
     assert sorted(p.name for p in folder.iterdir()) == sorted([*sources, "manifest.json", codegen.library_name()]), (
         "codegen/ must hold only what the command writes"
     )
+    assert manifest["functions"] == [codegen._signature(fn) for fn in functions], "codegen/ is stale: other functions"
+    if manifest["casadi_version"] == ca.__version__:
+        for name, data in sources.items():
+            assert (folder / name).read_bytes() == data, f"codegen/{name} is stale: biped-slide codegen --out codegen"
+    shutil.copy(folder / f"{codegen.LIBRARY_STEM}.c", tmp_path)
+    lib_path = tmp_path / codegen.library_name()
+    build.compile_shared([f"{codegen.LIBRARY_STEM}.c"], lib_path, cwd=tmp_path)
+    lib = build.load_library(lib_path)
+    committed = {sig["name"]: codegen.CompiledFunction(lib, sig) for sig in manifest["functions"]}
+    rng = np.random.default_rng(5)
+    for q, v in random_states(33, 10):
+        mu = rng.uniform(-0.1, 0.4)
+        for fn in functions:
+            args = _inputs(fn, q, v, mu)
+            got = committed[fn.name()](*args)
+            for k, want in enumerate(fn(*args)):
+                w = np.array(want)
+                g = got[fn.name_out(k)]
+                finite = np.isfinite(w)
+                assert np.array_equal(np.isfinite(g), finite) and np.array_equal(g[~finite], w[~finite])
+                err = np.max(np.abs(g[finite] - w[finite]), initial=0.0) / max(1.0, np.max(np.abs(w[finite])))
+                assert err <= 1e-12, f"codegen/ {fn.name()}.{fn.name_out(k)} is stale: {err:.2e}"
 
 
 def _copy(src: Path, dst: Path) -> Path:
@@ -126,7 +138,7 @@ def test_stale_sources_are_detected(tmp_path: Path, built: Path, model: BipedMod
     extra = ConvergenceEquation(
         "scaled", symbols, E=2 * symbols.L_c, U=-symbols.x_com, P=ca.SX(2.0), contact=Contact.STANDING
     )
-    new_functions = codegen.controller_functions(model, [*shipped_equations(symbols), extra])
+    new_functions = controller_functions(model, [*shipped_equations(symbols), extra])
     d = _copy(built, tmp_path / "lib")
     problems = codegen.check_library(d, new_functions)
     assert any("stale" in p for p in problems)
@@ -156,7 +168,7 @@ def test_corrupt_library_is_detected_and_rebuilt(tmp_path: Path, built: Path, fu
     lib = codegen.load_library(d, functions, rebuild=True)
     assert lib_path.read_bytes() == (built / codegen.library_name()).read_bytes()
     q, v = random_states(1, 1)[0]
-    np.testing.assert_allclose(lib["model_terms"](q, v)[0], np.array(functions[0](q, v)[0]), atol=1e-12)
+    np.testing.assert_allclose(lib["model_terms"](q, v)["D"], np.array(functions[0](q, v)[0]), atol=1e-12)
 
 
 def test_missing_manifest(tmp_path: Path, functions: list[ca.Function]) -> None:
@@ -176,19 +188,20 @@ def test_load_terms_caches_and_reuses(tmp_path: Path, model: BipedModel) -> None
 
 def test_fallback_without_compiler(tmp_path: Path, model: BipedModel, functions: list[ca.Function]) -> None:
     with pytest.warns(RuntimeWarning, match="no C compiler found"):
-        terms = codegen.load_terms(model, cache_dir=tmp_path, cc="no-such-compiler-xyz")
+        terms = codegen.load_functions(functions, cache_dir=tmp_path, cc="no-such-compiler-xyz")
     assert not terms.compiled and not list(tmp_path.iterdir())
     q, v = random_states(2, 1)[0]
     for fn in functions:
         args = _inputs(fn, q, v, 0.15)
-        for got, want in zip(terms[fn.name()](*args), fn(*args), strict=True):
-            np.testing.assert_array_equal(got, np.array(want))
+        got = terms[fn.name()](*args)
+        for k, want in enumerate(fn(*args)):
+            np.testing.assert_array_equal(got[fn.name_out(k)], np.array(want))
 
 
 def test_generate_errors(tmp_path: Path, functions: list[ca.Function]) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    with pytest.raises(CodegenError, match=r"cannot create output directory .*file/sub"):
+    with pytest.raises(OutputError, match=r"cannot create output directory .*file/sub"):
         codegen.generate(blocker / "sub", functions)
     with pytest.raises(CodegenError, match="no C compiler found"):
         codegen.generate(tmp_path / "a", functions, cc="no-such-compiler-xyz")

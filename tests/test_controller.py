@@ -63,8 +63,8 @@ def test_tick_satisfies_dynamics_contact_and_limits(model: BipedModel, controlle
         )
         tau, rec = controller.step(q, v, _force(model, MU), 0.0)
         assert rec.mode == mode.value and rec.qp_ok, rec.qp_status
-        qp = controller.qps[mode]
-        x = qp.last_solution.x
+        qp = controller.last_problem
+        x = controller.last_solution.x
         assert np.max(np.abs(qp.A @ x - qp.b)) <= 1e-8
         assert np.all(np.abs(tau) <= controller.tau_max + 1e-12)
         p = controller.params(mode).qp
@@ -85,11 +85,10 @@ def test_qp_torques_reproduce_pinocchio_contact_dynamics(model: BipedModel, cont
             v[:2] -= np.linalg.solve(model.contact_point_jacobian(q)[:, :2], model.contact_point_jacobian(q) @ v)
         controller.reset(mode=mode, mu=MU)
         tau, rec = controller.step(q, v, _force(model, MU), 0.0)
-        if not rec.qp_ok:
-            continue
+        assert rec.qp_ok, rec.qp_status
         params = {"mu": rec.mu_used} if eq.contact is Contact.SLIDING else {}
         qdd, F = eq.contact_dynamics(model, q, v, tau, params)
-        x = controller.qps[mode].last_solution.x
+        x = controller.last_solution.x
         np.testing.assert_allclose(qdd, x[:5], atol=1e-6)
         np.testing.assert_allclose(F, [rec.fx_pred, rec.fy_pred], atol=1e-5)
 

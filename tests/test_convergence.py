@@ -63,7 +63,7 @@ def test_sliding_P_is_the_vertical_contact_force(model: BipedModel, sliding) -> 
         tau = rng.uniform(-40, 40, 2)
         qdd, F = sliding.contact_dynamics(model, q, v, tau, {"mu": mu})
         terms = sliding.evaluate(q[2:], v[2:], mu=mu)
-        P = float(terms["J_P"] @ qdd[2:] + terms["P0"])
+        P = float(terms.J_P @ qdd[2:] + terms.P0)
         assert P == pytest.approx(F[1], rel=1e-10)
         assert F[0] == pytest.approx(-mu * F[1], rel=1e-12)
         # Newton: the CoM acceleration is F/m - g (independent of the equation's symbols).
@@ -95,7 +95,7 @@ def test_standing_E_is_angular_momentum_about_contact_point(model: BipedModel, s
         expected = model.centroidal_angular_momentum(q, v_fixed) + model.total_mass * (
             rel[0] * vcom[1] - rel[1] * vcom[0]
         )
-        assert float(standing.evaluate(qp, dqp)["E"]) == pytest.approx(expected, rel=1e-12)
+        assert float(standing.evaluate(qp, dqp).E) == pytest.approx(expected, rel=1e-12)
 
 
 def _fd_gradient(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
@@ -111,16 +111,16 @@ def test_derived_terms_against_finite_differences(name: str, request: pytest.Fix
         t = eq.evaluate(qp, dqp, **params)
 
         def term(key: str, x: np.ndarray, y: np.ndarray = dqp) -> np.ndarray:
-            return np.ravel(eq.evaluate(x, y, **params)[key])
+            return np.ravel(getattr(eq.evaluate(x, y, **params), key))
 
         # J_U = dU/dqp (Eq. 5) and Jdot_U qd = d/dt(J_U) qd (Eq. 35)
-        np.testing.assert_allclose(t["J_U"].ravel(), _fd_gradient(lambda x: term("U", x), qp).ravel(), atol=1e-8)
+        np.testing.assert_allclose(t.J_U.ravel(), _fd_gradient(lambda x: term("U", x), qp).ravel(), atol=1e-8)
         dJU = (term("J_U", qp + 1e-6 * dqp) - term("J_U", qp - 1e-6 * dqp)) / 2e-6
-        assert float(t["Jdot_U_dqp"]) == pytest.approx(float(dJU @ dqp), abs=1e-7)
+        assert float(t.Jdot_U_dqp) == pytest.approx(float(dJU @ dqp), abs=1e-7)
         # E = J_E qd (Eq. 1) and Jdot_E qd
-        assert float(t["E"]) == pytest.approx(float(t["J_E"] @ dqp), abs=1e-12)
+        assert float(t.E) == pytest.approx(float(t.J_E @ dqp), abs=1e-12)
         dJE = (term("J_E", qp + 1e-6 * dqp) - term("J_E", qp - 1e-6 * dqp)) / 2e-6
-        assert float(t["Jdot_E_dqp"]) == pytest.approx(float(dJE @ dqp), abs=1e-6)
+        assert float(t.Jdot_E_dqp) == pytest.approx(float(dJE @ dqp), abs=1e-6)
 
 
 def test_model_drifts_against_finite_differences(model: BipedModel) -> None:

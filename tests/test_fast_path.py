@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from biped_slide.controller import BalanceController, Mode
-from biped_slide.controller.qp import Constraint, JointAccelerationBounds
+from biped_slide.controller.formulation import Constraint, JointAccelerationBounds
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import BipedModel
 from biped_slide.sim import ReferenceSimulator, balanced_posture, release_state
@@ -55,8 +55,8 @@ def _replay(ctrl: BalanceController, mode: Mode, states: list[tuple]) -> tuple[n
 def _reference(model: BipedModel, mode: Mode, **kwargs) -> BalanceController:
     """The general path: constraint objects, NumPy polish, ProxSuite at every tick."""
     ctrl = BalanceController(model, mode=mode, compiled_qp=False, **kwargs)
-    for qp in ctrl.qps.values():
-        qp.configure(hot_start=False, compiled_kkt=False)
+    for solver in ctrl.solvers.values():
+        solver.configure(hot_start=False, compiled_kkt=False)
     return ctrl
 
 
@@ -87,8 +87,8 @@ def test_each_piece_alone_agrees(model: BipedModel, recorded) -> None:
     tau_ref, _ = _replay(_reference(model, mode), mode, states)
     for compiled_qp, compiled_kkt, hot_start in [(True, False, False), (False, True, False), (False, True, True)]:
         ctrl = BalanceController(model, mode=mode, compiled_qp=compiled_qp)
-        for qp in ctrl.qps.values():
-            qp.configure(hot_start=hot_start, compiled_kkt=compiled_kkt)
+        for solver in ctrl.solvers.values():
+            solver.configure(hot_start=hot_start, compiled_kkt=compiled_kkt)
         tau, _ = _replay(ctrl, mode, states)
         assert np.max(np.abs(tau - tau_ref)) <= 1e-9, (compiled_qp, compiled_kkt, hot_start)
 
@@ -107,7 +107,7 @@ def test_extra_constraints_are_compiled_and_agree(model: BipedModel, recorded) -
     extra = [JointAccelerationBounds([0, 2, 3, 4], [400.0, 410.0, 420.0, 430.0])]
     fast = BalanceController(model, mode=mode, extra_constraints=extra)
     assert fast.compiled_path, fast.compiled_path_reason
-    assert fast.qps[Mode.STANDING].n_in == 3 + 4
+    assert fast.formulations[Mode.STANDING].n_in == 3 + 4
     ref = _reference(model, mode, extra_constraints=extra)
     tau_fast, _ = _replay(fast, mode, states)
     tau_ref, _ = _replay(ref, mode, states)
@@ -133,7 +133,9 @@ class _NotTraceable(Constraint):
 
 def test_untraceable_constraint_falls_back_to_the_general_path(model: BipedModel, recorded) -> None:
     mode, states = recorded["stand"]
-    ctrl = BalanceController(model, mode=mode, extra_constraints=[_NotTraceable()])
+    warning = r"cannot be compiled, so the controller assembles them in NumPy: .*'branching'"
+    with pytest.warns(RuntimeWarning, match=warning):
+        ctrl = BalanceController(model, mode=mode, extra_constraints=[_NotTraceable()])
     assert not ctrl.compiled_path and "cannot trace" in ctrl.compiled_path_reason
     _, recs = _replay(ctrl, mode, states[:100])
     assert all(r.qp_ok for r in recs)
@@ -150,7 +152,7 @@ def test_switching_the_kkt_helper_mid_run_keeps_the_answers(model: BipedModel, r
     taus = []
     for k, (q, v, f, t) in enumerate(states):
         if k % 50 == 0:  # alternate compiled / NumPy polish after solves have used the work buffers
-            for qp in ctrl.qps.values():
-                qp.configure(compiled_kkt=k % 100 == 0, hot_start=False)
+            for solver in ctrl.solvers.values():
+                solver.configure(compiled_kkt=k % 100 == 0, hot_start=False)
         taus.append(ctrl.step(q, v, f, t)[0].copy())
     assert np.max(np.abs(np.array(taus) - ref)) <= 1e-9

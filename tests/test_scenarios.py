@@ -174,7 +174,7 @@ def test_coulomb_friction_along_the_slope(tmp_path, engine: str) -> None:
     from biped_slide.scenario import run_scenario
 
     run = run_scenario(load_scenario("trapezoid"), engine, duration=0.6, workdir=tmp_path)
-    cols = log_columns(run)
+    cols = log_columns(run.log, run.scenario, run.model)
     on_slope = (cols["ground_angle_deg"] > 9.99) & (cols["t_s"] > 0.3) & cols["in_contact"]
     assert np.sum(on_slope) > 200
     a = np.radians(cols["ground_angle_deg"][on_slope])

@@ -9,34 +9,20 @@ import pytest
 
 from biped_slide.model import BipedModel, default_urdf_path
 from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import MODEL_TERM_NAMES
 from tests.conftest import random_states
 
 TOL = 1e-10
 
 
-def _pinocchio_terms(model: BipedModel, q: np.ndarray, v: np.ndarray) -> list[np.ndarray]:
-    return [
-        model.mass_matrix(q),
-        model.coriolis_vector(q, v),
-        model.gravity_vector(q),
-        model.contact_jacobian(q),
-        model.contact_drift(q, v),
-        model.contact_point_jacobian(q),
-        model.contact_point_drift(q, v),
-        model.com_relative(q),
-        model.com_relative_jacobian(q),
-        model.com_relative_drift(q, v),
-        np.array(model.centroidal_angular_momentum(q, v)),
-    ]
-
-
 def _assert_mirror(model: BipedModel, symbolic: SymbolicModel, states: list[tuple[np.ndarray, np.ndarray]]) -> None:
-    fn = symbolic.dynamics_function()
+    fn = symbolic.model_terms_function()
     names = [fn.name_out(i) for i in range(fn.n_out())]
+    assert tuple(names) == MODEL_TERM_NAMES
     for q, v in states:
-        mirror = [np.array(x) for x in fn(q, v)]
-        for name, got, want in zip(names, mirror, _pinocchio_terms(model, q, v), strict=True):
-            want = np.asarray(want).reshape(got.shape)
+        pinocchio = vars(model.terms(q, v))
+        for name, got in zip(names, (np.array(x) for x in fn(q, v)), strict=True):
+            want = np.asarray(pinocchio[name]).reshape(got.shape)
             err = np.max(np.abs(got - want)) / max(1.0, np.max(np.abs(want)))
             assert err <= TOL, f"{name} differs by {err:.2e} at q={q.tolist()}, v={v.tolist()}"
 

@@ -17,8 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from biped_slide.model import N_BASE
-from biped_slide.scenario import ScenarioRun
+from biped_slide.controller import Mode
+from biped_slide.controller.modes import mode_params
+from biped_slide.model import N_BASE, BipedModel
+from biped_slide.scenario import Scenario, robot_model
+from biped_slide.sim.runner import RunLog
 
 #: TickRecord field -> log column (unit suffixes).
 _RECORD_COLUMNS = {
@@ -54,17 +57,28 @@ _STATE_COLUMNS = ("x_base_m", "z_base_m", "theta_rad", "q1_rad", "q2_rad")
 _VELOCITY_COLUMNS = ("x_base_dot_m_s", "z_base_dot_m_s", "theta_dot_rad_s", "q1_dot_rad_s", "q2_dot_rad_s")
 
 
-def log_columns(run: ScenarioRun) -> dict[str, np.ndarray]:
+def log_columns(log: RunLog, scenario: Scenario, model: BipedModel | None = None) -> dict[str, np.ndarray]:
     """Every signal the paper plots, one array per column, one row per tick.
 
     Besides the controller's records: the state, the contact point, the
     measured force, the true friction under the foot, the torso angle in
     degrees (``torso_deg``, this package's counter-clockwise-positive theta;
-    the paper's clockwise-positive angle is its negative, docs/conventions.md), the
-    F_y limits alpha_min m g and alpha_max m g of the mode, and the friction
-    limits +-mu F_y.
+    the paper's clockwise-positive angle is its negative, ``docs/conventions.md``),
+    the F_y limits alpha_min m g and alpha_max m g of the mode, and the
+    friction limits +-mu F_y.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run.
+    scenario : Scenario
+        The scenario it ran (terrain, controller parameters, robot).
+    model : BipedModel, optional
+        The robot, if the caller has it (else built from the scenario).
     """
-    log, model, ctrl = run.log, run.model, run.controller
+    model = model if model is not None else robot_model(scenario["robot.foot_radius"])
+    terrain = scenario.terrain()
+    config = scenario.controller_config()
     n = len(log.records)
     cols: dict[str, np.ndarray] = {}
     for field_name, col in _RECORD_COLUMNS.items():
@@ -76,19 +90,18 @@ def log_columns(run: ScenarioRun) -> dict[str, np.ndarray]:
         cols[name], cols[rate] = q[:, k], v[:, k]
     pc = np.array([model.contact_point(qk) for qk in q]).reshape(n, 2)
     cols["foot_x_m"], cols["foot_y_m"] = pc[:, 0], pc[:, 1]
-    cols["ground_y_m"] = np.array([run.terrain.height(x) for x in pc[:, 0]])
-    cols["ground_angle_deg"] = np.degrees([run.terrain.slope_angle(x) for x in pc[:, 0]])
-    cols["ground_s_m"] = np.array([run.terrain.arc_length(x) for x in pc[:, 0]])
+    cols["ground_y_m"] = np.array([terrain.height(x) for x in pc[:, 0]])
+    cols["ground_angle_deg"] = np.degrees([terrain.slope_angle(x) for x in pc[:, 0]])
+    cols["ground_s_m"] = np.array([terrain.arc_length(x) for x in pc[:, 0]])
     force = np.array(log.force).reshape(n, 2)
     cols["fx_N"], cols["fy_N"] = force[:, 0], force[:, 1]
     cols["in_contact"] = force[:, 1] > 0.0
     cols["mu_true"] = np.array(log.mu_true)
     cols["torso_deg"] = np.degrees(q[:, N_BASE])
     mg = model.total_mass * model.gravity
-    alpha = {m: (ctrl.params(m).qp.alpha_min, ctrl.params(m).qp.alpha_max) for m in ctrl.qps}
-    modes = {m.value: m for m in ctrl.qps}
-    cols["fy_min_N"] = np.array([alpha[modes[m]][0] * mg for m in cols["mode"]])
-    cols["fy_max_N"] = np.array([alpha[modes[m]][1] * mg for m in cols["mode"]])
+    alpha = {m.value: (mode_params(config, m).qp.alpha_min, mode_params(config, m).qp.alpha_max) for m in Mode}
+    cols["fy_min_N"] = np.array([alpha[m][0] * mg for m in cols["mode"]])
+    cols["fy_max_N"] = np.array([alpha[m][1] * mg for m in cols["mode"]])
     cols["fx_limit_N"] = cols["mu_true"] * np.maximum(force[:, 1], 0.0)
     cols["fx_limit_ctrl_N"] = np.abs(cols["mu_used"]) * np.maximum(force[:, 1], 0.0)
     return cols

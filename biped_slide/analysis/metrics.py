@@ -44,7 +44,10 @@ import math
 
 import numpy as np
 
-from biped_slide.scenario import ScenarioRun
+from biped_slide.config import ControllerConfig
+from biped_slide.scenario import Scenario
+from biped_slide.sim.runner import RunLog
+from biped_slide.sim.terrain import Terrain
 
 
 def _first_from(mask: np.ndarray, t: np.ndarray) -> float | None:
@@ -59,16 +62,27 @@ def _f(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
-    """metrics.json for one run (see the module docstring for definitions)."""
+def compute_metrics(log: RunLog, scenario: Scenario, cols: dict[str, np.ndarray]) -> dict:
+    """metrics.json for one run (see the module docstring for definitions).
+
+    Parameters
+    ----------
+    log : RunLog
+        The run (its engine, fall reason, wall time and records).
+    scenario : Scenario
+        The scenario it ran.
+    cols : dict
+        Its :func:`~biped_slide.analysis.log.log_columns`.
+    """
     t = cols["t_s"]
     mode = cols["mode"]
-    s = run.scenario
-    switch = run.controller.config.switch
+    s = scenario
+    config = s.controller_config()
+    switch = config.switch
     duration = float(len(t) * s["scenario.dt"])
     contact = cols["in_contact"] & (t > 0.0)
     stand = np.flatnonzero(mode == "standing")
-    first_stand = int(stand[0]) if len(stand) and run.scenario["scenario.initial_mode"] == "sliding" else None
+    first_stand = int(stand[0]) if len(stand) and s["scenario.initial_mode"] == "sliding" else None
     stop_time = switch_time = None
     if first_stand is not None:
         switch_time = float(t[first_stand])
@@ -79,10 +93,10 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
     err = cols["U_m"] - cols["U_ref_m"]
     metrics: dict = {
         "scenario": s.name,
-        "engine": run.engine,
+        "engine": log.engine,
         "duration_s": duration,
-        "fell": run.log.fall_reason is not None,
-        "fall_reason": run.log.fall_reason,
+        "fell": log.fall_reason is not None,
+        "fall_reason": log.fall_reason,
         "stop_time_s": stop_time,
         "mode_switch_time_s": switch_time,
         "mode_switches": [
@@ -101,13 +115,13 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
         "flight_ticks": int(np.sum(cols["flight"].astype(bool))),
         "airborne_s": float(np.sum(~cols["in_contact"][1:]) * s["scenario.dt"]),
         "qp_failures": int(np.sum(~cols["qp_ok"].astype(bool))),
-        "qp_proxsuite_iterations_max": int(max((r.qp_iterations for r in run.log.records), default=0)),
-        "realtime_factor": duration / run.wall_time_s if run.wall_time_s > 0 else None,
-        "wall_time_s": run.wall_time_s,
+        "qp_proxsuite_iterations_max": int(max((r.qp_iterations for r in log.records), default=0)),
+        "realtime_factor": duration / log.wall_time_s if log.wall_time_s > 0 else None,
+        "wall_time_s": log.wall_time_s,
     }
     sliding = mode == "sliding"
     if s["terrain.kind"] == "trapezoid":
-        metrics.update(_trapezoid(run, cols, err))
+        metrics.update(_trapezoid(s.terrain(), config, cols, err))
     if s["scenario.initial_mode"] == "sliding":
         late = sliding & (t > 0.1)
         k = int(np.argmax(np.abs(err) * late)) if np.any(late) else 0
@@ -145,14 +159,14 @@ def compute_metrics(run: ScenarioRun, cols: dict[str, np.ndarray]) -> dict:
     return metrics
 
 
-def _trapezoid(run: ScenarioRun, cols: dict[str, np.ndarray], err: np.ndarray) -> dict:
+def _trapezoid(terrain: Terrain, config: ControllerConfig, cols: dict[str, np.ndarray], err: np.ndarray) -> dict:
     t, x = cols["t_s"], cols["foot_x_m"]
-    kinks = run.terrain.kinks_x
+    kinks = terrain.kinks_x
     times: list[float | None] = []
     for xk in kinks:
         past = np.flatnonzero(x >= xk)
         times.append(float(t[past[0]]) if len(past) else None)
-    p = run.controller.config.sliding.torso
+    p = config.sliding.torso
     bound = p.rho_U - p.delta_rho_U
     recoveries: list[float | None] = []
     mutations: list[float | None] = []

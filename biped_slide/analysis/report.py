@@ -26,6 +26,7 @@ import numpy as np
 from biped_slide.analysis.log import log_columns, write_log
 from biped_slide.analysis.metrics import compute_metrics
 from biped_slide.analysis.plots import FIGURES, paper_figure, write_figures
+from biped_slide.files import prepare_output_dir
 from biped_slide.scenario import ENGINES, Scenario, load_scenario, run_scenario, scenario_names
 
 
@@ -85,11 +86,10 @@ def simulate(
     gui: bool = False,
 ) -> dict:
     """Run ``scenario`` in ``engine`` and write its results into ``out``; return the metrics."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(out)
     run = run_scenario(scenario, engine, duration=duration, progress=progress, workdir=out, gui=gui)
-    cols = log_columns(run)
-    metrics = compute_metrics(run, cols)
+    cols = log_columns(run.log, run.scenario, run.model)
+    metrics = compute_metrics(run.log, run.scenario, cols)
     metrics["log_sha256"] = log_digest(cols)
     meta = {"scenario": scenario.as_tree(), "engine": engine, "source": scenario.source}
     write_log(cols, out, meta)
@@ -214,7 +214,7 @@ def reproduce(
     progress: bool = True,
 ) -> Path:
     """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``."""
-    out = Path(out)
+    out = prepare_output_dir(out)
     results: dict[str, dict[str, dict]] = {}
     for name in scenarios or scenario_names():
         scenario = load_scenario(name, overrides=overrides)

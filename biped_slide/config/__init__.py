@@ -5,7 +5,7 @@ Three files ship beside this module:
 * ``sliding.toml``: Table 2 (sliding balance, Section 4.1),
 * ``standing.toml``: Table 3 (standing recovery, Section 4.3),
 * ``controller.toml``: what the paper leaves open (knee reference, limits,
-  friction-estimate filter, mode-switch thresholds).
+  friction-estimate filter, mode-switch thresholds, stopping, flight, the QP solver).
 
 :func:`load_config` reads them (or files of the user's), applies dotted-key
 overrides such as ``{"sliding.epsilon": 0.03}``, and validates every value;
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -33,10 +33,8 @@ _NONNEGATIVE = "nonnegative"
 _ANY = "any"
 
 
-def _field(check: str = _POSITIVE, doc: str = "") -> Any:
-    from dataclasses import field
-
-    return field(metadata={"check": check, "doc": doc})
+def _field(check: str = _POSITIVE, doc: str = "", choices: tuple[str, ...] = ()) -> Any:
+    return field(metadata={"check": check, "doc": doc, "choices": choices})
 
 
 @dataclass(frozen=True)
@@ -142,6 +140,17 @@ class FlightParams:
     fy_max: float = _field(_NONNEGATIVE, "N: measured F_y at or below this is flight")
 
 
+#: The QP solvers a config may name (those of :mod:`biped_slide.controller.solvers`).
+SOLVER_NAMES: tuple[str, ...] = ("proxsuite", "daqp", "quadprog", "osqp")
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """Which QP solver the controller calls (``biped_slide.controller.solvers``)."""
+
+    name: str = _field(_ANY, "the solver", SOLVER_NAMES)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Everything :class:`~biped_slide.controller.BalanceController` needs."""
@@ -154,6 +163,7 @@ class ControllerConfig:
     switch: SwitchParams
     stopping: StoppingParams
     flight: FlightParams
+    solver: SolverParams
 
 
 def default_path(name: str) -> Path:
@@ -208,6 +218,12 @@ def _build(cls: type, data: Any, where: str) -> Any:
         if f.type == "bool":
             if not isinstance(raw, bool):
                 raise ConfigError(f"{key} must be true or false, got {raw!r}")
+            values[f.name] = raw
+        elif f.type == "str":
+            choices = f.metadata["choices"]
+            if not isinstance(raw, str) or (choices and raw not in choices):
+                expected = f"one of {list(choices)}" if choices else "a string"
+                raise ConfigError(f"{key} must be {expected}, got {raw!r}")
             values[f.name] = raw
         elif f.type in ("tuple[float, ...]",):
             if not isinstance(raw, list) or not raw:
@@ -294,7 +310,9 @@ def load_config(
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
     _check_keys(
-        ctrl, ["knee", "limits", "friction", "switch", "stopping", "flight"], f"controller ({paths['controller']})"
+        ctrl,
+        ["knee", "limits", "friction", "switch", "stopping", "flight", "solver"],
+        f"controller ({paths['controller']})",
     )
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding", "sliding"),
@@ -305,6 +323,7 @@ def load_config(
         switch=_build(SwitchParams, ctrl["switch"], "controller.switch"),
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
+        solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
     )
     if config.stopping.exit_duration < config.stopping.duration:
         raise ConfigError(

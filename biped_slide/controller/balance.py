@@ -2,7 +2,7 @@
 
 In order, each :meth:`BalanceController.step`:
 
-1. evaluates the model terms (compiled C when available) at (q, qd);
+1. evaluates the model terms (compiled C when available, :mod:`biped_slide.providers`) at (q, qd);
 2. estimates mu* = -F_x / F_y from the measured force (Eq. 15) and runs the
    friction switch (sliding while the foot slides, standing with mu_0 once it
    has stopped, with hysteresis);
@@ -10,15 +10,18 @@ In order, each :meth:`BalanceController.step`:
    torso recovery coefficient and offset (Eqs. 21-25) and the equilibrium
    target U_ref = -epsilon E - Delta U (Eq. 27);
 4. runs the saturated double-loop PD for U and the knee q2 (Eqs. 36-37);
-5. solves the whole-body QP (Eqs. 28-35 with 39-51) with ProxSuite,
-   warm-started, one QP object per mode created once.
+5. solves the whole-body QP (Eqs. 28-35 with 39-51): one formulation
+   (:mod:`biped_slide.controller.formulation`) and one solver
+   (:mod:`biped_slide.controller.solvers`, ProxSuite by default) per mode,
+   created once.
 
 With compiled terms, the QP's matrices are written by one generated C
 function per mode (traced from the constraint objects, see
 :mod:`biped_slide.controller.compiled_qp`): the *compiled path*.  The
 *general path* (``compiled_qp=False``, or constraints that cannot be traced)
-fills a :class:`QPContext` and lets each constraint object write its rows;
-both give the same torques (tested on recorded closed-loop states).
+fills a :class:`~biped_slide.controller.formulation.QPContext` and lets each
+constraint object write its rows; both give the same torques (tested on
+recorded closed-loop states).
 
 A QP that fails, or an input that is not finite, never yields NaN: the
 record says what happened and the torque falls back to the last good one
@@ -27,27 +30,34 @@ record says what happened and the torque falls back to the last good one
 While the foot is off the ground (measured F_y <= ``flight.fy_max`` after
 the first contact) the torque is zero: every mode's QP assumes the contact
 (Eqs. 39-47, P_sl = F_y > 0), so its torque would act on a force that does
-not exist (docs/controller.md, "Flight").
+not exist (``docs/controller.md``, "Flight").
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from biped_slide.codegen import TermLibrary, load_terms
 from biped_slide.config import ControllerConfig, ModeParams, load_config
-from biped_slide.controller.friction import FrictionEstimator, Mode, ModeSwitch
+from biped_slide.controller.compiled_qp import QP_PARAMETERS, load_controller_library, qp_function_name, qp_functions
+from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
+from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.modes import Mode, mode_equation, mode_formulations, mode_params, standing_contact
 from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.qp import Constraint, Layout, QPContext, WholeBodyQP, paper_constraints
+from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
 from biped_slide.controller.stopping import paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
+from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.providers import compiled_provider
+from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import TermProvider
 
 
 @dataclass
@@ -123,10 +133,10 @@ class BalanceController:
         The robot (default: the shipped Table 1 biped).
     config : ControllerConfig, optional
         Parameters (default: the shipped Table 2/3 files).
-    terms : TermLibrary, optional
-        Compiled or in-process term functions (default:
-        :func:`biped_slide.codegen.load_terms`, compiled when a C compiler
-        is present).
+    provider : TermProvider, optional
+        Where the model and equation terms come from (:mod:`biped_slide.providers`).
+        Default: the generated functions compiled into one library with the
+        compiled QP assembly (in-process CasADi without a C compiler).
     dt : float
         Control period, s (1 kHz in the paper).
     explicit_force : bool
@@ -136,32 +146,44 @@ class BalanceController:
         Initial mode.
     extra_constraints : sequence of Constraint
         Constraint objects appended to every mode's QP (a researcher's own
-        rows, see docs/controller.md).
+        rows, see ``docs/controller.md``).
     compiled_qp : bool or None
         Assemble the QP with generated C (the compiled path).  None (the
         default) uses it whenever the terms are compiled and the constraints
         can be traced, else the general path; True requires it (an error
         otherwise); False always uses the general path.  Extra constraints
-        are traced and compiled into the term cache at construction.
+        are traced and compiled into the build cache at construction.
+    equations : sequence of ConvergenceEquation, optional
+        The convergence equations the modes run (by ``sliding.equation``
+        and ``standing.equation``); default the shipped two.
 
     Attributes
     ----------
+    formulations : dict[Mode, Formulation]
+        Each mode's QP rows.
+    solvers : dict[Mode, QPSolver]
+        Each mode's QP solver (``controller.solver.name``).
     compiled_path : bool
         Whether the compiled QP assembly is in use.
     compiled_path_reason : str
         Why not, when it is not.
+    last_problem : QPProblem or None
+        The QP of the last tick that reached the solver (its arrays are reused by the next tick).
+    last_solution : QPSolution or None
+        Its solution.
     """
 
     def __init__(
         self,
         model: BipedModel | None = None,
         config: ControllerConfig | None = None,
-        terms: TermLibrary | None = None,
+        provider: TermProvider | None = None,
         dt: float = 1e-3,
         explicit_force: bool = False,
         mode: Mode = Mode.SLIDING,
         extra_constraints: Sequence[Constraint] = (),
         compiled_qp: bool | None = None,
+        equations: Sequence[ConvergenceEquation] | None = None,
     ) -> None:
         self.model = model or BipedModel()
         self.config = config or load_config()
@@ -177,93 +199,70 @@ class BalanceController:
             )
         self.tau_max = np.array(limits.tau_max)
         self._neg_tau_max = -self.tau_max
-        self.terms = terms or load_terms(m)
-        self._model_terms = self.terms["model_terms"]
-        standing_terms = self.terms["standing_terms"]
-        self._eq_terms = {
-            Mode.SLIDING: self.terms["sliding_terms"],
-            Mode.STOPPING: standing_terms,
-            Mode.STANDING: standing_terms,
-        }
-        self.knee_index = m.nq - 1
-        self.layout = Layout(m.nq, n_act, explicit_force)
-        lower = np.concatenate(
-            [
-                np.full(m.nq, -limits.qdd_max),
-                -self.tau_max,
-                np.full(2 if explicit_force else 0, -np.inf),
-                np.full(2, -limits.slack_max),
-            ]
-        )
-        mg = m.total_mass * m.gravity
-        if explicit_force:
-            lower[self.layout.force] = (-10.0 * mg, -10.0 * mg)
-        upper = -lower
-        # One QP per mode, created once.  Stopping: standing weights, sliding contact.
+        if equations is None:
+            equations = shipped_equations(PostureSymbols(SymbolicModel(m)))
+        self.equations = {eq.name: eq for eq in equations}
         self.extra_constraints = list(extra_constraints)
-        self.qps = {
-            mode_: WholeBodyQP(
-                self.layout,
-                [*paper_constraints(mode_ is Mode.STANDING, explicit_force), *self.extra_constraints],
-                self.params(mode_).qp.rho_U,
-                self.params(mode_).qp.rho_q,
-                lower,
-                upper,
-            )
-            for mode_ in Mode
+        self.formulations: dict[Mode, Formulation] = mode_formulations(
+            m, self.config, explicit_force, self.extra_constraints
+        )
+        self.layout = self.formulations[Mode.SLIDING].layout
+        self.provider = provider if provider is not None else compiled_provider(m, equations)
+        self._model_terms = self.provider.model_terms
+        self._eq_terms = {mode_: self.provider.equation(mode_equation(self.config, mode_)) for mode_ in Mode}
+        self._friction_parameter = {
+            mode_: self.equations[mode_equation(self.config, mode_)].friction_parameter for mode_ in Mode
         }
-        self.compiled_path, self.compiled_path_reason = self._attach_compiled_qps(compiled_qp)
+        self.solvers: dict[Mode, QPSolver] = {
+            mode_: make_solver(self.config.solver.name, f.problem) for mode_, f in self.formulations.items()
+        }
+        self.compiled_path, self.compiled_path_reason = self._attach_compiled_qps(compiled_qp, explicit_force)
         self.ctx = QPContext.zeros(m.nq, n_act)
         self.ctx.B = m.actuation_matrix().copy()
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
+        self.knee_index = m.nq - 1
         self.ctx.knee_index = self.knee_index
+        p_index = {name: k for k, name in enumerate(QP_PARAMETERS)}
+        self._p_mu, self._p_U, self._p_q2 = p_index["mu"], p_index["U_ddot_ref"], p_index["q2_ddot_ref"]
+        self._p_amin, self._p_amax = p_index["alpha_min"], p_index["alpha_max"]
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
         self.reset(mode)
 
-    def _attach_compiled_qps(self, wanted: bool | None) -> tuple[bool, str]:
-        """Give each mode's QP its compiled assembly when possible; (in use, reason if not)."""
-        from biped_slide.controller import compiled_qp as cq  # imports codegen lazily
-
+    def _attach_compiled_qps(self, wanted: bool | None, explicit_force: bool) -> tuple[bool, str]:
+        """Trace and compile each mode's QP assembly and attach it when possible; (in use, reason if not)."""
         if wanted is False:
             return False, "compiled_qp=False"
         reason = ""
-        if self.layout.explicit_force:
+        if explicit_force:
             reason = "the explicit-force form has no compiled assembly"
-        elif not self.terms.compiled:
-            reason = "the terms are not compiled"
-        functions = {}
+        elif self.provider.kind != "compiled":
+            reason = f"the terms are not compiled (provider {self.provider.kind!r})"
         if not reason:
-            if self.extra_constraints:
-                try:
-                    functions = cq.compile_qp_functions(self.model, {m.value: qp for m, qp in self.qps.items()})
-                    functions = {mode_: functions[mode_.value] for mode_ in Mode}
-                except CodegenError as exc:
-                    reason = str(exc)
-            else:
-                names = {mode_: cq.qp_function_name(mode_.value) for mode_ in Mode}
-                missing = [n for n in names.values() if n not in self.terms.functions]
-                if missing:
-                    reason = f"the term library has no {missing}"
-                functions = {mode_: self.terms.functions.get(name) for mode_, name in names.items()}
-        if not reason:
-            for mode_, qp in self.qps.items():
-                try:
-                    qp.attach_compiled(functions[mode_])
-                except ValueError as exc:
-                    reason = str(exc)
-                    break
+            try:
+                functions = qp_functions(self.model, list(self.equations.values()), self.formulations, self.config)
+                library = load_controller_library(self.model, functions)
+                for mode_, formulation in self.formulations.items():
+                    formulation.attach_compiled(library[qp_function_name(mode_.value)])
+            except (CodegenError, ValueError) as exc:
+                reason = str(exc)
         if reason:
             if wanted:
                 raise BipedSlideError(f"compiled QP assembly requested but unavailable: {reason}")
-            for qp in self.qps.values():
-                qp.detach_compiled()
+            for formulation in self.formulations.values():
+                formulation.detach_compiled()
+            if self.extra_constraints and not explicit_force and self.provider.kind == "compiled":
+                warnings.warn(
+                    f"the QP's constraints cannot be compiled, so the controller assembles them in NumPy: {reason}",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
             return False, reason
         return True, ""
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
-        return self.config.sliding if mode is Mode.SLIDING else self.config.standing
+        return mode_params(self.config, mode)
 
     @property
     def mode(self) -> Mode:
@@ -277,6 +276,8 @@ class BalanceController:
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
         self._contact_seen = False
+        self.last_problem: QPProblem | None = None
+        self.last_solution: QPSolution | None = None
 
     # ------------------------------------------------------------------ tick
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
@@ -341,12 +342,9 @@ class BalanceController:
             return self._fallback(t, "invalid_input")
 
         m = self.model
-        if self.compiled_path:
-            terms = self._model_terms(q, v)
-            J_pc, com_rel, J_rel = terms[5], terms[7], terms[8]
-        else:
-            D, Cv, G, J, _, J_pc, drift_pc, com_rel, J_rel, drift_rel, _ = self._model_terms(q, v)
-        foot_speed = float(J_pc[0] @ v)
+        terms = self._model_terms(q, v)
+        J_rel = terms.J_com_rel
+        foot_speed = float(terms.J_pc[0] @ v)
         com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
         if marks is not None:
             marks.append(_ns())
@@ -369,18 +367,15 @@ class BalanceController:
         mode = self.switch.mode
         p = self.params(mode)
         fr = self.config.friction
-        sliding_contact = mode is not Mode.STANDING
+        sliding_contact = not standing_contact(mode)
         mu_used = mu_est if sliding_contact else fr.friction_margin * fr.mu_0
         if marks is not None:
             marks.append(_ns())
 
         qp_, dqp = q[N_BASE:], v[N_BASE:]
-        if mode is Mode.SLIDING:
-            E, U, _, J_U, Jdot_U_dqp, *_ = self._eq_terms[mode](qp_, dqp, mu_used)
-        else:
-            E, U, _, J_U, Jdot_U_dqp, *_ = self._eq_terms[mode](qp_, dqp)
-        E, U, Jdot_U_dqp = float(E[0, 0]), float(U[0, 0]), float(Jdot_U_dqp[0, 0])
-        J_U = J_U[0]
+        friction_parameter = self._friction_parameter[mode]
+        eq = self._eq_terms[mode](qp_, dqp, {friction_parameter: mu_used} if friction_parameter else None)
+        E, U, J_U = eq.E, eq.U, eq.J_U
         U_dot = float(J_U @ dqp)
         if marks is not None:
             marks.append(_ns())
@@ -392,7 +387,7 @@ class BalanceController:
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
             U_ref = paced_target(
-                self.config.stopping, U_ref, mu_est, float(com_rel[1, 0]), com_speed, foot_speed, decel
+                self.config.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel
             )
         self._u_error_prev = U_ref - U
         if marks is not None:
@@ -404,36 +399,38 @@ class BalanceController:
         if marks is not None:
             marks.append(_ns())
 
-        qp = self.qps[mode]
-        if self.compiled_path:
-            q_in, v_in, p_in = qp.compiled_inputs
+        formulation = self.formulations[mode]
+        compiled = formulation.compiled
+        if compiled is not None:
+            q_in, v_in, p_in = compiled.inputs
             q_in[:] = q
             v_in[:] = v
-            p_in[0] = mu_used
-            p_in[1] = U_ddot_ref
-            p_in[2] = q2_ddot_ref
-            p_in[3] = p.qp.alpha_min
-            p_in[4] = p.qp.alpha_max
-            qp.assemble_compiled()
+            p_in[self._p_mu] = mu_used
+            p_in[self._p_U] = U_ddot_ref
+            p_in[self._p_q2] = q2_ddot_ref
+            p_in[self._p_amin] = p.qp.alpha_min
+            p_in[self._p_amax] = p.qp.alpha_max
+            problem = formulation.assemble_compiled()
         else:
-            self.ctx.set_tick(
-                D, Cv, G, J, J_pc, drift_pc, J_rel, drift_rel, J_U, Jdot_U_dqp,
-                U_ddot_ref, q2_ddot_ref, mu_used, p.qp.alpha_min, p.qp.alpha_max,
-            )  # fmt: skip
-            qp.assemble(self.ctx)
+            ctx = self.ctx
+            ctx.set_terms(terms, eq)
+            ctx.U_ddot_ref, ctx.q2_ddot_ref = U_ddot_ref, q2_ddot_ref
+            ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, p.qp.alpha_min, p.qp.alpha_max
+            problem = formulation.assemble(ctx)
         if marks is not None:
             marks.append(_ns())
-        sol = qp.solve()
+        sol = self.solvers[mode].solve(problem)
+        self.last_problem, self.last_solution = problem, sol
         if marks is not None:
             marks.append(_ns())
-        lay = self.layout
+        lay = formulation.layout
         if sol.ok:
             x = sol.x
             tau = np.minimum(np.maximum(x[lay.tau], self._neg_tau_max), self.tau_max)
             if lay.force is not None:
                 fx_pred, fy_pred = x[lay.force]
-            elif self.compiled_path:
-                out = qp.compiled_outputs
+            elif compiled is not None:
+                out = compiled.named
                 fx_pred, fy_pred = out["S"] @ x[lay.qdd] + out["s0"][:, 0]
             else:
                 S, s0 = self.ctx.force_map(not sliding_contact)

@@ -1,23 +1,26 @@
-"""The QP assembly as one generated C function, traced from the constraint objects.
+"""The QP assembly as generated C functions, traced from the constraint objects.
 
-:class:`~biped_slide.controller.qp.WholeBodyQP` stacks its constraints by
-calling each one's ``fill`` on NumPy views: the general path, which any new
-constraint class joins by being added to the list.  Each ``fill`` is plain
-arithmetic on the arrays of a :class:`~biped_slide.controller.qp.QPContext`,
-so the same code run on *object* arrays of CasADi expressions writes the
-stacks symbolically.  :func:`qp_function` does that: it evaluates the model
-terms and the convergence equation symbolically from (q, v), fills a
-QPContext with those expressions, lets the constraint objects write
-A, b, C, l, u (and the eliminated form's force map S, s0), and returns
-them as one ``casadi.Function`` of
+A :class:`~biped_slide.controller.formulation.Formulation` stacks its
+constraints by calling each one's ``fill`` on NumPy views: the general path,
+which any new constraint class joins by being added to the list.  Each
+``fill`` is plain arithmetic on the arrays of a
+:class:`~biped_slide.controller.formulation.QPContext`, so the same code run
+on *object* arrays of CasADi expressions writes the stacks symbolically.
+:func:`qp_function` does that: it evaluates the model terms and the mode's
+convergence equation symbolically from (q, v), fills a QPContext with those
+expressions, lets the constraint objects write A, b, C, l, u (and the
+eliminated form's force map S, s0), and returns them as one
+``casadi.Function`` of
 
 * ``q``, ``v``: configuration and velocity (nq each),
-* ``p``: the per-tick scalars of :data:`QP_PARAMETERS`.
+* ``p``: the per-tick scalars named by :data:`QP_PARAMETERS` (written by
+  name through :class:`ParameterSlots`).
 
-:func:`shipped_qp_functions` builds the three the controller uses
-(``qp_sliding``, ``qp_stopping``, ``qp_standing``: the paper's eliminated
-form, Eq. 47 with Eqs. 29-35 and 48-51), which :mod:`biped_slide.codegen`
-compiles together with the model and equation terms.  At run time the
+:func:`controller_functions` gives everything the controller calls each
+tick: the term functions of :func:`biped_slide.codegen.term_functions` and
+one ``qp_<mode>`` per mode (the paper's eliminated form, Eq. 47 with Eqs.
+29-35 and 48-51, plus any extra constraints); :func:`load_controller_library`
+compiles them into one library of the build cache.  At run time the
 controller then assembles its QP with one foreign call instead of a few
 dozen small NumPy operations; the matrices equal the general path's up to
 rounding (tested).
@@ -31,25 +34,42 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from biped_slide.controller.qp import Constraint, Layout, QPContext, WholeBodyQP, paper_constraints
-from biped_slide.convergence import ConvergenceEquation
+from biped_slide.build import sha256
+from biped_slide.codegen import TermLibrary, load_functions, term_functions
+from biped_slide.config import ControllerConfig, load_config
+from biped_slide.controller.formulation import Formulation, QPContext
+from biped_slide.controller.modes import Mode, mode_equation, mode_formulations, standing_contact
+from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
 from biped_slide.errors import CodegenError
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import MODEL_FUNCTION
 
-#: The per-tick scalars of a compiled QP function, in the order of its input ``p``.
+#: The per-tick scalars of a compiled QP function, the entries of its input ``p``.
 QP_PARAMETERS: tuple[str, ...] = ("mu", "U_ddot_ref", "q2_ddot_ref", "alpha_min", "alpha_max")
-
-#: Controller mode -> (equation name, standing contact) of the shipped QP functions.
-SHIPPED_QPS: dict[str, tuple[str, bool]] = {
-    "sliding": ("sliding", False),
-    "stopping": ("standing", False),
-    "standing": ("standing", True),
-}
 
 
 def qp_function_name(mode: str) -> str:
     """Name of the compiled QP function of a mode (``qp_sliding`` ...)."""
     return f"qp_{mode}"
+
+
+class ParameterSlots:
+    """The entries of a compiled QP function's input ``p``, written by name (``slots["mu"] = 0.15``)."""
+
+    __slots__ = ("_buffer", "_index")
+
+    def __init__(self, buffer: np.ndarray, names: Sequence[str] = QP_PARAMETERS) -> None:
+        if buffer.shape != (len(names),):
+            raise CodegenError(f"QP parameter buffer has shape {buffer.shape}, expected ({len(names)},) for {names}")
+        self._buffer = buffer
+        self._index = {name: k for k, name in enumerate(names)}
+
+    def __setitem__(self, name: str, value: float) -> None:
+        self._buffer[self._index[name]] = value
+
+    def __getitem__(self, name: str) -> float:
+        return float(self._buffer[self._index[name]])
 
 
 class _Expr:
@@ -113,62 +133,58 @@ def _to_sx(arr: np.ndarray) -> ca.SX:
     return ca.densify(out)
 
 
+def _named_outputs(fn: ca.Function, outputs: Sequence[ca.SX]) -> dict[str, ca.SX]:
+    return dict(zip([fn.name_out(i) for i in range(fn.n_out())], outputs, strict=True))
+
+
 def qp_function(
     name: str,
-    dynamics: ca.Function,
+    model_terms: ca.Function,
     equation: ConvergenceEquation,
-    constraints: Sequence[Constraint],
-    layout: Layout,
+    formulation: Formulation,
     actuation: np.ndarray,
     mass: float,
     gravity: float,
-    standing_contact: bool,
+    standing: bool,
 ) -> ca.Function:
-    """The QP stacks of ``constraints`` as a ``casadi.Function`` (q, v, p) -> A, b, C, l, u, S, s0.
+    """The QP stacks of ``formulation`` as a ``casadi.Function`` (q, v, p) -> A, b, C, l, u, S, s0.
 
     Parameters
     ----------
     name : str
         Function name.
-    dynamics : casadi.Function
-        The model terms (``SymbolicModel.dynamics_function()``).
+    model_terms : casadi.Function
+        The model terms (``SymbolicModel.model_terms_function()``), read by name.
     equation : ConvergenceEquation
         The mode's equation (J_U and Jdot_U qd_p of the task row); its
         parameters are taken from ``p`` by name (:data:`QP_PARAMETERS`).
-    constraints : sequence of Constraint
-        The rows, in the order :class:`WholeBodyQP` stacks them; each
+    formulation : Formulation
+        The rows, stacked as the controller stacks them; each constraint's
         ``fill`` must be plain arithmetic on the context's arrays.
-    layout : Layout
-        Variable layout.
     actuation : numpy.ndarray
         The actuation matrix B.
     mass, gravity : float
         Total mass and gravity (constants of the function).
-    standing_contact : bool
-        Which force map S, s0 (F = S qdd + s0) to output.
+    standing : bool
+        Which force map S, s0 (F = S qdd + s0) to output: the fixed foot's or the sliding one's.
 
     Raises
     ------
     CodegenError
         If a constraint cannot be traced, or an equation parameter is not one of :data:`QP_PARAMETERS`.
     """
+    layout = formulation.layout
     nq = layout.nq
     q = ca.SX.sym("q", nq)
     v = ca.SX.sym("v", nq)
     p = ca.SX.sym("p", len(QP_PARAMETERS))
     par = {key: _Expr(p[k]) for k, key in enumerate(QP_PARAMETERS)}
-    terms = dict(zip([dynamics.name_out(i) for i in range(dynamics.n_out())], dynamics(q, v), strict=True))
+    terms = _named_outputs(model_terms, model_terms(q, v))
     missing = [key for key in equation.parameters if key not in par]
     if missing:
         raise CodegenError(f"equation {equation.name!r} parameter(s) {missing} are not QP parameters {QP_PARAMETERS}")
     eq_fn = equation.function()
-    eq_out = dict(
-        zip(
-            [eq_fn.name_out(i) for i in range(eq_fn.n_out())],
-            eq_fn(q[N_BASE:], v[N_BASE:], *(par[key].sx for key in equation.parameters)),
-            strict=True,
-        )
-    )
+    eq_out = _named_outputs(eq_fn, eq_fn(q[N_BASE:], v[N_BASE:], *(par[key].sx for key in equation.parameters)))
     ctx = QPContext(
         D=_as_objects(terms["D"]),
         h=_as_objects(terms["Cv"] + terms["G"])[:, 0],
@@ -189,105 +205,93 @@ def qp_function(
         gravity=float(gravity),
         knee_index=nq - 1,
     )
-    # A WholeBodyQP only for its stacking (sizes and order); the weights do not enter the stacks.
-    qp = WholeBodyQP(layout, constraints, 1.0, 1.0, np.full(layout.n, -1.0), np.full(layout.n, 1.0))
-    A = np.zeros((qp.n_eq, layout.n), dtype=object)
-    b = np.zeros(qp.n_eq, dtype=object)
-    C = np.zeros((qp.n_in, layout.n), dtype=object)
-    lo = np.zeros(qp.n_in, dtype=object)
-    hi = np.zeros(qp.n_in, dtype=object)
-    try:
-        qp.fill(ctx, A, b, C, lo, hi)
-        S, s0 = ctx.force_map(standing_contact)
-    except (RuntimeError, TypeError, ValueError, AttributeError, NotImplementedError) as exc:
-        raise CodegenError(f"cannot trace the constraints of {name!r} symbolically: {exc}") from None
+    n = layout.n
+    A = np.zeros((formulation.n_eq, n), dtype=object)
+    b = np.zeros(formulation.n_eq, dtype=object)
+    C = np.zeros((formulation.n_in, n), dtype=object)
+    lo = np.zeros(formulation.n_in, dtype=object)
+    hi = np.zeros(formulation.n_in, dtype=object)
+    blocks = [(c, A[rows], b[rows], b[rows]) for c, rows in formulation.eq_blocks]
+    blocks += [(c, C[rows], lo[rows], hi[rows]) for c, rows in formulation.in_blocks]
+    for c, rows_A, rows_lo, rows_hi in blocks:  # the order and views of Formulation.fill
+        try:
+            c.fill(ctx, layout, rows_A, rows_lo, rows_hi)
+        except (RuntimeError, TypeError, ValueError, AttributeError, NotImplementedError, IndexError) as exc:
+            raise CodegenError(
+                f"cannot trace constraint {c.name!r} ({type(c).__name__}) of {name!r} symbolically: "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
+    S, s0 = ctx.force_map(standing)
     outputs = {"A": A, "b": b, "C": C, "l": lo, "u": hi, "S": S, "s0": s0}
     return ca.Function(name, [q, v, p], [_to_sx(x) for x in outputs.values()], ["q", "v", "p"], list(outputs))
 
 
-def shipped_qp_functions(
-    model: BipedModel, dynamics: ca.Function, equations: Sequence[ConvergenceEquation]
+def qp_functions(
+    model: BipedModel,
+    equations: Sequence[ConvergenceEquation],
+    formulations: dict[Mode, Formulation],
+    config: ControllerConfig,
+    model_terms: ca.Function | None = None,
 ) -> list[ca.Function]:
-    """``qp_sliding``, ``qp_stopping``, ``qp_standing``: the controller's QPs (eliminated form).
-
-    Empty when ``equations`` lacks the shipped ``sliding`` or ``standing``
-    equation (the controller then assembles with the general path).
-    """
+    """One ``qp_<mode>`` per formulation, each with the equation its mode runs (``sliding.equation`` ...)."""
     by_name = {eq.name: eq for eq in equations}
-    if not all(eq_name in by_name for eq_name, _ in SHIPPED_QPS.values()):
-        return []
-    B = model.actuation_matrix()
-    layout = Layout(model.nq, B.shape[1], False)
-    return [
-        qp_function(
-            qp_function_name(mode),
-            dynamics,
-            by_name[eq_name],
-            paper_constraints(standing, explicit_force=False),
-            layout,
-            B,
-            model.total_mass,
-            model.gravity,
-            standing,
+    if model_terms is None:
+        model_terms = SymbolicModel(model).model_terms_function()
+    out = []
+    for mode, formulation in formulations.items():
+        eq_name = mode_equation(config, mode)
+        if eq_name not in by_name:
+            raise CodegenError(f"mode {mode.value!r} runs equation {eq_name!r}, which is not among {sorted(by_name)}")
+        out.append(
+            qp_function(
+                qp_function_name(mode.value),
+                model_terms,
+                by_name[eq_name],
+                formulation,
+                model.actuation_matrix(),
+                model.total_mass,
+                model.gravity,
+                standing_contact(mode),
+            )
         )
-        for mode, (eq_name, standing) in SHIPPED_QPS.items()
-    ]
+    return out
 
 
-def compile_qp_functions(
-    model: BipedModel, qps: dict[str, WholeBodyQP], cache_dir: str | Path | None = None
-) -> dict[str, object]:
-    """Trace and compile the QPs of a controller whose constraint lists are not the shipped ones.
+def controller_functions(
+    model: BipedModel,
+    equations: Sequence[ConvergenceEquation] | None = None,
+    config: ControllerConfig | None = None,
+) -> list[ca.Function]:
+    """Every function the controller calls each tick: the model and equation terms, and ``qp_<mode>``.
 
     Parameters
     ----------
     model : BipedModel
         The robot.
-    qps : dict[str, WholeBodyQP]
-        The controller's QP per mode name (``sliding``, ``stopping``, ``standing``).
-    cache_dir : str or Path, optional
-        Build cache (default :func:`biped_slide.codegen.default_cache_dir`); the
-        library goes into a folder named by its sources' hash, so it is built
-        once per constraint set.
-
-    Returns
-    -------
-    dict[str, CompiledFunction]
-        The compiled ``qp_<mode>`` function per mode name.
-
-    Raises
-    ------
-    CodegenError
-        If a constraint cannot be traced or there is no C compiler.
+    equations : sequence of ConvergenceEquation, optional
+        The equations (default: the shipped sliding and standing equations).
+    config : ControllerConfig, optional
+        Which equation each mode runs and the QP's rows (default: the shipped parameters).
     """
-    from biped_slide import codegen  # codegen imports this module lazily too
-    from biped_slide.convergence import PostureSymbols, shipped_equations
-    from biped_slide.symbolic import SymbolicModel
+    config = config or load_config()
+    if equations is None:
+        equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
+    terms = term_functions(model, equations)
+    formulations = mode_formulations(model, config)
+    model_fn = next(fn for fn in terms if fn.name() == MODEL_FUNCTION)
+    return [*terms, *qp_functions(model, equations, formulations, config, model_fn)]
 
-    symbolic = SymbolicModel(model)
-    equations = {eq.name: eq for eq in shipped_equations(PostureSymbols(symbolic))}
-    dynamics = symbolic.dynamics_function()
-    B = model.actuation_matrix()
-    functions = []
-    for mode, qp in qps.items():
-        eq_name, standing = SHIPPED_QPS[mode]
-        functions.append(
-            qp_function(
-                qp_function_name(mode),
-                dynamics,
-                equations[eq_name],
-                qp.constraints,
-                qp.layout,
-                B,
-                model.total_mass,
-                model.gravity,
-                standing,
-            )
-        )
-    if codegen.find_compiler() is None:
-        raise CodegenError("no C compiler found for the compiled QP assembly")
-    sources = codegen.generate_sources(functions)
-    digest = codegen._sha256(b"".join(sources.values()))[:16]
-    directory = Path(cache_dir) if cache_dir is not None else codegen.default_cache_dir()
-    lib = codegen.load_library(directory / f"qp-{digest}", functions, rebuild=True, sources=sources)
-    return {mode: lib[qp_function_name(mode)] for mode in qps}
+
+def load_controller_library(
+    model: BipedModel,
+    functions: Sequence[ca.Function],
+    cache_dir: str | Path | None = None,
+    prefer_compiled: bool = True,
+) -> TermLibrary:
+    """``functions`` compiled into one library of the build cache (in-process CasADi without a compiler)."""
+    return load_functions(
+        functions,
+        cache_dir=cache_dir,
+        prefer_compiled=prefer_compiled,
+        urdf_sha256=sha256(model.urdf_path.read_bytes()),
+    )

@@ -3,21 +3,9 @@
 from __future__ import annotations
 
 import math
-from enum import Enum
 
 from biped_slide.config import FrictionParams, SwitchParams
-
-
-class Mode(Enum):
-    """Which convergence equation and contact constraint the controller uses.
-
-    ``STOPPING`` is the end of a slide: the standing equation and parameters
-    with the sliding contact model (see :mod:`biped_slide.controller.stopping`).
-    """
-
-    SLIDING = "sliding"
-    STOPPING = "stopping"
-    STANDING = "standing"
+from biped_slide.controller.modes import Mode
 
 
 class FrictionEstimator:

@@ -1,9 +1,9 @@
 /* Active-set KKT solves of the whole-body QP (polish and hot start), and the finiteness check of its stacks.
  *
- * Hand-written (not generated); compiled on first use into the term cache by
+ * Hand-written (not generated); compiled on first use into the build cache by
  * biped_slide.controller.kkt and called through ctypes.  Python reference:
- * WholeBodyQP._polish_numpy and WholeBodyQP._finite_numpy in qp.py, which this file mirrors
- * row for row (same active-set rule, same KKT row order, same acceptance tests).
+ * polish_numpy and QPProblem.finite in biped_slide/controller (solvers.py, formulation.py), which this
+ * file mirrors row for row (same active-set rule, same KKT row order, same acceptance tests).
  *
  * Matrices are column-major (Fortran order), as NumPy's order="F" buffers.
  * No allocation: the caller passes the work buffers.
@@ -16,7 +16,10 @@
  *   out:  p[10] xp (n), p[11] stats[2] = {eq_res, viol};
  *   work: p[12] K (m x m, m = 2n + n_eq + n_in), p[13] rhs (m);
  *   p[14] act (n_in + n ints): the active set, 0 inactive, 1 at the lower bound, 2 at the upper bound,
- *         inequality rows first, then the variables' box.
+ *         inequality rows first, then the variables' box;
+ *   out:  p[15] duals (n_eq + n_in + n): the multipliers y of the equalities, z of the inequality rows and
+ *         z_box of the box, zero where inactive, for H x + g + A^T y + C^T z + z_box = 0 (ProxSuite's sign);
+ *         stats[2] = the stationarity residual |H x + g + A^T y + C^T z + z_box|_inf.
  * dims: n, n_eq, n_in. */
 
 /* Solve the KKT system [H Aa^T; Aa 0] [x; lambda] = [-g; ba] of the active set act (equality rows first,
@@ -96,19 +99,25 @@ static int solve_active(const int *dims, void *const *p, const int *act)
     return k;
 }
 
-/* Copy the solution to xp, compute the residuals into stats; 0 if finite, 2 if not. */
-static int finish(const int *dims, void *const *p)
+/* Copy the solution to xp and the multipliers to duals, compute the residuals into stats; 0 if finite, 2 if not. */
+static int finish(const int *dims, void *const *p, const int *act)
 {
     const int n = dims[0], n_eq = dims[1], n_in = dims[2];
+    const double *H = p[0], *g = p[1];
     const double *A = p[2], *b = p[3], *C = p[4], *l = p[5], *u = p[6], *lower = p[7], *upper = p[8];
     const double *rhs = p[13];
-    double *xp = p[10], *stats = p[11];
-    double eq_res = 0.0, viol = 0.0;
-    int i, j, r;
+    double *xp = p[10], *stats = p[11], *duals = p[15];
+    double *y = duals, *z = duals + n_eq, *zb = duals + n_eq + n_in;
+    double eq_res = 0.0, viol = 0.0, dual_res = 0.0;
+    int i, j, r, k;
     for (i = 0; i < n; ++i) {
         xp[i] = rhs[i];
         if (!isfinite(xp[i])) return 2;
     }
+    k = n;
+    for (r = 0; r < n_eq; ++r) y[r] = rhs[k++];
+    for (r = 0; r < n_in; ++r) z[r] = act[r] ? rhs[k++] : 0.0;
+    for (i = 0; i < n; ++i) zb[i] = act[n_in + i] ? rhs[k++] : 0.0;
     for (r = 0; r < n_eq; ++r) {
         double s = -b[r];
         for (j = 0; j < n; ++j) s += A[r + j * n_eq] * xp[j];
@@ -124,8 +133,16 @@ static int finish(const int *dims, void *const *p)
         if (lower[i] - xp[i] > viol) viol = lower[i] - xp[i];
         if (xp[i] - upper[i] > viol) viol = xp[i] - upper[i];
     }
+    for (j = 0; j < n; ++j) {
+        double s = g[j] + zb[j];
+        for (i = 0; i < n; ++i) s += H[i + j * n] * xp[i];
+        for (r = 0; r < n_eq; ++r) s += A[r + j * n_eq] * y[r];
+        for (r = 0; r < n_in; ++r) s += C[r + j * n_in] * z[r];
+        if (fabs(s) > dual_res) dual_res = fabs(s);
+    }
     stats[0] = eq_res;
     stats[1] = viol;
+    stats[2] = dual_res;
     return 0;
 }
 
@@ -147,7 +164,7 @@ int bs_kkt_polish(const int *dims, void *const *p, double tol)
     }
     for (i = 0; i < n; ++i) act[n_in + i] = x[i] - lower[i] < tol ? 1 : (upper[i] - x[i] < tol ? 2 : 0);
     if (solve_active(dims, p, act) < 0) return 1;
-    rc = finish(dims, p);
+    rc = finish(dims, p, act);
     if (rc) return rc;
     for (i = 0; i < n; ++i) {
         if (fabs(xp[i] - x[i]) > dist) dist = fabs(xp[i] - x[i]);
@@ -170,7 +187,7 @@ int bs_kkt_hot(const int *dims, void *const *p, double tol)
     const int *act = p[14];
     int i, j, r, rc, k;
     if (solve_active(dims, p, act) < 0) return 1;
-    rc = finish(dims, p);
+    rc = finish(dims, p, act);
     if (rc) return rc;
     if (stats[0] > 1e-8 || stats[1] > 1e-8) return 4;
     k = n + n_eq;

@@ -1,70 +1,43 @@
-"""The compiled KKT polish and stack check of the QP (``kkt.c``), loaded through ``ctypes``.
+"""The compiled active-set KKT solves and stack check of the QP (``kkt.c``), bound through ``ctypes``.
 
 ``kkt.c`` is a small hand-written C file (the only one in biped_slide that
 CasADi does not generate).  It does, without allocating, what
-``WholeBodyQP._polish_numpy`` and ``WholeBodyQP._finite_numpy`` do with
-NumPy: the active-set KKT solve that makes the QP's answer bit-for-bit
-reproducible, with its acceptance tests, and the finiteness check of the
-stacks.  About 1 us a call, against about 30 us for the NumPy version
-(dozens of small array operations).
+:func:`biped_slide.controller.solvers.polish_numpy` and
+:meth:`QPProblem.finite <biped_slide.controller.formulation.QPProblem.finite>`
+do with NumPy: the active-set KKT solve that makes a QP's answer bit-for-bit
+reproducible, with its acceptance tests, the multipliers and the KKT
+residuals, the hot start that re-solves the last active set, and the
+finiteness check of the stacks.  About 1 us a call, against about 30 us for
+the NumPy version (dozens of small array operations).
 
-It is compiled on first use into the term cache
-(:func:`biped_slide.codegen.default_cache_dir`), in a folder named by the
-source's hash; :func:`library` returns None (and the QP uses the NumPy
-version) when there is no C compiler or the build fails.
+It is compiled on first use into the build cache (:mod:`biped_slide.build`),
+once per source hash; :func:`library` returns None (and the solver uses the
+NumPy version) when there is no C compiler or the build fails.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
 import warnings
 from functools import cache
 from pathlib import Path
 
-from biped_slide.codegen import default_cache_dir, find_compiler
+import numpy as np
+
+from biped_slide import build
+from biped_slide.controller.formulation import QPProblem
+from biped_slide.errors import CodegenError
 
 SOURCE = Path(__file__).with_name("kkt.c")
-CFLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
-
-
-def build(cache_dir: str | Path | None = None, cc: str | None = None) -> Path:
-    """Compile ``kkt.c`` into ``cache_dir`` (once per source hash); return the library path.
-
-    Raises
-    ------
-    RuntimeError
-        If there is no C compiler or the build fails.
-    """
-    source = SOURCE.read_bytes()
-    digest = hashlib.sha256(source + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    directory = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"kkt-{digest}"
-    lib = directory / "libbs_kkt.so"
-    if lib.is_file():
-        return lib
-    compiler = find_compiler(cc)
-    if compiler is None:
-        raise RuntimeError("no C compiler found")
-    directory.mkdir(parents=True, exist_ok=True)
-    tmp = directory / f"libbs_kkt.so.{os.getpid()}.tmp"  # another process may build at the same time
-    proc = subprocess.run(
-        [compiler, *CFLAGS, "-o", str(tmp), str(SOURCE), "-lm"], capture_output=True, text=True, check=False
-    )
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        raise RuntimeError(f"C compiler failed on {SOURCE.name}: {(proc.stderr.strip().splitlines() or [''])[0]}")
-    os.replace(tmp, lib)
-    return lib
+CFLAGS: tuple[str, ...] = build.DEFAULT_CFLAGS
 
 
 @cache
 def library() -> ctypes.CDLL | None:
     """The loaded helper library, built if needed; None (with a warning) when it cannot be built."""
     try:
-        lib = ctypes.CDLL(str(build()))
-    except (OSError, RuntimeError) as exc:
+        lib = build.load_library(build.cached_library("bs_kkt", SOURCE, cflags=CFLAGS))
+    except CodegenError as exc:
         warnings.warn(f"compiled KKT polish unavailable ({exc}); using the NumPy version", RuntimeWarning, stacklevel=2)
         return None
     for fn in (lib.bs_kkt_polish, lib.bs_kkt_hot):
@@ -73,3 +46,55 @@ def library() -> ctypes.CDLL | None:
     lib.bs_stacks_ok.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
     lib.bs_stacks_ok.restype = ctypes.c_int
     return lib
+
+
+class KKTHelper:
+    """``kkt.c`` bound to one problem's arrays and its own work buffers (rebound when the arrays change).
+
+    After a successful :meth:`polish` or :meth:`hot`, :attr:`x` holds the
+    solution, :attr:`duals` the multipliers [y, z, z_box] (ProxSuite's sign)
+    and :attr:`stats` [equality residual, violation, stationarity residual].
+    :attr:`active` is the active set of the last polish (0 inactive, 1 at
+    the lower bound, 2 at the upper), inequality rows first, then the box.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, problem: QPProblem) -> None:
+        self._lib = lib
+        n, n_eq, n_in = problem.n, problem.n_eq, problem.n_in
+        self.dims = np.array([n, n_eq, n_in], dtype=np.intc)
+        m_max = 2 * n + n_eq + n_in
+        self.K = np.zeros((m_max, m_max), order="F")
+        self.rhs = np.zeros(m_max)
+        self.x_in = np.zeros(n)
+        self.x = np.zeros(n)
+        self.stats = np.zeros(3)
+        self.active = np.zeros(n_in + n, dtype=np.intc)
+        self.duals = np.zeros(n_eq + n_in + n)
+        self.problem: QPProblem | None = None
+        self.bind(problem)
+
+    def bind(self, problem: QPProblem) -> None:
+        """Point the helper at ``problem``'s arrays (call whenever they are replaced)."""
+        arrays = [problem.H, problem.g, problem.A, problem.b, problem.C, problem.l, problem.u]
+        arrays += [problem.lower, problem.upper, self.x_in, self.x, self.stats, self.K, self.rhs]
+        for a in arrays:
+            if not (a.flags.f_contiguous and a.dtype == np.float64):
+                raise ValueError("the compiled KKT helper needs column-major float64 buffers")
+        arrays += [self.active, self.duals]
+        self._arrays = arrays  # keep them alive while their addresses are used
+        self._ptrs = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
+        self.args = (self.dims.ctypes.data, ctypes.addressof(self._ptrs))
+        self.problem = problem
+
+    def stacks_ok(self) -> bool:
+        """A, b, C finite and below 1e150 in magnitude, l and u without NaN."""
+        return self._lib.bs_stacks_ok(*self.args) == 1
+
+    def polish(self, x: np.ndarray, tol: float) -> bool:
+        """Re-solve on x's active set (rows within ``tol`` of a bound); True when the point is accepted."""
+        self.x_in[:] = x
+        return self._lib.bs_kkt_polish(*self.args, tol) == 0
+
+    def hot(self, tol: float) -> bool:
+        """Re-solve on the last polish's active set; True when it is the QP's exact solution."""
+        return self._lib.bs_kkt_hot(*self.args, tol) == 0

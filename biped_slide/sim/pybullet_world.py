@@ -26,8 +26,8 @@ so ``dir1 x dir2`` is that normal, and the force on the robot is
     normalForce * n + s * (lateralFriction1 * dir1 + lateralFriction2 * dir2),
     s = sign((dir1 x dir2) . n),
 
-per contact point: s = +1 on the plane, -1 on the boxes (the issue's trap is
-the box case).  Both were checked against the measured deceleration, -mu g on
+per contact point: s = +1 on the plane, -1 on the boxes (taking the reported
+friction forces at face value gets the box case wrong).  Both were checked against the measured deceleration, -mu g on
 flat ground (tests/test_pybullet.py).
 
 Terrain (:mod:`biped_slide.sim.terrain`): the flat ground is a
@@ -167,7 +167,7 @@ class PyBulletWorld:
         raise KeyError(self.model.foot_frame)
 
     def close(self) -> None:
-        """Disconnect from PyBullet."""
+        """Disconnect from PyBullet (idempotent)."""
         if pb.isConnected(self.client):
             pb.disconnect(self.client)
 

@@ -44,10 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from biped_slide.codegen import TermLibrary, load_terms
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.providers import compiled_provider
 from biped_slide.sim.terrain import Closest, Terrain
+from biped_slide.terms import ModelTerms, TermProvider
 
 #: Normal approach speed above which contact with a new face is an impact, m/s (slower
 #: approaches, e.g. numerical drift, are left to the Baumgarte stabilisation).
@@ -79,8 +80,11 @@ class ReferenceSimulator:
         Control period, s.
     substeps : int
         Internal integration steps per control period.
-    terms : TermLibrary, optional
-        Term functions (compiled by default).
+    provider : TermProvider, optional
+        Where the model terms come from (default: the compiled ones,
+        :func:`biped_slide.providers.compiled_provider`).  A provider shared
+        with the controller is fine: each use of its record ends before the
+        next call.
     baumgarte : float
         Time constant of the constraint stabilisation, s.
     terrain : Terrain, optional
@@ -95,7 +99,7 @@ class ReferenceSimulator:
         mu: float | Callable[[float], float],
         dt: float = 1e-3,
         substeps: int = 10,
-        terms: TermLibrary | None = None,
+        provider: TermProvider | None = None,
         baumgarte: float = 0.01,
         terrain: Terrain | None = None,
         max_airborne: float = 0.3,
@@ -113,11 +117,8 @@ class ReferenceSimulator:
         self.h = dt / substeps
         self.terrain = terrain or Terrain.flat()
         self.max_airborne = max_airborne
-        self.terms = terms or load_terms(model)
-        self._f = self.terms["model_terms"]
-        index = {name: k for k, name in enumerate(self._f.output_names)}
-        self._D, self._Cv, self._G = index["D"], index["Cv"], index["G"]
-        self._J, self._J_pc, self._drift_pc = index["J"], index["J_pc"], index["drift_pc"]
+        self.provider = provider if provider is not None else compiled_provider(model, ())
+        self._f = self.provider.model_terms
         self.kp = 1.0 / baumgarte**2
         self.kd = 2.0 / baumgarte
         self.B = model.actuation_matrix()
@@ -125,7 +126,7 @@ class ReferenceSimulator:
         # Angular-velocity row of the calf: J (material point c - r UP) = J_pc + [r; 0] J_w.
         q0 = np.zeros(model.nq)
         t0 = self._f(q0, q0)
-        self._J_w = (t0[self._J][0] - t0[self._J_pc][0]) / self.r if self.r > 0 else np.zeros(model.nq)
+        self._J_w = (t0.J[0] - t0.J_pc[0]) / self.r if self.r > 0 else np.zeros(model.nq)
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nq)
         self.t = 0.0
@@ -161,7 +162,7 @@ class ReferenceSimulator:
         self._t0, self._ticks = self.t, 0
         self._update_geometry()
         g = self._ground()
-        cdot = self._f(self.q, self.v)[self._J_pc] @ self.v
+        cdot = self._f(self.q, self.v).J_pc @ self.v
         s = float(g.tangent @ cdot)
         airborne = g.distance - self.r > 1e-6
         self.contact = ContactState(
@@ -182,11 +183,10 @@ class ReferenceSimulator:
         return self._mu
 
     # ----------------------------------------------------------------- dynamics
-    def _accelerations(self, tau: np.ndarray, terms: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        D, Cv, G = terms[self._D], terms[self._Cv], terms[self._G]
-        J_pc, drift_pc = terms[self._J_pc], terms[self._drift_pc][:, 0]
+    def _accelerations(self, tau: np.ndarray, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        D, J_pc, drift_pc = terms.D, terms.J_pc, terms.drift_pc
         nq = self.model.nq
-        rhs = self.B @ tau - Cv[:, 0] - G[:, 0]
+        rhs = self.B @ tau - terms.Cv - terms.G
         c = self.contact
         if c.airborne:
             return np.linalg.solve(D, rhs), np.zeros(2)
@@ -231,9 +231,9 @@ class ReferenceSimulator:
         self.contact.lifted = True
         return np.linalg.solve(D, rhs), np.zeros(2)
 
-    def _impulse(self, terms: list[np.ndarray], g: Closest, stop: bool) -> None:
+    def _impulse(self, terms: ModelTerms, g: Closest, stop: bool) -> None:
         """Inelastic impact: remove the centre's approach velocity along n (stop=False) or all of it (stop=True)."""
-        D, J_pc = terms[self._D], terms[self._J_pc]
+        D, J_pc = terms.D, terms.J_pc
         n, tan = g.normal, g.tangent
         J_f = self._force_jacobian(J_pc, n)
         Dinv_JT = np.linalg.solve(D, J_f.T)
@@ -277,7 +277,7 @@ class ReferenceSimulator:
             self.force = F
             terms = self._f(self.q, self.v)
             g = self._ground()
-            approach = float(g.normal @ (terms[self._J_pc] @ self.v))
+            approach = float(g.normal @ (terms.J_pc @ self.v))
             if c.airborne:
                 if g.distance - self.r <= 0.0 and approach < 0.0:
                     self._impulse(terms, g, stop=False)
@@ -286,7 +286,7 @@ class ReferenceSimulator:
                 self._impulse(terms, g, stop=c.sticking)
                 terms = None
             elif not c.sticking:
-                s = float(g.tangent @ (terms[self._J_pc] @ self.v))
+                s = float(g.tangent @ (terms.J_pc @ self.v))
                 if s * c.direction <= 0.0:
                     self._impulse(terms, g, stop=True)
                     terms = None
@@ -294,6 +294,9 @@ class ReferenceSimulator:
         self.t = self._t0 + self._ticks * self.dt
         self.airborne_time = self.airborne_time + self.dt if c.airborne else 0.0
         return self.force.copy()
+
+    def close(self) -> None:
+        """Nothing to release (the protocol's :meth:`~biped_slide.sim.engine.Engine.close`)."""
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None.
