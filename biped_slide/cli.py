@@ -28,8 +28,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from biped_slide import __version__
 from biped_slide.errors import BipedSlideError
+from biped_slide.version import __version__
 
 EXIT_USAGE = 2
 

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Number of leading prismatic base coordinates q_b = [x_b, y_b]; q = [q_b, q_p] (Section 2.1).
+N_BASE = 2
+
 FORWARD: np.ndarray = np.array([1.0, 0.0, 0.0])
 UP: np.ndarray = np.array([0.0, 0.0, 1.0])
 NORMAL: np.ndarray = np.cross(FORWARD, UP)

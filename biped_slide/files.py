@@ -31,8 +31,12 @@ def prepare_output_dir(path: str | Path) -> Path:
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename (no half-written file)."""
-    tmp = path.with_name(path.name + ".tmp")
+    """Write ``data`` to ``path`` through a temporary file and a rename (no half-written file).
+
+    The temporary name holds the process id, so that processes writing the
+    same file at once (a shared build cache) each rename a whole file.
+    """
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         tmp.write_bytes(data)
         os.replace(tmp, path)

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from biped_slide.conventions import FORWARD, NORMAL, PLANE, UP
+from biped_slide.conventions import FORWARD, N_BASE, NORMAL, PLANE, UP
 from biped_slide.errors import ModelError, StateError
 from biped_slide.terms import ModelTerms
 
@@ -47,9 +47,6 @@ SUPPORTED_URDF_JOINTS = ("revolute", "prismatic", "fixed")
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
 _UNIT_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
-
-#: Number of leading prismatic base coordinates q_b = [x_b, y_b].
-N_BASE = 2
 
 
 def default_urdf_path() -> Path:

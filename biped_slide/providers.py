@@ -114,14 +114,15 @@ class _Binding:
         if missing:
             raise BipedSlideError(f"generated function {function.name!r} lacks the term(s) {missing}")
         self.shapes = {n: term_shape(cls, n, nq, n_posture) for n in names}
-        self.scalars = tuple(n for n, shape in self.shapes.items() if shape == ())
         self.record = self._record(function.named) if function.compiled else None
+        if self.record is not None:  # the scalars' buffers, refreshed after each call
+            self._scalars = tuple((n, function.named[n]) for n, shape in self.shapes.items() if shape == ())
 
     def _record(self, named: dict[str, np.ndarray]):
         values = {}
         for name, shape in self.shapes.items():
             buf = named[name]
-            values[name] = float(buf[0, 0]) if shape == () else _shaped(buf, shape)
+            values[name] = buf.item() if shape == () else _shaped(buf, shape)
         return self.cls(**values)
 
     def refresh(self, named: dict[str, np.ndarray]):
@@ -129,8 +130,8 @@ class _Binding:
         rec = self.record
         if rec is None:
             return self._record(named)
-        for name in self.scalars:
-            setattr(rec, name, float(named[name][0, 0]))
+        for name, buf in self._scalars:
+            setattr(rec, name, buf.item())
         return rec
 
 
@@ -155,6 +156,7 @@ class LibraryProvider:
         nq, npost = model.nq, model.n_posture
         self._model = _Binding(ModelTerms, library[MODEL_FUNCTION], nq, npost)
         self._q, self._v = self._model.function.inputs
+        self._model_call, self._model_refresh = self._model.function.call_raw, self._model.refresh
         self._evaluators = {
             eq.name: _LibraryEvaluator(eq, _Binding(EquationTerms, library[equation_function_name(eq.name)], nq, npost))
             for eq in equations
@@ -167,10 +169,9 @@ class LibraryProvider:
 
     def model_terms(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
         """Every model term at (q, qd): one call of ``model_terms``."""
-        binding = self._model
         self._q[:] = q
         self._v[:] = v
-        return binding.refresh(binding.function.call_raw())
+        return self._model_refresh(self._model_call())
 
     def equation(self, name: str) -> _LibraryEvaluator:
         """The evaluator of equation ``name``."""
@@ -189,23 +190,22 @@ class _LibraryEvaluator:
         self._binding = binding
         inputs = binding.function.inputs
         self._qp, self._dqp = inputs[0], inputs[1]
-        self._params = dict(zip(self.parameters, inputs[2:], strict=True))
+        self._slots = tuple(zip(self.parameters, inputs[2:], strict=True))
+        self._call = binding.function.call_raw
+        self._refresh = binding.refresh
 
     def __call__(self, qp: np.ndarray, dqp: np.ndarray, params: dict[str, float] | None = None) -> EquationTerms:
         self._qp[:] = qp
         self._dqp[:] = dqp
-        slots = self._params
-        if params is None:
-            params = {}
-        if len(params) != len(slots):
-            _checked_params(self.name, self.parameters, params)
-        for key, value in params.items():
+        if self._slots or params:
+            if params is None or len(params) != len(self._slots):
+                _checked_params(self.name, self.parameters, params)
             try:
-                slots[key][0] = value
+                for key, slot in self._slots:
+                    slot[0] = params[key]
             except KeyError:
                 _checked_params(self.name, self.parameters, params)
-        b = self._binding
-        return b.refresh(b.function.call_raw())
+        return self._refresh(self._call())
 
 
 def compiled_provider(

@@ -10,6 +10,8 @@ import pytest
 from biped_slide.bench import run_bench
 from biped_slide.bench.report import markdown
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds each
+
 KEYS = (
     "tick_median_us",
     "tick_p99_us",

@@ -28,6 +28,7 @@ def test_codegen_help_explains_every_option() -> None:
     assert "manifest.json" in out.stdout
 
 
+@pytest.mark.slow
 def test_codegen_writes_and_checks(tmp_path: Path) -> None:
     out = _run("codegen", "--out", str(tmp_path / "gen"))
     assert out.returncode == 0, out.stderr
@@ -46,6 +47,7 @@ def test_codegen_no_compile(tmp_path: Path) -> None:
     assert not (tmp_path / codegen.library_name()).exists()
 
 
+@pytest.mark.slow
 def test_verify_command() -> None:
     out = _run("verify", "--states", "20")
     assert out.returncode == 0, out.stderr
@@ -71,15 +73,27 @@ def test_verify_command() -> None:
         (["simulate", "stand-recovery", "--out", "{blocker}/sub", "--duration", "0.01"], "cannot create output"),
     ],
 )
-def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
+def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], message: str, capsys) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot")
     argv = [a.format(tmp=tmp_path, blocker=blocker, bad=bad) for a in args]
-    out = _run(*argv)
+    try:
+        status = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        status = exc.code
+    assert status == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert message in lines[0] and "Traceback" not in err
+    assert lines[0].startswith("biped-slide")
+
+
+def test_the_console_script_gives_one_line_and_status_2(tmp_path: Path) -> None:
+    out = _run("reproduce", "--out", "/proc/x", "--duration", "0.01")
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1, out.stderr
-    assert message in lines[0] and "Traceback" not in out.stderr
-    assert lines[0].startswith("biped-slide")
+    assert len(lines) == 1 and "cannot create output directory /proc/x" in lines[0], out.stderr
+    assert "Traceback" not in out.stderr

@@ -126,6 +126,7 @@ def test_infeasible_qp_is_reported_and_falls_back(model: BipedModel) -> None:
     assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= 0.5)
 
 
+@pytest.mark.slow
 def test_fuzz_never_nan_never_out_of_limits(model: BipedModel) -> None:
     ctrl = BalanceController(model)
     rng = np.random.default_rng(99)
@@ -204,6 +205,7 @@ def slide_log(model: BipedModel) -> RunLog:
     return log
 
 
+@pytest.mark.slow
 def test_slide_from_release_posture_stops_and_stays_balanced(slide_log: RunLog) -> None:
     log = slide_log
     assert log.fall_reason is None and len(log.records) == 7000
@@ -232,6 +234,7 @@ def test_slide_from_release_posture_stops_and_stays_balanced(slide_log: RunLog) 
     assert np.all(F[1:, 1] > 0.5 * mg - 1.0) and np.all(F[1:, 1] < 2.5 * mg + 1.0)
 
 
+@pytest.mark.slow
 def test_E_decays_as_eqs_1_and_2_predict(model: BipedModel) -> None:
     posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
     q, v = release_state(model, posture, 5.0)
@@ -257,6 +260,7 @@ def test_E_decays_as_eqs_1_and_2_predict(model: BipedModel) -> None:
     assert abs(E[1000]) < 0.01 * abs(E[0])
 
 
+@pytest.mark.slow
 def test_standing_recovery_from_com_offset(model: BipedModel) -> None:
     posture = balanced_posture(model, 0.0, -np.pi / 2, 0.02, mu=0.0)
     q, v = release_state(model, posture, 0.0)
@@ -276,6 +280,7 @@ def test_standing_recovery_from_com_offset(model: BipedModel) -> None:
     assert abs(theta[-1]) < 10.0
 
 
+@pytest.mark.slow
 def test_same_inputs_same_log(model: BipedModel) -> None:
     posture = balanced_posture(model, 0.2, -np.pi / 2, 0.0, mu=MU)
     q, v = release_state(model, posture, 2.0)

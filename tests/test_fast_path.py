@@ -17,6 +17,8 @@ from biped_slide.model import BipedModel
 from biped_slide.sim import ReferenceSimulator, balanced_posture, release_state
 from biped_slide.sim.runner import run_closed_loop
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds each
+
 MU = 0.15
 
 

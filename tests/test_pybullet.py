@@ -50,6 +50,7 @@ def test_engine_defaults_are_removed(model: BipedModel) -> None:
         world.close()
 
 
+@pytest.mark.slow
 def test_sensed_friction_points_against_the_slide(model: BipedModel, slide: RunLog) -> None:
     # CoM deceleration measured from the states equals F_x / m, and F_x < 0 while sliding forward.
     t = slide.t[100:500]
@@ -62,6 +63,7 @@ def test_sensed_friction_points_against_the_slide(model: BipedModel, slide: RunL
     np.testing.assert_allclose(slide.column("mu_est")[200:500], MU, atol=2e-3)  # Eq. (15) sees mu
 
 
+@pytest.mark.slow
 def test_flat_slide_stops_and_stands_in_pybullet(slide: RunLog) -> None:
     assert slide.fall_reason is None and len(slide.records) == 6000
     mode = slide.column("mode")

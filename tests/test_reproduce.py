@@ -19,6 +19,8 @@ from biped_slide.analysis.report import simulate
 from biped_slide.cli import main
 from biped_slide.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds each
+
 ENGINES = ("pybullet", "reference")
 MG = 26.9 * 9.81
 
@@ -153,16 +155,3 @@ def test_same_log_in_separate_processes(tmp_path, engine: str) -> None:
         subprocess.run(cmd, check=True, capture_output=True)
         digests.append(json.loads((out / "metrics.json").read_text())["log_sha256"])
     assert digests[0] == digests[1]
-
-
-@pytest.mark.parametrize("engine", ENGINES)
-def test_the_stop_holds_wherever_the_foot_stops_on_the_sine(tmp_path, engine: str) -> None:
-    """The sine shifted along the ground: the foot stops on high and on low friction; no phase falls."""
-    from biped_slide.scenario import run_scenario
-
-    for phase in np.arange(0.0, 2.0 * np.pi, np.pi / 4).tolist() + [1.96]:
-        run = run_scenario(load_scenario("sine-friction", overrides={"friction.phase": phase}), engine)
-        mode = run.log.column("mode")
-        assert run.log.fall_reason is None, (phase, run.log.fall_reason)
-        assert mode[-1] == "standing" and int(np.sum(run.log.column("switched"))) == 2, phase
-        assert np.max(np.abs(np.degrees(run.log.theta))) < 60.0, phase

@@ -167,6 +167,7 @@ def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> 
         assert gif.n_frames == 8  # 0.3 s at 25 frames per second
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["reference", "pybullet"])
 def test_coulomb_friction_along_the_slope(tmp_path, engine: str) -> None:
     """On the uphill, the force is Coulomb in the slope's frame (F_t = -mu F_n) and the foot moves along the slope."""

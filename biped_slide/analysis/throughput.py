@@ -37,17 +37,19 @@ def realtime_factors(
     quick: bool = False,
     scenarios: Sequence[str] | None = None,
     engines: Sequence[str] = ENGINES,
+    duration: float | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:
     """``{scenario: {engine: {realtime_factor, simulated_s, wall_s, peak_memory_MiB, fell}}}``.
 
-    ``quick`` runs 1 s of each scenario instead of its full duration (10 s).
+    ``quick`` runs 1 s of each scenario instead of its full duration (10 s);
+    ``duration`` (s) sets another length.
     """
     out: dict[str, dict[str, dict[str, float]]] = {}
     for name in scenarios or scenario_names():
         for engine in engines:
-            duration = 1.0 if quick else 10.0
+            length = duration if duration is not None else (1.0 if quick else 10.0)
             proc = subprocess.run(
-                [sys.executable, "-c", _CHILD, name, engine, str(duration)],
+                [sys.executable, "-c", _CHILD, name, engine, str(length)],
                 capture_output=True,
                 text=True,
                 check=False,

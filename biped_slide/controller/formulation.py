@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from biped_slide.model import N_BASE
+from biped_slide.conventions import N_BASE
 from biped_slide.terms import EquationTerms, ModelTerms
 
 

@@ -1,18 +1,22 @@
-"""Simulation: the engines (PyBullet, the model-consistent reference simulator), terrain, postures, the closed loop."""
+"""Simulation: the engines (PyBullet, the model-consistent reference simulator), terrain, postures, the closed loop.
 
-from biped_slide.sim.engine import Engine
-from biped_slide.sim.posture import balanced_posture, release_state
-from biped_slide.sim.reference import ReferenceSimulator
-from biped_slide.sim.runner import RunLog, run_closed_loop
-from biped_slide.sim.terrain import Friction, Terrain
+The names below load on first use (importing ``biped_slide.sim.terrain`` does not load the engines).
+"""
 
-__all__ = [
-    "Engine",
-    "Friction",
-    "ReferenceSimulator",
-    "RunLog",
-    "Terrain",
-    "balanced_posture",
-    "release_state",
-    "run_closed_loop",
-]
+from __future__ import annotations
+
+from biped_slide.lazy import lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "Engine": "biped_slide.sim.engine",
+    "balanced_posture": "biped_slide.sim.posture",
+    "release_state": "biped_slide.sim.posture",
+    "ReferenceSimulator": "biped_slide.sim.reference",
+    "RunLog": "biped_slide.sim.runner",
+    "run_closed_loop": "biped_slide.sim.runner",
+    "Friction": "biped_slide.sim.terrain",
+    "Terrain": "biped_slide.sim.terrain",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
