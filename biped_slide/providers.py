@@ -14,8 +14,8 @@ and nothing outside a provider reads a term by its position:
 
 The compiled provider allocates nothing per call: it returns the same
 record every time, its arrays views of the library's output buffers and its
-scalars refreshed, so a record is valid until the next call of the same
-function.  :func:`casadi_provider` and :func:`compiled_provider` build the
+scalars read from them when accessed, so a record is valid until the next
+call of the same function.  :func:`casadi_provider` and :func:`compiled_provider` build the
 last two from a model and its equations.  ``tests/test_providers.py`` runs
 every term of every provider against the others at seeded random states.
 """
@@ -103,6 +103,19 @@ def _shaped(buffer: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return buffer.reshape(shape, order="F") if shape else buffer
 
 
+def _buffer_backed(cls: type, scalars: tuple[str, ...]) -> type:
+    """A subclass of the record ``cls`` whose scalar fields read the generated function's (1, 1) output buffers.
+
+    The compiled provider's record then needs no work per call: its arrays
+    are views of the output buffers and its scalars are read when accessed.
+    """
+
+    def reader(name: str) -> property:
+        return property(lambda self: self._buffers[name].item(), doc=f"{name}, read from the output buffer")
+
+    return type(f"Compiled{cls.__name__}", (cls,), {name: reader(name) for name in scalars})
+
+
 class _Binding:
     """Maps one generated function's outputs, by name, onto the fields of a terms record."""
 
@@ -114,25 +127,23 @@ class _Binding:
         if missing:
             raise BipedSlideError(f"generated function {function.name!r} lacks the term(s) {missing}")
         self.shapes = {n: term_shape(cls, n, nq, n_posture) for n in names}
-        self.record = self._record(function.named) if function.compiled else None
-        if self.record is not None:  # the scalars' buffers, refreshed after each call
-            self._scalars = tuple((n, function.named[n]) for n, shape in self.shapes.items() if shape == ())
+        self.record = None
+        if function.compiled:  # one record for every call: array views and buffer-backed scalars
+            scalars = tuple(n for n, shape in self.shapes.items() if shape == ())
+            rec = object.__new__(_buffer_backed(cls, scalars))
+            rec.__dict__.update(
+                {n: _shaped(function.named[n], shape) for n, shape in self.shapes.items() if shape != ()}
+            )
+            rec._buffers = {n: function.named[n] for n in scalars}
+            self.record = rec
 
-    def _record(self, named: dict[str, np.ndarray]):
+    def new_record(self, named: dict[str, np.ndarray]):
+        """A record of its own from a call's outputs (the in-process CasADi functions)."""
         values = {}
         for name, shape in self.shapes.items():
             buf = named[name]
             values[name] = buf.item() if shape == () else _shaped(buf, shape)
         return self.cls(**values)
-
-    def refresh(self, named: dict[str, np.ndarray]):
-        """The record after a call: the persistent one with fresh scalars (compiled), or a new one."""
-        rec = self.record
-        if rec is None:
-            return self._record(named)
-        for name, buf in self._scalars:
-            setattr(rec, name, buf.item())
-        return rec
 
 
 class LibraryProvider:
@@ -156,7 +167,7 @@ class LibraryProvider:
         nq, npost = model.nq, model.n_posture
         self._model = _Binding(ModelTerms, library[MODEL_FUNCTION], nq, npost)
         self._q, self._v = self._model.function.inputs
-        self._model_call, self._model_refresh = self._model.function.call_raw, self._model.refresh
+        self._model_call = self._model.function.call_raw
         self._evaluators = {
             eq.name: _LibraryEvaluator(eq, _Binding(EquationTerms, library[equation_function_name(eq.name)], nq, npost))
             for eq in equations
@@ -171,7 +182,9 @@ class LibraryProvider:
         """Every model term at (q, qd): one call of ``model_terms``."""
         self._q[:] = q
         self._v[:] = v
-        return self._model_refresh(self._model_call())
+        named = self._model_call()
+        record = self._model.record
+        return record if record is not None else self._model.new_record(named)
 
     def equation(self, name: str) -> _LibraryEvaluator:
         """The evaluator of equation ``name``."""
@@ -192,7 +205,7 @@ class _LibraryEvaluator:
         self._qp, self._dqp = inputs[0], inputs[1]
         self._slots = tuple(zip(self.parameters, inputs[2:], strict=True))
         self._call = binding.function.call_raw
-        self._refresh = binding.refresh
+        self._record = binding.record
 
     def __call__(self, qp: np.ndarray, dqp: np.ndarray, params: dict[str, float] | None = None) -> EquationTerms:
         self._qp[:] = qp
@@ -205,7 +218,9 @@ class _LibraryEvaluator:
                     slot[0] = params[key]
             except KeyError:
                 _checked_params(self.name, self.parameters, params)
-        return self._refresh(self._call())
+        named = self._call()
+        record = self._record
+        return record if record is not None else self._binding.new_record(named)
 
 
 def compiled_provider(

@@ -60,7 +60,7 @@ from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import TermProvider
 
 
-@dataclass
+@dataclass(slots=True)
 class TickRecord:
     """Everything one tick computed, as the paper plots it (SI units).
 
@@ -207,11 +207,19 @@ class BalanceController:
             m, self.config, explicit_force, self.extra_constraints
         )
         self.layout = self.formulations[Mode.SLIDING].layout
+        self._sliding_contact = {mode_: not standing_contact(mode_) for mode_ in Mode}
+        self._slacks = {  # where each mode's task relaxations are in u
+            mode_: (f.layout.index("delta_U"), f.layout.index("delta_q")) for mode_, f in self.formulations.items()
+        }
         self.provider = provider if provider is not None else compiled_provider(m, equations)
         self._model_terms = self.provider.model_terms
         self._eq_terms = {mode_: self.provider.equation(mode_equation(self.config, mode_)) for mode_ in Mode}
+        # the parameters of each mode's equation, by name: the friction parameter gets mu* (mu_0 standing)
         self._friction_parameter = {
             mode_: self.equations[mode_equation(self.config, mode_)].friction_parameter for mode_ in Mode
+        }
+        self._eq_params: dict[Mode, dict[str, float] | None] = {
+            mode_: ({name: 0.0} if name else None) for mode_, name in self._friction_parameter.items()
         }
         self.solvers: dict[Mode, QPSolver] = {
             mode_: make_solver(self.config.solver.name, f.problem) for mode_, f in self.formulations.items()
@@ -231,6 +239,7 @@ class BalanceController:
 
     def _attach_compiled_qps(self, wanted: bool | None, explicit_force: bool) -> tuple[bool, str]:
         """Trace and compile each mode's QP assembly and attach it when possible; (in use, reason if not)."""
+        self._force_maps: dict[Mode, tuple[np.ndarray, np.ndarray]] = {}
         if wanted is False:
             return False, "compiled_qp=False"
         reason = ""
@@ -244,6 +253,8 @@ class BalanceController:
                 library = load_controller_library(self.model, functions)
                 for mode_, formulation in self.formulations.items():
                     formulation.attach_compiled(library[qp_function_name(mode_.value)])
+                    out = formulation.compiled.named
+                    self._force_maps[mode_] = (out["S"], out["s0"][:, 0])  # F = S qdd + s0, refreshed by each call
             except (CodegenError, ValueError) as exc:
                 reason = str(exc)
         if reason:
@@ -259,6 +270,16 @@ class BalanceController:
                 )
             return False, reason
         return True, ""
+
+    @property
+    def config(self) -> ControllerConfig:
+        """The parameters; assigning new ones (``dataclasses.replace`` of the old) takes effect at the next tick."""
+        return self._config
+
+    @config.setter
+    def config(self, config: ControllerConfig) -> None:
+        self._config = config
+        self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
@@ -342,6 +363,7 @@ class BalanceController:
             return self._fallback(t, "invalid_input")
 
         m = self.model
+        cfg = self._config
         terms = self._model_terms(q, v)
         J_rel = terms.J_com_rel
         foot_speed = float(terms.J_pc[0] @ v)
@@ -351,7 +373,7 @@ class BalanceController:
         mu_est = self.friction.update(force[0], force[1])
         # Flight: no contact force although the foot has touched the ground before
         # (the first tick of a run has no measurement yet).
-        in_contact = math.isfinite(force[1]) and force[1] > self.config.flight.fy_max
+        in_contact = math.isfinite(force[1]) and force[1] > cfg.flight.fy_max
         flight = self._contact_seen and not in_contact
         self._contact_seen = self._contact_seen or in_contact
         # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
@@ -359,22 +381,24 @@ class BalanceController:
         # over ~10 ms), which made the prediction, and the mode, flip every tick.
         decel = abs(mu_est) * m.gravity
         prepare = should_prepare_stop(
-            self.config.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed
+            cfg.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed
         )
         switched = self.switch.update(foot_speed, t, prepare)
         if switched:
             self._u_error_prev = math.inf
         mode = self.switch.mode
-        p = self.params(mode)
-        fr = self.config.friction
-        sliding_contact = not standing_contact(mode)
+        p = self._mode_params[mode]
+        fr = cfg.friction
+        sliding_contact = self._sliding_contact[mode]
         mu_used = mu_est if sliding_contact else fr.friction_margin * fr.mu_0
         if marks is not None:
             marks.append(_ns())
 
         qp_, dqp = q[N_BASE:], v[N_BASE:]
-        friction_parameter = self._friction_parameter[mode]
-        eq = self._eq_terms[mode](qp_, dqp, {friction_parameter: mu_used} if friction_parameter else None)
+        eq_params = self._eq_params[mode]
+        if eq_params is not None:
+            eq_params[self._friction_parameter[mode]] = mu_used
+        eq = self._eq_terms[mode](qp_, dqp, eq_params)
         E, U, J_U = eq.E, eq.U, eq.J_U
         U_dot = float(J_U @ dqp)
         if marks is not None:
@@ -387,14 +411,14 @@ class BalanceController:
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
             U_ref = paced_target(
-                self.config.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel
+                cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel
             )
         self._u_error_prev = U_ref - U
         if marks is not None:
             marks.append(_ns())
 
         U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
-        q2_ref = self.config.knee.q2_ref
+        q2_ref = cfg.knee.q2_ref
         q2_dot_ref, q2_ddot_ref = saturated_pd(q2_ref, q[self.knee_index], v[self.knee_index], p.pd_knee)
         if marks is not None:
             marks.append(_ns())
@@ -410,7 +434,8 @@ class BalanceController:
             p_in[self._p_q2] = q2_ddot_ref
             p_in[self._p_amin] = p.qp.alpha_min
             p_in[self._p_amax] = p.qp.alpha_max
-            problem = formulation.assemble_compiled()
+            compiled.call_raw()
+            problem = formulation.problem
         else:
             ctx = self.ctx
             ctx.set_terms(terms, eq)
@@ -430,13 +455,14 @@ class BalanceController:
             if lay.force is not None:
                 fx_pred, fy_pred = x[lay.force]
             elif compiled is not None:
-                out = compiled.named
-                fx_pred, fy_pred = out["S"] @ x[lay.qdd] + out["s0"][:, 0]
+                S, s0 = self._force_maps[mode]
+                fx_pred, fy_pred = S @ x[lay.qdd] + s0
             else:
                 S, s0 = self.ctx.force_map(not sliding_contact)
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             self._tau_last = tau
-            slack_U, slack_q = float(x[lay.delta_U]), float(x[lay.delta_q])
+            i_U, i_q = self._slacks[mode]
+            slack_U, slack_q = float(x[i_U]), float(x[i_q])
         else:
             tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
             fx_pred = fy_pred = slack_U = slack_q = _NAN

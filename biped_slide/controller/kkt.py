@@ -52,8 +52,9 @@ class KKTHelper:
     """``kkt.c`` bound to one problem's arrays and its own work buffers (rebound when the arrays change).
 
     After a successful :meth:`polish` or :meth:`hot`, :attr:`x` holds the
-    solution, :attr:`duals` the multipliers [y, z, z_box] (ProxSuite's sign)
-    and :attr:`stats` [equality residual, violation, stationarity residual].
+    solution, :attr:`duals` the multipliers [y, z, z_box] (ProxSuite's sign),
+    both views of :attr:`solution`, and :attr:`stats` [equality residual,
+    violation, stationarity residual].
     :attr:`active` is the active set of the last polish (0 inactive, 1 at
     the lower bound, 2 at the upper), inequality rows first, then the box.
     """
@@ -66,10 +67,12 @@ class KKTHelper:
         self.K = np.zeros((m_max, m_max), order="F")
         self.rhs = np.zeros(m_max)
         self.x_in = np.zeros(n)
-        self.x = np.zeros(n)
+        #: [x, y, z, z_box] of the last solve, in one buffer (one copy takes them all).
+        self.solution = np.zeros(n + n_eq + n_in + n)
+        self.x = self.solution[:n]
+        self.duals = self.solution[n:]
         self.stats = np.zeros(3)
         self.active = np.zeros(n_in + n, dtype=np.intc)
-        self.duals = np.zeros(n_eq + n_in + n)
         self.problem: QPProblem | None = None
         self.bind(problem)
 

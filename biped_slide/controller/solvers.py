@@ -36,7 +36,7 @@ ACTIVE_TOL = 1e-7
 _ns = time.perf_counter_ns
 
 
-@dataclass
+@dataclass(slots=True)
 class QPSolution:
     """Outcome of one solve.
 
@@ -250,6 +250,7 @@ class ProxSuiteSolver:
                 self._kkt = kkt.KKTHelper(self._lib, problem)
             else:
                 self._kkt.bind(problem)
+            self._stacks_ok, self._hot = self._lib.bs_stacks_ok, self._lib.bs_kkt_hot  # called directly: hot path
         self._problem = problem
         self._hot_valid = False
 
@@ -272,10 +273,10 @@ class ProxSuiteSolver:
         if problem is not self._problem:
             self._bind(problem)
         helper = self._kkt
-        if not (helper.stacks_ok() if helper is not None else problem.finite()):
+        if not (self._stacks_ok(*helper.args) == 1 if helper is not None else problem.finite()):
             self._hot_valid = False
             sol = failed_solution(problem, "non_finite_qp")
-        elif self._hot_valid and helper.hot(ACTIVE_TOL):
+        elif self._hot_valid and self._hot(*helper.args, ACTIVE_TOL) == 0:
             # The last active set is still optimal: its KKT solution is the answer ProxSuite + polish would give.
             sol = self._from_helper(problem, "HOT_START", 0)
         else:
@@ -289,20 +290,12 @@ class ProxSuiteSolver:
 
     def _from_helper(self, problem: QPProblem, status: str, iterations: int) -> QPSolution:
         h = self._kkt
-        out = np.concatenate((h.x, h.duals))
+        out = h.solution.copy()
         n, n_eq, n_in = problem.n, problem.n_eq, problem.n_in
-        stats = h.stats
+        eq_res, viol, dual_res = h.stats.tolist()
+        k = n + n_eq
         return QPSolution(
-            True,
-            status,
-            out[:n],
-            iterations,
-            float(stats[0]),
-            float(stats[1]),
-            out[n : n + n_eq],
-            out[n + n_eq : n + n_eq + n_in],
-            out[n + n_eq + n_in :],
-            float(stats[2]),
+            True, status, out[:n], iterations, eq_res, viol, out[n:k], out[k : k + n_in], out[k + n_in :], dual_res
         )
 
     def _status(self, status: object) -> str:
