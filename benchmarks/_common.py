@@ -5,22 +5,22 @@ from __future__ import annotations
 import argparse
 
 from biped_slide.bench.inputs import Recording, recorded_inputs
-from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
+from biped_slide.config import load_config
+from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.model import BipedModel
 from biped_slide.providers import LibraryProvider, compiled_provider
-from biped_slide.symbolic import SymbolicModel
 
 
 def setup(
     description: str,
-) -> tuple[argparse.Namespace, BipedModel, list[ConvergenceEquation], LibraryProvider, list[Recording]]:
-    """Parse ``--quick``; build the model, the shipped equations and their compiled terms; record the inputs."""
+) -> tuple[argparse.Namespace, BipedModel, ModeEquations, LibraryProvider, list[Recording]]:
+    """Parse ``--quick``; build the model, the configured equations and their compiled terms; record the inputs."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--quick", action="store_true", help="short inputs, few repeats")
     args = parser.parse_args()
     model = BipedModel()
-    equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
-    return args, model, equations, compiled_provider(model, equations), recorded_inputs(args.quick)
+    equations = resolve_mode_equations(load_config(), model)
+    return args, model, equations, compiled_provider(model, equations.unique()), recorded_inputs(args.quick)
 
 
 def row(label: str, stats: dict | None) -> str:

@@ -29,15 +29,17 @@ vertical rows always coincide.  See ``docs/conventions.md``.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from biped_slide.conventions import FORWARD, N_BASE, NORMAL, PLANE, UP
+from biped_slide.description import DEFAULT_ROBOT, RobotDescription, RobotRoles, load_description, with_foot_radius
 from biped_slide.errors import ModelError, StateError
 from biped_slide.terms import ModelTerms
 
@@ -51,7 +53,7 @@ _UNIT_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z
 
 def default_urdf_path() -> Path:
     """Path of the shipped URDF of the Table 1 robot."""
-    return Path(str(resources.files("biped_slide") / "urdf" / "point_foot_biped.urdf"))
+    return load_description(DEFAULT_ROBOT).urdf
 
 
 @dataclass(frozen=True)
@@ -144,32 +146,54 @@ class BipedModel:
     Parameters
     ----------
     urdf_path : str or Path, optional
-        URDF to load; the shipped Table 1 robot when omitted.  Every joint
-        must be revolute (about the plane normal), prismatic (in the plane) or
-        fixed; the first two joints must be the prismatic base along
-        ``FORWARD`` and ``UP``.  Actuated joints are those with a positive
-        ``effort`` limit.
-    foot_frame : str
-        Name of the frame (link) at the centre of the foot sphere.
+        URDF to load; the shipped Table 1 robot (its description, roles
+        included) when omitted.  Every joint must be revolute (about the
+        plane normal), prismatic (in the plane) or fixed; the first two
+        joints must be the prismatic base along ``FORWARD`` and ``UP``, the
+        third the revolute torso joint.
+    foot_frame : str, optional
+        Name of the frame (link) at the centre of the foot sphere (default:
+        the roles', else ``foot``).
     foot_radius : float, optional
-        Sphere radius in m; read from the foot link's ``<collision>`` sphere
-        when omitted (zero if it has none).
+        Sphere radius in m (default: the roles', else the foot link's
+        ``<collision>`` sphere, else zero).
+    roles : RobotRoles, optional
+        What the joints are for (:mod:`biped_slide.description`).  Without
+        them, a bare URDF's are inferred: the first two joints are the base,
+        the third the torso, the joints with a positive ``effort`` limit are
+        actuated with that limit, the last of them is the posture task's
+        with reference 0, the first the balance joint.
 
     Notes
     -----
-    q = [x_b, y_b, theta, q1, q2] (Section 2.1): base (hip) position, then the
-    posture coordinates q_p.  All quantities are SI and, unless stated, in
-    the paper's plane: 2-vectors are (x forward, y up); scalars of rotation
-    are counter-clockwise positive.
+    q = [x_b, y_b, theta, q_p...] (Section 2.1): base (hip) position, then the
+    posture coordinates q_p = [theta, ...] (for the Table 1 robot
+    [theta, q1, q2]).  All quantities are SI and, unless stated, in the
+    paper's plane: 2-vectors are (x forward, y up); scalars of rotation are
+    counter-clockwise positive.  Nothing here assumes a number of joints:
+    the roles name them.
     """
 
     def __init__(
         self,
         urdf_path: str | Path | None = None,
-        foot_frame: str = "foot",
+        foot_frame: str | None = None,
         foot_radius: float | None = None,
+        roles: RobotRoles | None = None,
     ) -> None:
-        path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
+        description = None
+        if urdf_path is None:
+            description = load_description(DEFAULT_ROBOT)
+            urdf_path = description.urdf
+            roles = roles or description.roles
+        self.description: RobotDescription | None = description
+        if foot_frame is None:
+            foot_frame = roles.foot_frame if roles is not None else "foot"
+        elif roles is not None and foot_frame != roles.foot_frame:  # the caller's frame over the roles'
+            roles = dataclasses.replace(roles, foot_frame=foot_frame)
+        if foot_radius is None and roles is not None:
+            foot_radius = roles.foot_radius
+        path = Path(urdf_path)
         root = _read_urdf(path)
         try:
             self.model: pin.Model = pin.buildModelFromUrdf(str(path))
@@ -225,10 +249,10 @@ class BipedModel:
             raise ModelError(f"foot radius must be a finite number >= 0 m, got {foot_radius!r}")
         self.foot_radius: float = float(foot_radius)
 
-        effort = np.asarray(model.effortLimit, dtype=float)
-        self.actuated: list[int] = [i for i in range(self.nq) if effort[i] > 0.0]
-        if not self.actuated:
-            raise ModelError(f"URDF {path} has no actuated joint (no joint with effort > 0)")
+        if roles is None:
+            roles = self._inferred_roles(path)
+        self.roles: RobotRoles = roles.with_foot_radius(self.foot_radius)
+        self._apply_roles(path)
         self._B = np.zeros((self.nq, len(self.actuated)))
         for col, idx in enumerate(self.actuated):
             self._B[idx, col] = 1.0
@@ -239,6 +263,100 @@ class BipedModel:
             raise ModelError(f"URDF {path} has no mass")
         self.gravity: float = float(-np.dot(np.asarray(model.gravity.linear), UP))
         self._rho = -self.foot_radius * UP  # sphere centre -> lowest point, world
+
+    @classmethod
+    def from_description(
+        cls,
+        description: RobotDescription | str | Path = DEFAULT_ROBOT,
+        foot_radius: float | None = None,
+        workdir: Path | None = None,
+    ) -> BipedModel:
+        """The model of a robot description (a shipped name, a TOML path, or a loaded one).
+
+        With ``foot_radius`` (m) other than the description's, a copy of the
+        URDF with that sphere is written (into ``workdir``, else a temporary
+        folder), so that the engines, which read the URDF, see it too.
+        """
+        if not isinstance(description, RobotDescription):
+            description = load_description(description)
+        roles = description.roles
+        urdf = description.urdf
+        if foot_radius is not None and not math.isclose(foot_radius, roles.foot_radius, rel_tol=0.0, abs_tol=1e-15):
+            if not (math.isfinite(foot_radius) and foot_radius >= 0.0):
+                raise ModelError(f"foot radius must be a finite number >= 0 m, got {foot_radius!r}")
+            urdf = with_foot_radius(description.urdf, roles.foot_frame, foot_radius, workdir)
+            roles = roles.with_foot_radius(foot_radius)
+        model = cls(urdf, roles=roles)
+        model.description = description
+        return model
+
+    # ------------------------------------------------------------------ roles
+    def _inferred_roles(self, path: Path) -> RobotRoles:
+        """The roles of a bare URDF (see the class docstring)."""
+        effort = np.asarray(self.model.effortLimit, dtype=float)
+        actuated = [k for k in range(self.nq) if effort[k] > 0.0]
+        if not actuated:
+            raise ModelError(f"URDF {path} has no actuated joint (no joint with effort > 0)")
+        names = [j.name for j in self.joints]
+        return RobotRoles(
+            base=(names[0], names[1]),
+            torso=names[N_BASE],
+            foot_frame=self.foot_frame,
+            foot_radius=self.foot_radius,
+            actuated=tuple(names[k] for k in actuated),
+            torque_limits=tuple(float(effort[k]) for k in actuated),
+            posture=((names[actuated[-1]], 0.0),),
+            balance_joint=names[actuated[0]],
+        )
+
+    def _apply_roles(self, path: Path) -> None:
+        """Check the roles against the parsed URDF and resolve them to coordinate indices."""
+        roles = self.roles
+        names = [j.name for j in self.joints]
+        index = {name: k for k, name in enumerate(names)}
+        where = f"robot {path.name}"
+        if tuple(names[:N_BASE]) != tuple(roles.base):
+            raise ModelError(f"{where}: base joints {list(roles.base)} must be the first two joints, found {names[:2]}")
+        if len(names) <= N_BASE or names[N_BASE] != roles.torso:
+            raise ModelError(f"{where}: torso joint {roles.torso!r} must be the third joint, found {names[N_BASE:3]}")
+        if self.joints[N_BASE].kind != "revolute":
+            raise ModelError(f"{where}: torso joint {roles.torso!r} must be revolute")
+
+        def posture_index(name: str, what: str) -> int:
+            k = index.get(name)
+            if k is None:
+                raise ModelError(f"{where}: {what} {name!r} is not a joint of the URDF; its joints are {names}")
+            if k < N_BASE:
+                raise ModelError(f"{where}: {what} {name!r} is a base joint")
+            return k
+
+        self.actuated: list[int] = [posture_index(n, "actuated joint") for n in roles.actuated]
+        if N_BASE in self.actuated:
+            raise ModelError(f"{where}: the torso joint {roles.torso!r} cannot be actuated (the base is free)")
+        if len(set(self.actuated)) != len(self.actuated):
+            raise ModelError(f"{where}: an actuated joint is named twice in {list(roles.actuated)}")
+        if len(roles.torque_limits) != len(roles.actuated):
+            raise ModelError(f"{where}: {len(roles.torque_limits)} torque limits for {len(roles.actuated)} joints")
+        self.torque_limits = np.array(roles.torque_limits, dtype=float)
+        self.torque_limits.setflags(write=False)
+        self.posture_joints: list[int] = [posture_index(n, "posture joint") for n, _ in roles.posture]
+        self.posture_references = np.array([ref for _, ref in roles.posture], dtype=float)
+        self.posture_references.setflags(write=False)
+        missing = [roles.posture[k][0] for k, j in enumerate(self.posture_joints) if j not in self.actuated]
+        if missing:
+            raise ModelError(f"{where}: posture joint(s) {missing} are not actuated")
+        self.balance_joint: int = posture_index(roles.balance_joint, "balance joint")
+        if self.balance_joint == N_BASE:
+            raise ModelError(f"{where}: the balance joint cannot be the torso joint {roles.torso!r}")
+        #: Name of each coordinate of q (the URDF's joint names).
+        self.coordinate_names: list[str] = names
+        #: Unit of each coordinate: "m" (prismatic) or "rad" (revolute).
+        self.coordinate_units: list[str] = ["m" if j.kind == "prismatic" else "rad" for j in self.joints]
+
+    @property
+    def name(self) -> str:
+        """The robot's name: its description's, else the URDF's file name."""
+        return self.description.name if self.description is not None else self.urdf_path.stem
 
     # ------------------------------------------------------------------ checks
     def _check_planar(self, path: Path) -> None:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import copy
 import math
 import re
-import tempfile
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,14 +29,15 @@ import numpy as np
 
 from biped_slide.config import ConfigError, ControllerConfig, load_config
 from biped_slide.controller import BalanceController, Mode
-from biped_slide.convergence import PostureSymbols, shipped_equations
-from biped_slide.model import BipedModel, default_urdf_path
+from biped_slide.description import RobotDescription, load_description
+from biped_slide.equations import resolve_mode_equations
+from biped_slide.errors import ModelError
+from biped_slide.model import BipedModel
 from biped_slide.providers import compiled_provider
 from biped_slide.sim.engine import Engine
 from biped_slide.sim.posture import balanced_posture, release_state
 from biped_slide.sim.runner import RunLog, run_closed_loop
 from biped_slide.sim.terrain import Friction, Terrain
-from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import TermProvider
 
 ENGINES = ("pybullet", "reference")
@@ -85,10 +85,16 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     return key, parse_value(value.strip())
 
 
+#: Keys whose value is a table of the user's own (joint name -> value), kept whole.
+_TABLE_KEYS = ("release.joints",)
+#: Keys a scenario may set that the shipped ones leave to the robot's description.
+_OPTIONAL_KEYS: dict[str, Any] = {"robot.foot_radius": 0.0}
+
+
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in tree.items():
-        if isinstance(v, dict):
+        if isinstance(v, dict) and f"{prefix}{k}" not in _TABLE_KEYS:
             out.update(_flatten(v, f"{prefix}{k}."))
         else:
             out[f"{prefix}{k}"] = v
@@ -144,9 +150,20 @@ class Scenario:
     def name(self) -> str:
         return str(self.values["scenario.name"])
 
+    def robot(self) -> RobotDescription:
+        """The robot's description (``robot.description``: a shipped name or a TOML path)."""
+        try:
+            return load_description(self["robot.description"])
+        except ModelError as exc:
+            raise ScenarioError(f"scenario key 'robot.description': {exc}") from None
+
     def controller_config(self) -> ControllerConfig:
-        """The controller parameters (Tables 2-3 and controller.toml) with this scenario's overrides."""
-        return load_config(overrides=self.controller_overrides)
+        """The controller parameters: Tables 2-3 and controller.toml, the robot's values, then this scenario's."""
+        return load_config(overrides={**self.robot().controller, **self.controller_overrides})
+
+    def model(self, workdir: Path | None = None) -> BipedModel:
+        """The robot's model, with ``robot.foot_radius`` if the scenario sets one (see :func:`robot_model`)."""
+        return robot_model(self, workdir)
 
     def terrain(self) -> Terrain:
         """The ground profile of the scenario."""
@@ -217,17 +234,33 @@ def load_scenario(
     if missing:
         raise ScenarioError(f"scenario {str(path)!r} lacks the keys {missing}")
     controller_overrides: dict[str, Any] = {}
+    values.setdefault("release.joints", {})
+    robot = updates.get("robot.description", values.get("robot.description"))
+    if isinstance(robot, str):  # the robot's own values for this scenario, under the user's
+        try:
+            own = load_description(robot).scenario_overrides.get(str(values.get("scenario.name")), {})
+        except ModelError as exc:
+            raise ScenarioError(f"scenario key 'robot.description': {exc}") from None
+        updates = {**own, **updates}
     for key, value in updates.items():
+        table = next((t for t in _TABLE_KEYS if key.startswith(t + ".")), None)
         if key.split(".")[0] in _CONTROLLER_ROOTS:
             controller_overrides[key] = value
-        elif key in values:
+        elif table is not None:  # release.joints.knee = -1.4
+            values[table] = {**values[table], key[len(table) + 1 :]: value}
+        elif key in values or key in _OPTIONAL_KEYS:
             values[key] = value
         else:
             raise ScenarioError(
                 f"unknown scenario key {key!r}; the keys are {sorted(values)} or sliding./standing./controller."
             )
     for key in values:
-        values[key] = _checked(key, values[key], flat_template.get(key, values[key]))
+        template_value = flat_template.get(key, _OPTIONAL_KEYS.get(key, values[key]))
+        values[key] = _checked(key, values[key], template_value)
+    for table in _TABLE_KEYS:
+        if not isinstance(values[table], dict):
+            raise ScenarioError(f"scenario key {table!r} must be a table of joint = value, got {values[table]!r}")
+        values[table] = {str(k): _checked(f"{table}.{k}", v, 0.0) for k, v in values[table].items()}
     scenario = Scenario(values, controller_overrides, str(path))
     _validate(scenario)
     return scenario
@@ -235,7 +268,8 @@ def load_scenario(
 
 def _validate(s: Scenario) -> None:
     positive = ["scenario.duration", "scenario.dt", "fall.max_airborne", "friction.wavelength"]
-    nonnegative = ["release.speed", "release.perturbation", "robot.foot_radius", "friction.mean", "friction.amplitude"]
+    nonnegative = ["release.speed", "release.perturbation", "friction.mean", "friction.amplitude"]
+    nonnegative += [key for key in _OPTIONAL_KEYS if key in s.values]
     for key in positive:
         if not s[key] > 0.0:
             raise ScenarioError(f"scenario key {key!r} must be positive, got {s[key]!r}")
@@ -248,6 +282,7 @@ def _validate(s: Scenario) -> None:
         raise ScenarioError(f"scenario key 'scenario.dt' must be at most 0.01 s, got {s['scenario.dt']!r}")
     s.terrain()
     s.friction()
+    s.robot()
     try:
         s.controller_config()
     except ConfigError as exc:
@@ -255,21 +290,13 @@ def _validate(s: Scenario) -> None:
 
 
 # ---------------------------------------------------------------------------- running
-def robot_model(foot_radius: float, workdir: Path | None = None) -> BipedModel:
-    """The shipped biped, with the foot sphere's radius set in its URDF (m)."""
-    path = default_urdf_path()
-    base = BipedModel(path)
-    if math.isclose(foot_radius, base.foot_radius, rel_tol=0.0, abs_tol=1e-15):
-        return base
-    text = path.read_text()
-    new, count = re.subn(r'(<sphere\s+radius=")[^"]*(")', rf"\g<1>{foot_radius!r}\g<2>", text)
-    if count == 0:
-        raise ScenarioError(f"cannot set the foot radius: {path} has no <sphere> (the foot's visual and collision)")
-    folder = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="biped_slide_urdf_"))
-    folder.mkdir(parents=True, exist_ok=True)
-    out = folder / f"point_foot_biped_r{foot_radius:g}.urdf"
-    out.write_text(new)
-    return BipedModel(out)
+def robot_model(scenario: Scenario, workdir: Path | None = None) -> BipedModel:
+    """The scenario's robot: its description (``robot.description``), with ``robot.foot_radius`` if set (m).
+
+    Another foot radius is written into a copy of the URDF, in ``workdir``
+    (a temporary folder by default), so that the engines see it too.
+    """
+    return BipedModel.from_description(scenario.robot(), scenario.values.get("robot.foot_radius"), workdir)
 
 
 @dataclass
@@ -313,17 +340,20 @@ class ScenarioRun:
 def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarray]:
     """The release state (q, v) of Sections 4.1-4.3.
 
-    Sliding scenarios solve the hip angle for U_sl(q_p) = x + mu y = com_offset
-    (Eq. 11) with the friction under the release point; standing ones for
-    x_com = com_offset (the CoM that far ahead of the foot).  A nonzero
-    ``release.perturbation`` adds seeded normal noise to the three angles.
+    Sliding scenarios solve the balance joint (the hip) for
+    U_sl(q_p) = x + mu y = com_offset (Eq. 11) with the friction under the
+    release point; standing ones for x_com = com_offset (the CoM that far
+    ahead of the foot).  The torso is at ``release.theta``, the posture
+    task's joints at the robot's references, ``release.joints`` (name =
+    value) over them.  A nonzero ``release.perturbation`` adds seeded normal
+    noise to every posture coordinate.
     """
     s = scenario
     mu = s.friction()(0.0) if s["scenario.initial_mode"] == "sliding" else 0.0
-    posture = balanced_posture(model, s["release.theta"], s["release.knee"], s["release.com_offset"], mu=mu)
+    posture = balanced_posture(model, s["release.theta"], s["release.com_offset"], mu=mu, joints=s["release.joints"])
     if s["release.perturbation"] > 0.0:
         rng = np.random.default_rng(s["scenario.seed"])
-        posture = posture + rng.normal(0.0, s["release.perturbation"], size=3)
+        posture = posture + rng.normal(0.0, s["release.perturbation"], size=model.n_posture)
     return release_state(model, posture, s["release.speed"])
 
 
@@ -392,16 +422,16 @@ def run_scenario(
     duration = scenario["scenario.duration"] if duration is None else float(duration)
     if not (math.isfinite(duration) and duration > 0.0):
         raise ScenarioError(f"duration must be a positive number of seconds, got {duration!r}")
-    model = robot_model(scenario["robot.foot_radius"], workdir)
+    model = robot_model(scenario, workdir)
     terrain = scenario.terrain()
     friction = scenario.friction()
     mode = Mode(scenario["scenario.initial_mode"])
-    equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
-    provider = compiled_provider(model, equations)
+    config = scenario.controller_config()
+    equations = resolve_mode_equations(config, model)  # a researcher's equation is verified here, before any step
+    provider = compiled_provider(model, equations.unique())
     controller = BalanceController(
-        model, scenario.controller_config(), provider=provider, dt=scenario["scenario.dt"], mode=mode,
-        equations=equations,
-    )  # fmt: skip
+        model, config, provider=provider, dt=scenario["scenario.dt"], mode=mode, equations=equations
+    )
     controller.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
     sim = make_engine(scenario, engine, model, terrain, gui, provider=provider)
     q0, v0 = release(scenario, model)

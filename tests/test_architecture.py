@@ -24,6 +24,8 @@ LAYERS: list[tuple[str, ...]] = [
     (
         "biped_slide.version",
         "biped_slide.lazy",
+        "biped_slide.references",
+        "biped_slide.description",
         "biped_slide.errors",
         "biped_slide.conventions",
         "biped_slide.files",
@@ -33,7 +35,7 @@ LAYERS: list[tuple[str, ...]] = [
     ),
     ("biped_slide.model",),
     ("biped_slide.symbolic",),
-    ("biped_slide.convergence",),
+    ("biped_slide.convergence", "biped_slide.equations"),
     ("biped_slide.codegen", "biped_slide.providers"),
     ("biped_slide.controller",),
     ("biped_slide.sim",),

@@ -12,7 +12,7 @@ import pytest
 
 from biped_slide import build, codegen
 from biped_slide.controller.compiled_qp import controller_functions
-from biped_slide.convergence import Contact, ConvergenceEquation, PostureSymbols, shipped_equations
+from biped_slide.convergence import Contact, ConvergenceEquation, PostureSymbols
 from biped_slide.errors import CodegenError, OutputError
 from biped_slide.model import BipedModel
 from biped_slide.symbolic import SymbolicModel
@@ -132,13 +132,13 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_stale_sources_are_detected(tmp_path: Path, built: Path, model: BipedModel) -> None:
+def test_stale_sources_are_detected(tmp_path: Path, built: Path, model: BipedModel, functions) -> None:
     # Another set of equations (a researcher added one): the library is stale.
     symbols = PostureSymbols(SymbolicModel(model))
     extra = ConvergenceEquation(
         "scaled", symbols, E=2 * symbols.L_c, U=-symbols.x_com, P=ca.SX(2.0), contact=Contact.STANDING
     )
-    new_functions = controller_functions(model, [*shipped_equations(symbols), extra])
+    new_functions = [*functions, *codegen.term_functions(model, [extra])[1:]]
     d = _copy(built, tmp_path / "lib")
     problems = codegen.check_library(d, new_functions)
     assert any("stale" in p for p in problems)

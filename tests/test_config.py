@@ -24,7 +24,7 @@ def test_shipped_values_are_tables_2_and_3() -> None:
     assert (pd.kp1, pd.delta_x, pd.kd1, pd.kc, pd.kp2, pd.delta_xdot) == (2.5, 0.02, 3.0, 0.5, 50.0, 1.0)
     pd = st.pd_U
     assert (pd.kp1, pd.delta_x, pd.kd1, pd.kc, pd.kp2, pd.delta_xdot) == (1.0, 0.02, 1.5, 1.5, 9.8, 0.2)
-    for knee in (sl.pd_knee, st.pd_knee):
+    for knee in (sl.pd_posture, st.pd_posture):  # K_q2 of Tables 2-3, for every posture joint
         assert knee.kp1 == pytest.approx(math.pi) and knee.kd1 == pytest.approx(1.5 * math.pi)
         assert knee.kp2 == pytest.approx(20 * math.pi) and knee.delta_xdot == pytest.approx(200 * math.pi / 180)
     assert (sl.qp.rho_U, sl.qp.rho_q, st.qp.rho_U, st.qp.rho_q) == (1000.0, 1.0, 1.0, 1.0)
@@ -39,13 +39,16 @@ def test_shipped_values_are_tables_2_and_3() -> None:
         ({"standing.torso.delta_rho_U": 0.5}, r"standing.torso.delta_rho_U \(0.5\) must not exceed"),
         ({"sliding.pd_U.kp1": "fast"}, r"sliding.pd_U.kp1 must be a number, got 'fast'"),
         ({"sliding.pd_U.delta_x": math.nan}, r"sliding.pd_U.delta_x must be finite"),
-        ({"controller.limits.tau_max": [100.0, -1.0]}, r"controller.limits.tau_max\[1\] must be > 0, got -1.0"),
-        ({"controller.limits.tau_max": 5.0}, r"tau_max must be a non-empty list"),
+        ({"controller.limits.tau_scale": -1.0}, r"controller.limits.tau_scale must be > 0, got -1.0"),
+        ({"controller.limits.tau_scale": [5.0]}, r"tau_scale must be a number"),
         ({"controller.switch.slip_speed": 0.01}, r"slip_speed \(0.01\) must exceed stop_speed"),
         ({"controller.stopping.enabled": 1}, r"controller.stopping.enabled must be true or false, got 1"),
         ({"sliding.torso.rho_X": 1.0}, r"unknown parameter 'sliding.torso.rho_X'"),
         ({"sliding.torso": 1.0}, r"parameter 'sliding.torso' is a table"),
-        ({"sliding.equation": "standing"}, r"sliding.equation must be 'sliding'"),
+        ({"sliding.equation": ""}, r"sliding.equation must name an equation"),
+        ({"sliding.constraints": [{"class": "nocolon"}]}, r"sliding.constraints\[0\].class must be a reference"),
+        ({"sliding.constraints": [{"class": "m:C", "weight": 1}]}, r"unknown key\(s\) \['weight'\] in sliding.const"),
+        ({"standing.parameters.omega": "x"}, r"standing.parameters.omega must be a number"),
     ],
 )
 def test_bad_values_name_the_key(overrides: dict, pattern: str) -> None:

@@ -34,7 +34,7 @@ def explicit_controller(model: BipedModel) -> BalanceController:
 def _tick_states(model: BipedModel, seed: int, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """Perturbed sliding postures around the balanced release posture."""
     rng = np.random.default_rng(seed)
-    base = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    base = balanced_posture(model, 0.0, 0.0, mu=MU)
     out = []
     for _ in range(n):
         posture = base + rng.uniform(-0.3, 0.3, 3)
@@ -94,12 +94,12 @@ def test_qp_torques_reproduce_pinocchio_contact_dynamics(model: BipedModel, cont
 
 
 def test_slacks_vanish_when_tasks_are_feasible(model: BipedModel, controller: BalanceController) -> None:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 4.0)
     controller.reset(mu=MU)
     _, rec = controller.step(q, v, _force(model, MU), 0.0)
     # Not exactly zero: the 1e-9 torque regularisation trades ~reg*tau/rho (~1e-8) of slack.
-    assert rec.qp_ok and abs(rec.slack_U) < 1e-6 and abs(rec.slack_q) < 1e-6
+    assert rec.qp_ok and abs(rec.slack_U) < 1e-6 and max(abs(x) for x in rec.slack_posture) < 1e-6
 
 
 @pytest.mark.parametrize("mode", [Mode.SLIDING, Mode.STANDING])
@@ -117,9 +117,9 @@ def test_explicit_force_form_gives_the_same_torques(model, controller, explicit_
 
 
 def test_infeasible_qp_is_reported_and_falls_back(model: BipedModel) -> None:
-    cfg = load_config(overrides={"controller.limits.tau_max": [0.5, 0.5], "sliding.qp.alpha_min": 2.4})
+    cfg = load_config(overrides={"controller.limits.tau_scale": 0.5 / 150.0, "sliding.qp.alpha_min": 2.4})
     ctrl = BalanceController(model, cfg)
-    posture = balanced_posture(model, 0.3, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.3, 0.0, mu=MU)
     q, v = release_state(model, posture, 3.0)
     tau, rec = ctrl.step(q, v, _force(model, MU), 0.0)
     assert not rec.qp_ok and rec.fallback and rec.qp_status != "PROXQP_SOLVED"
@@ -198,7 +198,7 @@ def _run(model: BipedModel, q, v, duration: float, mode=Mode.SLIDING, overrides=
 
 @pytest.fixture(scope="module")
 def slide_log(model: BipedModel) -> RunLog:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 5.0)
     v[2] = 0.5  # a torso rate at release, so that there is something to balance
     log, _ = _run(model, q, v, 7.0)
@@ -236,7 +236,7 @@ def test_slide_from_release_posture_stops_and_stays_balanced(slide_log: RunLog) 
 
 @pytest.mark.slow
 def test_E_decays_as_eqs_1_and_2_predict(model: BipedModel) -> None:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 5.0)
     v[2] = 0.8
     no_torso = {"sliding.torso.beta_theta": 0.0, "sliding.torso.beta_thetadot": 0.0}
@@ -262,7 +262,7 @@ def test_E_decays_as_eqs_1_and_2_predict(model: BipedModel) -> None:
 
 @pytest.mark.slow
 def test_standing_recovery_from_com_offset(model: BipedModel) -> None:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.02, mu=0.0)
+    posture = balanced_posture(model, 0.0, 0.02, mu=0.0)
     q, v = release_state(model, posture, 0.0)
     log, sim = _run(model, q, v, 6.0, mode=Mode.STANDING)
     assert log.fall_reason is None
@@ -282,26 +282,26 @@ def test_standing_recovery_from_com_offset(model: BipedModel) -> None:
 
 @pytest.mark.slow
 def test_same_inputs_same_log(model: BipedModel) -> None:
-    posture = balanced_posture(model, 0.2, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.2, 0.0, mu=MU)
     q, v = release_state(model, posture, 2.0)
     a, _ = _run(model, q, v, 0.3)
     b, _ = _run(model, q, v, 0.3)
     assert [r.as_dict() for r in a.records] == [r.as_dict() for r in b.records]
     assert all(np.array_equal(x, y) for x, y in zip(a.q, b.q, strict=True))
-    assert all(math.isfinite(r.tau_hip) for r in a.records)
+    assert all(math.isfinite(x) for r in a.records for x in r.tau)
 
 
 def test_constructor_errors(model: BipedModel) -> None:
     from biped_slide.errors import BipedSlideError
 
-    with pytest.raises(BipedSlideError, match="tau_max has 3 entries, the robot has 2 actuated joints"):
-        BalanceController(model, load_config(overrides={"controller.limits.tau_max": [1.0, 2.0, 3.0]}))
+    with pytest.raises(BipedSlideError, match=r"equation 'sliding' needs|not parameters of equation 'sliding'"):
+        BalanceController(model, load_config(overrides={"sliding.parameters.omega": 3.0}))
     with pytest.raises(BipedSlideError, match=r"dt must be a positive number of seconds, got 0\.0"):
         BalanceController(model, dt=0.0)
 
 
 def test_stopping_mode_uses_standing_equation_with_sliding_contact(model: BipedModel) -> None:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 0.3)  # 0.3 m/s at 1.47 m/s^2: 0.2 s from the stop
     ctrl = BalanceController(model)
     ctrl.reset(mu=MU)

@@ -16,7 +16,7 @@ def test_both_engines_are_engines(model: BipedModel) -> None:
     try:
         for engine in (ref, pyb):
             assert isinstance(engine, Engine)
-            q, v = release_state(model, balanced_posture(model, 0.0, -np.pi / 2, 0.02), 0.0)
+            q, v = release_state(model, balanced_posture(model, 0.0, 0.02), 0.0)
             engine.reset(q, v)
             assert engine.t == 0.0 and np.array_equal(engine.force, np.zeros(2))
             np.testing.assert_allclose(engine.q, q, atol=1e-12)
@@ -61,7 +61,7 @@ class _Pinned:
 
 
 def test_the_runner_drives_any_engine(model: BipedModel) -> None:
-    q, v = release_state(model, balanced_posture(model, 0.0, -np.pi / 2, 0.0), 0.0)
+    q, v = release_state(model, balanced_posture(model, 0.0, 0.0), 0.0)
     engine = _Pinned(model, q, v)
     assert isinstance(engine, Engine)
     ctrl = BalanceController(model, mode=Mode.STANDING)

@@ -34,11 +34,11 @@ def _record(model: BipedModel, q, v, duration: float, mode: Mode) -> list[tuple]
 
 @pytest.fixture(scope="module")
 def recorded(model: BipedModel) -> dict[str, tuple[Mode, list[tuple]]]:
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 5.0)
     v[2] = 0.5
     slide = _record(model, q, v, 3.6, Mode.SLIDING)  # sliding, stopping from 3.1 s, standing from 3.34 s
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.02, mu=0.0)
+    posture = balanced_posture(model, 0.0, 0.02, mu=0.0)
     q, v = release_state(model, posture, 0.0)
     stand = _record(model, q, v, 1.0, Mode.STANDING)
     return {"slide": (Mode.SLIDING, slide), "stand": (Mode.STANDING, stand)}

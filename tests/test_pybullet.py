@@ -18,7 +18,7 @@ MU = 0.15
 @pytest.fixture(scope="module")
 def slide(model: BipedModel) -> RunLog:
     world = PyBulletWorld(model, MU)
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     world.reset(*release_state(model, posture, 5.0))
     ctrl = BalanceController(model)
     ctrl.reset(mu=MU)

@@ -103,7 +103,7 @@ def test_pybullet_contact_force_sign_on_each_ground_shape(model: BipedModel, gro
 
     terrain = Terrain.flat() if ground == "plane" else Terrain(np.array([[-20.0, 0.0], [0.0, 0.0], [40.0, 1e-12]]))
     world = PyBulletWorld(model, 0.15, terrain=terrain)
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=0.15)
+    posture = balanced_posture(model, 0.0, 0.0, mu=0.15)
     world.reset(*release_state(model, posture, 5.0))
     ctrl = BalanceController(model)
     ctrl.reset(mu=0.15)

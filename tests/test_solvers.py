@@ -49,7 +49,7 @@ def problems(model: BipedModel) -> list[tuple[Mode, QPProblem, np.ndarray]]:
     config = dataclasses.replace(config, stopping=dataclasses.replace(config.stopping, enabled=False))
     ctrl = BalanceController(model, config)
     rng = np.random.default_rng(7)
-    base = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    base = balanced_posture(model, 0.0, 0.0, mu=MU)
     mg = model.total_mass * model.gravity
     out = []
     for mode in (Mode.SLIDING, Mode.STANDING):
@@ -139,7 +139,7 @@ def test_the_config_key_chooses_the_solver(model: BipedModel, problems) -> None:
         return
     ctrl = BalanceController(model, cfg)
     assert all(isinstance(s, DaqpSolver) for s in ctrl.solvers.values())
-    posture = balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU)
+    posture = balanced_posture(model, 0.0, 0.0, mu=MU)
     q, v = release_state(model, posture, 3.0)
     mg = model.total_mass * model.gravity
     tau, rec = ctrl.step(q, v, np.array([-MU * mg, mg]), 0.0)

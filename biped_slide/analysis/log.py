@@ -41,20 +41,33 @@ _RECORD_COLUMNS = {
     "torso_coefficient": "torso_coefficient",
     "U_dot_ref": "U_dot_ref_m_s",
     "U_ddot_ref": "U_ddot_ref_m_s2",
-    "q2_ref": "q2_ref_rad",
     "qp_ok": "qp_ok",
     "fallback": "fallback",
     "slack_U": "slack_U_m_s2",
-    "slack_q": "slack_q_rad_s2",
     "fx_pred": "fx_pred_N",
     "fy_pred": "fy_pred_N",
-    "tau_hip": "tau_hip_N_m",
-    "tau_knee": "tau_knee_N_m",
     "flight": "flight",
 }
 
-_STATE_COLUMNS = ("x_base_m", "z_base_m", "theta_rad", "q1_rad", "q2_rad")
-_VELOCITY_COLUMNS = ("x_base_dot_m_s", "z_base_dot_m_s", "theta_dot_rad_s", "q1_dot_rad_s", "q2_dot_rad_s")
+
+def joint_columns(model: BipedModel) -> dict[str, list[str]]:
+    """The per-joint column names of a robot, from its description: ``{TickRecord field or "q"/"v": [names]}``.
+
+    A coordinate's unit is ``m`` (prismatic) or ``rad`` (revolute); a
+    torque's ``N`` or ``N_m``.  For the paper's biped: ``tau_hip_N_m``,
+    ``tau_knee_N_m``, ``knee_ref_rad``, ``slack_knee_rad_s2``, ``hip_rad``,
+    ``hip_dot_rad_s`` ...
+    """
+    names, units = model.coordinate_names, model.coordinate_units
+    posture = [(names[j], units[j]) for j in model.posture_joints]
+    force = {"m": "N", "rad": "N_m"}
+    return {
+        "q": [f"{n}_{u}" for n, u in zip(names, units, strict=True)],
+        "v": [f"{n}_dot_{u}_s" for n, u in zip(names, units, strict=True)],
+        "tau": [f"tau_{names[j]}_{force[units[j]]}" for j in model.actuated],
+        "posture_ref": [f"{n}_ref_{u}" for n, u in posture],
+        "slack_posture": [f"slack_{n}_{u}_s2" for n, u in posture],
+    }
 
 
 def log_columns(log: RunLog, scenario: Scenario, model: BipedModel | None = None) -> dict[str, np.ndarray]:
@@ -76,7 +89,7 @@ def log_columns(log: RunLog, scenario: Scenario, model: BipedModel | None = None
     model : BipedModel, optional
         The robot, if the caller has it (else built from the scenario).
     """
-    model = model if model is not None else robot_model(scenario["robot.foot_radius"])
+    model = model if model is not None else robot_model(scenario)
     terrain = scenario.terrain()
     config = scenario.controller_config()
     n = len(log.records)
@@ -84,9 +97,15 @@ def log_columns(log: RunLog, scenario: Scenario, model: BipedModel | None = None
     for field_name, col in _RECORD_COLUMNS.items():
         cols[col] = log.column(field_name) if n else np.zeros(0)
     cols["mode"] = cols["mode"].astype(str)
+    per_joint = joint_columns(model)
+    for field_name in ("tau", "posture_ref", "slack_posture"):
+        names = per_joint[field_name]
+        values = np.array([getattr(r, field_name) for r in log.records], dtype=float).reshape(n, len(names))
+        for k, name in enumerate(names):
+            cols[name] = values[:, k]
     q = np.array(log.q).reshape(n, model.nq)
     v = np.array(log.v).reshape(n, model.nq)
-    for k, (name, rate) in enumerate(zip(_STATE_COLUMNS, _VELOCITY_COLUMNS, strict=True)):
+    for k, (name, rate) in enumerate(zip(per_joint["q"], per_joint["v"], strict=True)):
         cols[name], cols[rate] = q[:, k], v[:, k]
     pc = np.array([model.contact_point(qk) for qk in q]).reshape(n, 2)
     cols["foot_x_m"], cols["foot_y_m"] = pc[:, 0], pc[:, 1]

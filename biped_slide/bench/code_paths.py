@@ -13,15 +13,21 @@ must agree to :data:`AGREEMENT_TOL`.
 from __future__ import annotations
 
 import math
+from copy import deepcopy
 
 import numpy as np
 
 from biped_slide.bench.inputs import Recording
 from biped_slide.bench.timing import rel_err, stats, timed
 from biped_slide.controller import BalanceController, Mode
-from biped_slide.controller.compiled_qp import ParameterSlots, controller_functions, load_controller_library
-from biped_slide.controller.modes import mode_equation, mode_params, standing_contact
-from biped_slide.convergence import ConvergenceEquation
+from biped_slide.controller.compiled_qp import (
+    ParameterSlots,
+    controller_functions,
+    load_controller_library,
+    qp_parameter_names,
+)
+from biped_slide.controller.modes import mode_params, mode_role, standing_contact
+from biped_slide.equations import ModeEquations
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.providers import PinocchioProvider
 from biped_slide.terms import MODEL_FUNCTION, EquationTerms, ModelTerms, equation_function_name
@@ -36,18 +42,16 @@ def _record_values(rec: ModelTerms | EquationTerms) -> dict[str, np.ndarray]:
     return {name: np.asarray(value, dtype=float) for name, value in vars(rec).items()}
 
 
-def bench_code_paths(
-    model: BipedModel, recordings: list[Recording], equations: list[ConvergenceEquation], n_states: int
-) -> dict:
+def bench_code_paths(model: BipedModel, recordings: list[Recording], equations: ModeEquations, n_states: int) -> dict:
     """Every generated function on recorded states: times of each path and the agreement between them."""
-    functions = controller_functions(model, equations)
-    library = load_controller_library(model, functions)
-    numpy_twin = PinocchioProvider(model, equations)
     ctrl = BalanceController(model, equations=equations, compiled_qp=False)  # formulations of the general path
+    functions = controller_functions(model, ctrl.config, equations)
+    library = load_controller_library(model, functions)
+    numpy_twin = PinocchioProvider(model, equations.unique())
     states = [s for rec in recordings for s in rec.states()]
     step = max(1, len(states) // n_states)
     states = states[::step][:n_states]
-    by_eq = {equation_function_name(eq.name): eq for eq in equations}
+    by_eq = {equation_function_name(eq.name): eq for eq in equations.unique()}
     out: dict = {}
     for fn in functions:
         name = fn.name()
@@ -65,8 +69,11 @@ def bench_code_paths(
                 fr = ctrl.config.friction
                 mu = fr.friction_margin * fr.mu_0 if standing_contact(mode) else MU
                 p = np.zeros(compiled.named_inputs["p"].shape)
-                slots = ParameterSlots(p)
-                slots["mu"], slots["U_ddot_ref"], slots["q2_ddot_ref"] = mu, 0.5 * math.sin(k), 0.3 * math.cos(k)
+                names = qp_parameter_names(len(model.posture_joints), equations.role(mode_role(mode)))
+                slots = ParameterSlots(p, names)
+                slots["mu"], slots["U_ddot_ref"] = mu, 0.5 * math.sin(k)
+                for j in range(len(model.posture_joints)):
+                    slots[f"posture_ddot_ref[{j}]"] = 0.3 * math.cos(k + j)
                 slots["alpha_min"], slots["alpha_max"] = qpar.alpha_min, qpar.alpha_max
                 args = [q, v, p]
             else:
@@ -93,7 +100,7 @@ def bench_code_paths(
             elif mode is not None:
                 numpy_label = "NumPy constraint objects (Formulation.assemble, context given)"
                 formulation = ctrl.formulations[mode]
-                ctx = _context(ctrl, q, v, mode, ParameterSlots(args[2]))
+                ctx = _context(ctrl, q, v, mode, slots)
                 numpy_ns.append(timed(lambda f=formulation, ctx=ctx: f.assemble(ctx)))
                 problem = formulation.assemble(ctx)
                 for key in ("A", "b", "C", "l", "u"):
@@ -104,8 +111,9 @@ def bench_code_paths(
                     numpy_label = "NumPy twins of the equations (Pinocchio quantities)"
                     twin = numpy_twin.equation(eq.name)
                     params = dict.fromkeys(eq.parameters, MU)
-                    numpy_ns.append(timed(lambda twin=twin, q=q, v=v, params=params: twin(q[N_BASE:], v[N_BASE:], params)))
-                    ref = _record_values(twin(q[N_BASE:], v[N_BASE:], params))
+                    qp, dqp = q[N_BASE:], v[N_BASE:]
+                    numpy_ns.append(timed(lambda twin=twin, qp=qp, dqp=dqp, params=params: twin(qp, dqp, params)))
+                    ref = _record_values(twin(qp, dqp, params))
                     err_numpy = max(err_numpy, *(rel_err(got[key], ref[key]) for key in ref))
         entry = {
             "compiled_direct": stats(raw_ns),
@@ -126,15 +134,13 @@ def bench_code_paths(
 
 def _context(ctrl: BalanceController, q: np.ndarray, v: np.ndarray, mode: Mode, p: ParameterSlots):
     """A QPContext filled as the general path fills it, with the QP function's parameters ``p``."""
-    from copy import deepcopy
-
     terms = ctrl.provider.model_terms(q, v)
-    name = mode_equation(ctrl.config, mode)
-    eq = ctrl.equations[name]
+    eq = ctrl.equations.role(mode_role(mode))
     params = {eq.friction_parameter: p["mu"]} if eq.friction_parameter else None
-    eq_terms = ctrl.provider.equation(name)(q[N_BASE:], v[N_BASE:], params)
+    eq_terms = ctrl.provider.equation(eq.name)(q[N_BASE:], v[N_BASE:], params)
     ctx = deepcopy(ctrl.ctx)
     ctx.set_terms(terms, eq_terms)
-    ctx.U_ddot_ref, ctx.q2_ddot_ref = p["U_ddot_ref"], p["q2_ddot_ref"]
+    ctx.U_ddot_ref = p["U_ddot_ref"]
+    ctx.posture_ddot_ref[:] = [p[f"posture_ddot_ref[{j}]"] for j in range(len(ctx.posture_ddot_ref))]
     ctx.mu, ctx.alpha_min, ctx.alpha_max = p["mu"], p["alpha_min"], p["alpha_max"]
     return ctx

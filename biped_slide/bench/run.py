@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import gc
-import math
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,12 +16,12 @@ from biped_slide.bench.scaling import EXTRA_ROWS, bench_scaling
 from biped_slide.bench.solvers import bench_solvers, recorded_qps
 from biped_slide.bench.tick import bench_tick
 from biped_slide.bench.timing import machine_info
+from biped_slide.config import load_config
 from biped_slide.controller import BalanceController
-from biped_slide.convergence import PostureSymbols, shipped_equations
+from biped_slide.equations import resolve_mode_equations
 from biped_slide.files import prepare_output_dir
 from biped_slide.model import BipedModel
 from biped_slide.providers import compiled_provider
-from biped_slide.symbolic import SymbolicModel
 
 Progress = Callable[[str], None]
 
@@ -66,8 +66,8 @@ def run_bench(
     say = progress or (lambda _msg: None)
     out_dir = prepare_output_dir(out_dir)
     model = BipedModel()
-    equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
-    provider = compiled_provider(model, equations)
+    equations = resolve_mode_equations(load_config(), model)
+    provider = compiled_provider(model, equations.unique())
     if recordings is None:
         say("recording closed-loop inputs")
         recordings = recorded_inputs(quick)

@@ -75,29 +75,40 @@ class QPParams:
 
 
 @dataclass(frozen=True)
+class ConstraintSpec:
+    """A researcher's constraint or task by reference: ``module:Class`` (or ``file.py:Class``) and its parameters."""
+
+    reference: str
+    parameters: dict[str, Any]
+
+
+@dataclass(frozen=True)
 class ModeParams:
-    """One mode's parameter set (Table 2 or Table 3)."""
+    """One mode's parameter set (Table 2 or Table 3).
+
+    ``equation`` names the convergence equation: a shipped one (``sliding``,
+    ``standing``) or a reference ``module:attribute`` / ``path/to/file.py:attribute``
+    to a ``ConvergenceEquation`` or a factory of one (resolved by
+    :mod:`biped_slide.equations`).  ``parameters`` are the values of the
+    equation's parameters other than the friction coefficient;
+    ``constraints`` the extra rows of the mode's QP.
+    """
 
     equation: str
     epsilon: float
     torso: TorsoParams
     pd_U: PDParams
-    pd_knee: PDParams
+    pd_posture: PDParams
     qp: QPParams
-
-
-@dataclass(frozen=True)
-class KneeParams:
-    """The knee task's reference (Section 2.5)."""
-
-    q2_ref: float = _field(_ANY, "rad")
+    parameters: dict[str, float] = field(default_factory=dict)
+    constraints: tuple[ConstraintSpec, ...] = ()
 
 
 @dataclass(frozen=True)
 class LimitParams:
-    """Variable limits u_min < u < u_max of Eq. (29)."""
+    """Variable limits u_min < u < u_max of Eq. (29); the torque limits are the robot's, times ``tau_scale``."""
 
-    tau_max: tuple[float, ...] = _field(doc="N m, one per actuated joint")
+    tau_scale: float = _field(doc="the robot description's torque limits are multiplied by this")
     qdd_max: float = _field(doc="m/s^2 or rad/s^2")
     slack_max: float = _field()
 
@@ -157,7 +168,6 @@ class ControllerConfig:
 
     sliding: ModeParams
     standing: ModeParams
-    knee: KneeParams
     limits: LimitParams
     friction: FrictionParams
     switch: SwitchParams
@@ -239,19 +249,50 @@ def _build(cls: type, data: Any, where: str) -> Any:
     return cls(**values)
 
 
-def _mode(data: dict, where: str, expected_equation: str) -> ModeParams:
-    _check_keys(data, ["equation", "epsilon", "torso", "pd_U", "pd_knee", "qp"], where)
-    if data["equation"] != expected_equation:
-        raise ConfigError(f"{where}.equation must be {expected_equation!r}, got {data['equation']!r}")
+def _constraints(raw: Any, where: str) -> tuple[ConstraintSpec, ...]:
+    if not isinstance(raw, list):
+        raise ConfigError(f"{where} must be a list of {{ class = 'module:Class', parameters = {{...}} }}, got {raw!r}")
+    out = []
+    for k, entry in enumerate(raw):
+        here = f"{where}[{k}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{here} must be a table {{ class = 'module:Class', parameters = {{...}} }}: {entry!r}")
+        unknown = sorted(set(entry) - {"class", "parameters"})
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in {here}; expected ['class', 'parameters']")
+        reference = entry.get("class")
+        if not isinstance(reference, str) or ":" not in reference:
+            raise ConfigError(f"{here}.class must be a reference 'module:Class' or 'file.py:Class', got {reference!r}")
+        parameters = entry.get("parameters", {})
+        if not isinstance(parameters, dict):
+            raise ConfigError(f"{here}.parameters must be a table, got {parameters!r}")
+        out.append(ConstraintSpec(reference, dict(parameters)))
+    return tuple(out)
+
+
+def _mode(data: dict, where: str) -> ModeParams:
+    optional = {"parameters": {}, "constraints": []}
+    data = {**optional, **data}
+    _check_keys(data, ["equation", "epsilon", "torso", "pd_U", "pd_posture", "qp", *optional], where)
+    equation = data["equation"]
+    if not isinstance(equation, str) or not equation.strip():
+        raise ConfigError(
+            f"{where}.equation must name an equation (a shipped one or 'module:attribute'), got {equation!r}"
+        )
     epsilon = _number(f"{where}.epsilon", data["epsilon"])
     _check(f"{where}.epsilon", _POSITIVE, epsilon)
+    params = data["parameters"]
+    if not isinstance(params, dict):
+        raise ConfigError(f"{where}.parameters must be a table of numbers, got {params!r}")
     mode = ModeParams(
-        equation=data["equation"],
+        equation=equation.strip(),
         epsilon=epsilon,
         torso=_build(TorsoParams, data["torso"], f"{where}.torso"),
         pd_U=_build(PDParams, data["pd_U"], f"{where}.pd_U"),
-        pd_knee=_build(PDParams, data["pd_knee"], f"{where}.pd_knee"),
+        pd_posture=_build(PDParams, data["pd_posture"], f"{where}.pd_posture"),
         qp=_build(QPParams, data["qp"], f"{where}.qp"),
+        parameters={str(k): _number(f"{where}.parameters.{k}", v) for k, v in params.items()},
+        constraints=_constraints(data["constraints"], f"{where}.constraints"),
     )
     qp = mode.qp
     if not qp.alpha_min < qp.alpha_max:
@@ -266,18 +307,31 @@ def _mode(data: dict, where: str, expected_equation: str) -> ModeParams:
     return mode
 
 
+#: Tables whose keys are the user's own (an equation's parameters): an override may add one.
+OPEN_TABLES = ("sliding.parameters", "standing.parameters")
+
+
 def apply_overrides(tree: dict[str, dict], overrides: dict[str, Any]) -> None:
     """Set dotted keys (``"sliding.torso.rho_E"``) in a tree of parsed TOML tables.
 
-    Raises :class:`ConfigError` for a key that does not exist.
+    Raises :class:`ConfigError` for a key that does not exist; a key directly
+    under one of :data:`OPEN_TABLES` may be added.
     """
+    for table in OPEN_TABLES:
+        root, name = table.split(".")
+        if isinstance(tree.get(root), dict):
+            tree[root].setdefault(name, {})
     for dotted, value in overrides.items():
         parts = dotted.split(".")
         node: Any = tree
         for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if last and isinstance(node, dict) and part not in node and ".".join(parts[:i]) in OPEN_TABLES:
+                node[part] = value
+                break
             if not isinstance(node, dict) or part not in node:
                 raise ConfigError(f"unknown parameter {dotted!r} (no {'.'.join(parts[: i + 1])!r})")
-            if i == len(parts) - 1:
+            if last:
                 if isinstance(node[part], dict):
                     raise ConfigError(f"parameter {dotted!r} is a table, not a value")
                 node[part] = value
@@ -299,7 +353,7 @@ def load_config(
         Parameter files; the shipped ones when omitted.
     overrides : dict, optional
         Dotted keys rooted at ``sliding``, ``standing`` or ``controller``,
-        for example ``{"controller.limits.tau_max": [100, 100]}``.
+        for example ``{"controller.limits.tau_scale": 0.5}``.
     """
     paths = {
         "sliding": Path(sliding) if sliding else default_path("sliding"),
@@ -311,13 +365,12 @@ def load_config(
     ctrl = tree["controller"]
     _check_keys(
         ctrl,
-        ["knee", "limits", "friction", "switch", "stopping", "flight", "solver"],
+        ["limits", "friction", "switch", "stopping", "flight", "solver"],
         f"controller ({paths['controller']})",
     )
     config = ControllerConfig(
-        sliding=_mode(tree["sliding"], "sliding", "sliding"),
-        standing=_mode(tree["standing"], "standing", "standing"),
-        knee=_build(KneeParams, ctrl["knee"], "controller.knee"),
+        sliding=_mode(tree["sliding"], "sliding"),
+        standing=_mode(tree["standing"], "standing"),
         limits=_build(LimitParams, ctrl["limits"], "controller.limits"),
         friction=_build(FrictionParams, ctrl["friction"], "controller.friction"),
         switch=_build(SwitchParams, ctrl["switch"], "controller.switch"),

@@ -9,7 +9,8 @@ In order, each :meth:`BalanceController.step`:
 3. evaluates the mode's convergence equation (Eqs. 10-12 or 18-20), the
    torso recovery coefficient and offset (Eqs. 21-25) and the equilibrium
    target U_ref = -epsilon E - Delta U (Eq. 27);
-4. runs the saturated double-loop PD for U and the knee q2 (Eqs. 36-37);
+4. runs the saturated double-loop PD for U and each posture joint (the knee
+   q2 for the paper's biped; Eqs. 36-37);
 5. solves the whole-body QP (Eqs. 28-35 with 39-51): one formulation
    (:mod:`biped_slide.controller.formulation`) and one solver
    (:mod:`biped_slide.controller.solvers`, ProxSuite by default) per mode,
@@ -44,19 +45,32 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from biped_slide.config import ControllerConfig, ModeParams, load_config
-from biped_slide.controller.compiled_qp import QP_PARAMETERS, load_controller_library, qp_function_name, qp_functions
+from biped_slide.controller.compiled_qp import (
+    load_controller_library,
+    qp_function_name,
+    qp_functions,
+    qp_parameter_names,
+)
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
-from biped_slide.controller.modes import Mode, mode_equation, mode_formulations, mode_params, standing_contact
+from biped_slide.controller.modes import (
+    Mode,
+    mode_constraints,
+    mode_formulations,
+    mode_params,
+    mode_role,
+    standing_contact,
+    torque_limits,
+)
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
 from biped_slide.controller.stopping import paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
-from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
+from biped_slide.convergence import ConvergenceEquation
+from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.providers import compiled_provider
-from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import TermProvider
 
 
@@ -68,8 +82,10 @@ class TickRecord:
     ``E``, ``U``, ``U_ref`` the mode's criterion, equilibrium variable and
     target; ``delta_U`` the torso offset of Eq. (25); ``beta_E``, ``beta_U``
     Eqs. (21)-(22) (``torso_coefficient`` their product); ``*_ref`` the PD
-    references; ``slack_U``, ``slack_q`` the QP relaxations; ``force_pred``
-    the contact force the QP solution implies; ``tau`` the torque returned.
+    references (``posture_*`` one per posture joint, in the order of the
+    robot's description); ``slack_U``, ``slack_posture`` the QP relaxations;
+    ``fx_pred``, ``fy_pred`` the contact force the QP solution implies;
+    ``tau`` the torque returned, one per actuated joint.
     """
 
     t: float
@@ -88,24 +104,35 @@ class TickRecord:
     torso_coefficient: float
     U_dot_ref: float
     U_ddot_ref: float
-    q2_ref: float
-    q2_dot_ref: float
-    q2_ddot_ref: float
+    posture_ref: tuple[float, ...]
+    posture_dot_ref: tuple[float, ...]
+    posture_ddot_ref: tuple[float, ...]
     qp_ok: bool
     qp_status: str
     qp_iterations: int
     fallback: bool
     slack_U: float
-    slack_q: float
+    slack_posture: tuple[float, ...]
     fx_pred: float
     fy_pred: float
-    tau_hip: float
-    tau_knee: float
+    tau: tuple[float, ...]
     flight: bool
 
     def as_dict(self) -> dict:
         """The record as a plain dict."""
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class _QPInputs:
+    """Indices of the per-tick numbers in a compiled QP function's input ``p`` (and the equation's constants)."""
+
+    mu: int
+    U_ddot_ref: int
+    posture: slice
+    alpha_min: int
+    alpha_max: int
+    equation: tuple[tuple[int, float], ...]
 
 
 _NAN = float("nan")
@@ -183,7 +210,7 @@ class BalanceController:
         mode: Mode = Mode.SLIDING,
         extra_constraints: Sequence[Constraint] = (),
         compiled_qp: bool | None = None,
-        equations: Sequence[ConvergenceEquation] | None = None,
+        equations: ModeEquations | None = None,
     ) -> None:
         self.model = model or BipedModel()
         self.config = config or load_config()
@@ -192,54 +219,67 @@ class BalanceController:
         self.dt = dt
         m = self.model
         n_act = m.actuation_matrix().shape[1]
-        limits = self.config.limits
-        if len(limits.tau_max) != n_act:
-            raise BipedSlideError(
-                f"controller.limits.tau_max has {len(limits.tau_max)} entries, the robot has {n_act} actuated joints"
-            )
-        self.tau_max = np.array(limits.tau_max)
+        self.tau_max = torque_limits(m, self.config)
         self._neg_tau_max = -self.tau_max
-        if equations is None:
-            equations = shipped_equations(PostureSymbols(SymbolicModel(m)))
-        self.equations = {eq.name: eq for eq in equations}
-        self.extra_constraints = list(extra_constraints)
+        self.equations: ModeEquations = equations or resolve_mode_equations(self.config, m)
+        # the config's constraints of each mode, then the ones given here (every mode)
+        self.extra_constraints = {
+            mode_: [*rows, *extra_constraints] for mode_, rows in mode_constraints(self.config).items()
+        }
         self.formulations: dict[Mode, Formulation] = mode_formulations(
             m, self.config, explicit_force, self.extra_constraints
         )
         self.layout = self.formulations[Mode.SLIDING].layout
         self._sliding_contact = {mode_: not standing_contact(mode_) for mode_ in Mode}
         self._slacks = {  # where each mode's task relaxations are in u
-            mode_: (f.layout.index("delta_U"), f.layout.index("delta_q")) for mode_, f in self.formulations.items()
+            mode_: (f.layout.blocks["delta_U"], f.layout.blocks["delta_q"]) for mode_, f in self.formulations.items()
         }
-        self.provider = provider if provider is not None else compiled_provider(m, equations)
+        self.provider = provider if provider is not None else compiled_provider(m, self.equations.unique())
         self._model_terms = self.provider.model_terms
-        self._eq_terms = {mode_: self.provider.equation(mode_equation(self.config, mode_)) for mode_ in Mode}
-        # the parameters of each mode's equation, by name: the friction parameter gets mu* (mu_0 standing)
-        self._friction_parameter = {
-            mode_: self.equations[mode_equation(self.config, mode_)].friction_parameter for mode_ in Mode
-        }
+        mode_eqs = {mode_: self.equations.role(mode_role(mode_)) for mode_ in Mode}
+        self._eq_terms = {mode_: self.provider.equation(eq.name) for mode_, eq in mode_eqs.items()}
+        # each mode's equation's parameters by name: the friction parameter gets mu* (mu_0 standing), the
+        # others the values of sliding.parameters / standing.parameters
+        self._friction_parameter = {mode_: eq.friction_parameter for mode_, eq in mode_eqs.items()}
         self._eq_params: dict[Mode, dict[str, float] | None] = {
-            mode_: ({name: 0.0} if name else None) for mode_, name in self._friction_parameter.items()
+            mode_: self._equation_parameters(mode_, eq) for mode_, eq in mode_eqs.items()
         }
         self.solvers: dict[Mode, QPSolver] = {
             mode_: make_solver(self.config.solver.name, f.problem) for mode_, f in self.formulations.items()
         }
         self.compiled_path, self.compiled_path_reason = self._attach_compiled_qps(compiled_qp, explicit_force)
-        self.ctx = QPContext.zeros(m.nq, n_act)
+        self.posture_joints = list(m.posture_joints)
+        self.posture_references = np.array(m.posture_references)
+        self._posture_refs = self.posture_references.tolist()
+        self._posture_ref_tuple = tuple(self._posture_refs)
+        self.ctx = QPContext.zeros(m.nq, n_act, len(self.posture_joints))
         self.ctx.B = m.actuation_matrix().copy()
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
-        self.knee_index = m.nq - 1
-        self.ctx.knee_index = self.knee_index
-        p_index = {name: k for k, name in enumerate(QP_PARAMETERS)}
-        self._p_mu, self._p_U, self._p_q2 = p_index["mu"], p_index["U_ddot_ref"], p_index["q2_ddot_ref"]
-        self._p_amin, self._p_amax = p_index["alpha_min"], p_index["alpha_max"]
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
         self.reset(mode)
 
+    def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
+        """The parameters the mode's equation is evaluated with (the friction one is refreshed each tick)."""
+        values = dict(self.params(mode).parameters)
+        role = mode_role(mode)
+        own = [name for name in equation.parameters if name != equation.friction_parameter]
+        missing = [name for name in own if name not in values]
+        if missing:
+            raise BipedSlideError(f"equation {equation.name!r} needs {role}.parameters {missing}")
+        unknown = sorted(set(values) - set(own))
+        if unknown:
+            raise BipedSlideError(
+                f"{role}.parameters {unknown} are not parameters of equation {equation.name!r} (it has {own})"
+            )
+        if equation.friction_parameter:
+            values[equation.friction_parameter] = 0.0
+        return {name: values[name] for name in equation.parameters} or None
+
     def _attach_compiled_qps(self, wanted: bool | None, explicit_force: bool) -> tuple[bool, str]:
         """Trace and compile each mode's QP assembly and attach it when possible; (in use, reason if not)."""
         self._force_maps: dict[Mode, tuple[np.ndarray, np.ndarray]] = {}
+        self._qp_inputs: dict[Mode, _QPInputs] = {}
         if wanted is False:
             return False, "compiled_qp=False"
         reason = ""
@@ -249,12 +289,15 @@ class BalanceController:
             reason = f"the terms are not compiled (provider {self.provider.kind!r})"
         if not reason:
             try:
-                functions = qp_functions(self.model, list(self.equations.values()), self.formulations, self.config)
+                functions = qp_functions(self.model, self.equations, self.formulations)
                 library = load_controller_library(self.model, functions)
                 for mode_, formulation in self.formulations.items():
-                    formulation.attach_compiled(library[qp_function_name(mode_.value)])
-                    out = formulation.compiled.named
+                    function = library[qp_function_name(mode_.value)]
+                    formulation.attach_compiled(function)
+                    out = function.named
                     self._force_maps[mode_] = (out["S"], out["s0"][:, 0])  # F = S qdd + s0, refreshed by each call
+                    names = qp_parameter_names(len(self.model.posture_joints), self.equations.role(mode_role(mode_)))
+                    self._qp_inputs[mode_] = self._qp_slots(names, self._eq_params[mode_])
             except (CodegenError, ValueError) as exc:
                 reason = str(exc)
         if reason:
@@ -262,7 +305,8 @@ class BalanceController:
                 raise BipedSlideError(f"compiled QP assembly requested but unavailable: {reason}")
             for formulation in self.formulations.values():
                 formulation.detach_compiled()
-            if self.extra_constraints and not explicit_force and self.provider.kind == "compiled":
+            has_extra = any(self.extra_constraints.values())
+            if has_extra and not explicit_force and self.provider.kind == "compiled":
                 warnings.warn(
                     f"the QP's constraints cannot be compiled, so the controller assembles them in NumPy: {reason}",
                     RuntimeWarning,
@@ -270,6 +314,21 @@ class BalanceController:
                 )
             return False, reason
         return True, ""
+
+    @staticmethod
+    def _qp_slots(names: tuple[str, ...], eq_params: dict[str, float] | None) -> _QPInputs:
+        """Where each per-tick number goes in a compiled QP function's ``p`` (looked up once, by name)."""
+        index = {name: k for k, name in enumerate(names)}
+        posture = [index[n] for n in names if n.startswith("posture_ddot_ref[")]
+        own = {n.removeprefix("equation."): index[n] for n in names if n.startswith("equation.")}
+        return _QPInputs(
+            mu=index["mu"],
+            U_ddot_ref=index["U_ddot_ref"],
+            posture=slice(posture[0], posture[-1] + 1),
+            alpha_min=index["alpha_min"],
+            alpha_max=index["alpha_max"],
+            equation=tuple((k, (eq_params or {})[name]) for name, k in own.items()),
+        )
 
     @property
     def config(self) -> ControllerConfig:
@@ -310,13 +369,15 @@ class BalanceController:
             mode=self.mode.value,
             switched=False,
             mu_est=self.friction.mu,
-            q2_ref=self.config.knee.q2_ref,
+            posture_ref=tuple(self.posture_references.tolist()),
+            posture_dot_ref=(_NAN,) * len(self.posture_joints),
+            posture_ddot_ref=(_NAN,) * len(self.posture_joints),
+            slack_posture=(_NAN,) * len(self.posture_joints),
             qp_ok=False,
             qp_status=status,
             qp_iterations=0,
             fallback=True,
-            tau_hip=float(tau[0]),
-            tau_knee=float(tau[-1]),
+            tau=tuple(tau.tolist()),
             flight=False,
         )
         return tau, TickRecord(**values)
@@ -347,7 +408,8 @@ class BalanceController:
         Returns
         -------
         tau : numpy.ndarray
-            Joint torques (hip, knee), N m, always finite and within limits.
+            Joint torques of the actuated joints (the robot description's order),
+            N m (N for a prismatic joint), always finite and within limits.
         record : TickRecord
         """
         if marks is not None:
@@ -418,8 +480,11 @@ class BalanceController:
             marks.append(_ns())
 
         U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
-        q2_ref = cfg.knee.q2_ref
-        q2_dot_ref, q2_ddot_ref = saturated_pd(q2_ref, q[self.knee_index], v[self.knee_index], p.pd_knee)
+        posture_dot_ref, posture_ddot_ref = [], []
+        for j, ref in zip(self.posture_joints, self._posture_refs, strict=True):
+            xd, xdd = saturated_pd(ref, q[j], v[j], p.pd_posture)
+            posture_dot_ref.append(xd)
+            posture_ddot_ref.append(xdd)
         if marks is not None:
             marks.append(_ns())
 
@@ -427,19 +492,23 @@ class BalanceController:
         compiled = formulation.compiled
         if compiled is not None:
             q_in, v_in, p_in = compiled.inputs
+            slots = self._qp_inputs[mode]
             q_in[:] = q
             v_in[:] = v
-            p_in[self._p_mu] = mu_used
-            p_in[self._p_U] = U_ddot_ref
-            p_in[self._p_q2] = q2_ddot_ref
-            p_in[self._p_amin] = p.qp.alpha_min
-            p_in[self._p_amax] = p.qp.alpha_max
+            p_in[slots.mu] = mu_used
+            p_in[slots.U_ddot_ref] = U_ddot_ref
+            p_in[slots.posture] = posture_ddot_ref
+            p_in[slots.alpha_min] = p.qp.alpha_min
+            p_in[slots.alpha_max] = p.qp.alpha_max
+            for k, value in slots.equation:
+                p_in[k] = value
             compiled.call_raw()
             problem = formulation.problem
         else:
             ctx = self.ctx
             ctx.set_terms(terms, eq)
-            ctx.U_ddot_ref, ctx.q2_ddot_ref = U_ddot_ref, q2_ddot_ref
+            ctx.U_ddot_ref = U_ddot_ref
+            ctx.posture_ddot_ref[:] = posture_ddot_ref
             ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, p.qp.alpha_min, p.qp.alpha_max
             problem = formulation.assemble(ctx)
         if marks is not None:
@@ -462,10 +531,11 @@ class BalanceController:
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             self._tau_last = tau
             i_U, i_q = self._slacks[mode]
-            slack_U, slack_q = float(x[i_U]), float(x[i_q])
+            slack_U, slack_posture = float(x[i_U.start]), tuple(x[i_q].tolist())
         else:
             tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
-            fx_pred = fy_pred = slack_U = slack_q = _NAN
+            fx_pred = fy_pred = slack_U = _NAN
+            slack_posture = (_NAN,) * len(self.posture_joints)
         if flight:
             tau = np.zeros_like(tau)
         rec = TickRecord(
@@ -485,19 +555,18 @@ class BalanceController:
             torso_coefficient=coefficient,
             U_dot_ref=U_dot_ref,
             U_ddot_ref=U_ddot_ref,
-            q2_ref=q2_ref,
-            q2_dot_ref=q2_dot_ref,
-            q2_ddot_ref=q2_ddot_ref,
+            posture_ref=self._posture_ref_tuple,
+            posture_dot_ref=tuple(posture_dot_ref),
+            posture_ddot_ref=tuple(posture_ddot_ref),
             qp_ok=sol.ok,
             qp_status=sol.status,
             qp_iterations=sol.iterations,
             fallback=not sol.ok,
             slack_U=slack_U,
-            slack_q=slack_q,
+            slack_posture=slack_posture,
             fx_pred=float(fx_pred),
             fy_pred=float(fy_pred),
-            tau_hip=float(tau[0]),
-            tau_knee=float(tau[-1]),
+            tau=tuple(tau.tolist()),
             flight=flight,
         )
         if marks is not None:

@@ -13,8 +13,9 @@ eliminated form's force map S, s0), and returns them as one
 ``casadi.Function`` of
 
 * ``q``, ``v``: configuration and velocity (nq each),
-* ``p``: the per-tick scalars named by :data:`QP_PARAMETERS` (written by
-  name through :class:`ParameterSlots`).
+* ``p``: the per-tick scalars named by :func:`qp_parameter_names` (written
+  by name through :class:`ParameterSlots`): mu, the task accelerations, the
+  normal-force proportions and the equation's own parameters.
 
 :func:`controller_functions` gives everything the controller calls each
 tick: the term functions of :func:`biped_slide.codegen.term_functions` and
@@ -38,15 +39,26 @@ from biped_slide.build import sha256
 from biped_slide.codegen import TermLibrary, load_functions, term_functions
 from biped_slide.config import ControllerConfig, load_config
 from biped_slide.controller.formulation import Formulation, QPContext
-from biped_slide.controller.modes import Mode, mode_equation, mode_formulations, standing_contact
-from biped_slide.convergence import ConvergenceEquation, PostureSymbols, shipped_equations
+from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role, standing_contact
+from biped_slide.convergence import ConvergenceEquation
+from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import CodegenError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.symbolic import SymbolicModel
-from biped_slide.terms import MODEL_FUNCTION
+from biped_slide.terms import MODEL_FUNCTION, EquationTerms, ModelTerms, term_shape
 
-#: The per-tick scalars of a compiled QP function, the entries of its input ``p``.
-QP_PARAMETERS: tuple[str, ...] = ("mu", "U_ddot_ref", "q2_ddot_ref", "alpha_min", "alpha_max")
+
+def qp_parameter_names(n_posture_task: int, equation: ConvergenceEquation) -> tuple[str, ...]:
+    """The entries of a compiled QP function's input ``p``, in order.
+
+    ``mu`` (the equation's friction parameter, and the friction cone's),
+    ``U_ddot_ref``, ``posture_ddot_ref[k]`` for each posture joint,
+    ``alpha_min``, ``alpha_max``, then ``equation.<name>`` for each of the
+    equation's other parameters.
+    """
+    posture = tuple(f"posture_ddot_ref[{k}]" for k in range(n_posture_task))
+    own = tuple(f"equation.{name}" for name in equation.parameters if name != equation.friction_parameter)
+    return ("mu", "U_ddot_ref", *posture, "alpha_min", "alpha_max", *own)
 
 
 def qp_function_name(mode: str) -> str:
@@ -59,7 +71,7 @@ class ParameterSlots:
 
     __slots__ = ("_buffer", "_index")
 
-    def __init__(self, buffer: np.ndarray, names: Sequence[str] = QP_PARAMETERS) -> None:
+    def __init__(self, buffer: np.ndarray, names: Sequence[str]) -> None:
         if buffer.shape != (len(names),):
             raise CodegenError(f"QP parameter buffer has shape {buffer.shape}, expected ({len(names)},) for {names}")
         self._buffer = buffer
@@ -137,6 +149,16 @@ def _named_outputs(fn: ca.Function, outputs: Sequence[ca.SX]) -> dict[str, ca.SX
     return dict(zip([fn.name_out(i) for i in range(fn.n_out())], outputs, strict=True))
 
 
+def _symbolic_record(cls: type, outputs: dict[str, ca.SX], nq: int, n_posture: int):
+    """A terms record whose fields are object arrays (or a scalar) of wrapped expressions, in the record's shapes."""
+    values = {}
+    for name, sx in outputs.items():
+        shape = term_shape(cls, name, nq, n_posture)
+        objects = _as_objects(sx)
+        values[name] = objects[0, 0] if shape == () else objects.reshape(shape, order="F")
+    return cls(**values)
+
+
 def qp_function(
     name: str,
     model_terms: ca.Function,
@@ -157,7 +179,7 @@ def qp_function(
         The model terms (``SymbolicModel.model_terms_function()``), read by name.
     equation : ConvergenceEquation
         The mode's equation (J_U and Jdot_U qd_p of the task row); its
-        parameters are taken from ``p`` by name (:data:`QP_PARAMETERS`).
+        parameters are taken from ``p`` by name (:func:`qp_parameter_names`).
     formulation : Formulation
         The rows, stacked as the controller stacks them; each constraint's
         ``fill`` must be plain arithmetic on the context's arrays.
@@ -171,20 +193,22 @@ def qp_function(
     Raises
     ------
     CodegenError
-        If a constraint cannot be traced, or an equation parameter is not one of :data:`QP_PARAMETERS`.
+        If a constraint cannot be traced.
     """
     layout = formulation.layout
     nq = layout.nq
     q = ca.SX.sym("q", nq)
     v = ca.SX.sym("v", nq)
-    p = ca.SX.sym("p", len(QP_PARAMETERS))
-    par = {key: _Expr(p[k]) for k, key in enumerate(QP_PARAMETERS)}
+    posture_task = next((c for c in formulation.constraints if c.name == "posture_task"), None)
+    n_posture = len(posture_task.joints) if posture_task is not None else 0
+    names = qp_parameter_names(n_posture, equation)
+    p = ca.SX.sym("p", len(names))
+    par = {key: _Expr(p[k]) for k, key in enumerate(names)}
     terms = _named_outputs(model_terms, model_terms(q, v))
-    missing = [key for key in equation.parameters if key not in par]
-    if missing:
-        raise CodegenError(f"equation {equation.name!r} parameter(s) {missing} are not QP parameters {QP_PARAMETERS}")
     eq_fn = equation.function()
-    eq_out = _named_outputs(eq_fn, eq_fn(q[N_BASE:], v[N_BASE:], *(par[key].sx for key in equation.parameters)))
+    eq_args = [(par["mu"] if key == equation.friction_parameter else par[f"equation.{key}"]).sx
+               for key in equation.parameters]  # fmt: skip
+    eq_out = _named_outputs(eq_fn, eq_fn(q[N_BASE:], v[N_BASE:], *eq_args))
     ctx = QPContext(
         D=_as_objects(terms["D"]),
         h=_as_objects(terms["Cv"] + terms["G"])[:, 0],
@@ -197,14 +221,15 @@ def qp_function(
         J_U=_as_objects(eq_out["J_U"])[0],
         Jdot_U_dqp=_Expr(eq_out["Jdot_U_dqp"][0, 0]),
         U_ddot_ref=par["U_ddot_ref"],
-        q2_ddot_ref=par["q2_ddot_ref"],
+        posture_ddot_ref=np.array([par[f"posture_ddot_ref[{k}]"] for k in range(n_posture)], dtype=object),
         mu=par["mu"],
         alpha_min=par["alpha_min"],
         alpha_max=par["alpha_max"],
         mass=float(mass),
         gravity=float(gravity),
-        knee_index=nq - 1,
     )
+    ctx.model = _symbolic_record(ModelTerms, terms, nq, nq - N_BASE)
+    ctx.equation = _symbolic_record(EquationTerms, eq_out, nq, nq - N_BASE)
     n = layout.n
     A = np.zeros((formulation.n_eq, n), dtype=object)
     b = np.zeros(formulation.n_eq, dtype=object)
@@ -223,30 +248,37 @@ def qp_function(
             ) from None
     S, s0 = ctx.force_map(standing)
     outputs = {"A": A, "b": b, "C": C, "l": lo, "u": hi, "S": S, "s0": s0}
+    if formulation.cost_blocks:  # the weighted tasks: the objective changes each tick
+        cost_A = np.zeros((formulation.n_cost, n), dtype=object)
+        cost_b = np.zeros(formulation.n_cost, dtype=object)
+        for c, rows in formulation.cost_blocks:
+            try:
+                c.fill(ctx, layout, cost_A[rows], cost_b[rows], cost_b[rows])
+            except (RuntimeError, TypeError, ValueError, AttributeError, NotImplementedError, IndexError) as exc:
+                raise CodegenError(
+                    f"cannot trace weighted task {c.name!r} ({type(c).__name__}) of {name!r} symbolically: "
+                    f"{type(exc).__name__}: {exc}"
+                ) from None
+        outputs["H"], outputs["g"] = formulation.objective(cost_A, cost_b)
     return ca.Function(name, [q, v, p], [_to_sx(x) for x in outputs.values()], ["q", "v", "p"], list(outputs))
 
 
 def qp_functions(
     model: BipedModel,
-    equations: Sequence[ConvergenceEquation],
+    equations: ModeEquations,
     formulations: dict[Mode, Formulation],
-    config: ControllerConfig,
     model_terms: ca.Function | None = None,
 ) -> list[ca.Function]:
     """One ``qp_<mode>`` per formulation, each with the equation its mode runs (``sliding.equation`` ...)."""
-    by_name = {eq.name: eq for eq in equations}
     if model_terms is None:
         model_terms = SymbolicModel(model).model_terms_function()
     out = []
     for mode, formulation in formulations.items():
-        eq_name = mode_equation(config, mode)
-        if eq_name not in by_name:
-            raise CodegenError(f"mode {mode.value!r} runs equation {eq_name!r}, which is not among {sorted(by_name)}")
         out.append(
             qp_function(
                 qp_function_name(mode.value),
                 model_terms,
-                by_name[eq_name],
+                equations.role(mode_role(mode)),
                 formulation,
                 model.actuation_matrix(),
                 model.total_mass,
@@ -259,8 +291,8 @@ def qp_functions(
 
 def controller_functions(
     model: BipedModel,
-    equations: Sequence[ConvergenceEquation] | None = None,
     config: ControllerConfig | None = None,
+    equations: ModeEquations | None = None,
 ) -> list[ca.Function]:
     """Every function the controller calls each tick: the model and equation terms, and ``qp_<mode>``.
 
@@ -268,18 +300,20 @@ def controller_functions(
     ----------
     model : BipedModel
         The robot.
-    equations : sequence of ConvergenceEquation, optional
-        The equations (default: the shipped sliding and standing equations).
     config : ControllerConfig, optional
-        Which equation each mode runs and the QP's rows (default: the shipped parameters).
+        Which equation each mode runs, its extra constraints and the QP's
+        rows (default: the shipped parameters).
+    equations : ModeEquations, optional
+        The equations, if resolved already (default: those ``config`` names,
+        :func:`biped_slide.equations.resolve_mode_equations`).
     """
     config = config or load_config()
     if equations is None:
-        equations = shipped_equations(PostureSymbols(SymbolicModel(model)))
-    terms = term_functions(model, equations)
-    formulations = mode_formulations(model, config)
+        equations = resolve_mode_equations(config, model)
+    terms = term_functions(model, equations.unique())
+    formulations = mode_formulations(model, config, extra_constraints=mode_constraints(config))
     model_fn = next(fn for fn in terms if fn.name() == MODEL_FUNCTION)
-    return [*terms, *qp_functions(model, equations, formulations, config, model_fn)]
+    return [*terms, *qp_functions(model, equations, formulations, model_fn)]
 
 
 def load_controller_library(

@@ -55,16 +55,21 @@ class QPContext:
         Jacobian of the equilibrium variable (n_posture).
     Jdot_U_dqp : float
         Its drift.
-    U_ddot_ref, q2_ddot_ref : float
-        Task accelerations from the PD (Eqs. 36-37).
+    U_ddot_ref : float
+        The equilibrium task's acceleration from the PD (Eqs. 36-37).
+    posture_ddot_ref : numpy.ndarray
+        The posture task's accelerations from the PD, one per posture joint (Eqs. 36-37).
     mu : float
         Friction coefficient of the mode (mu* sliding, the margin-scaled mu_0 standing).
     alpha_min, alpha_max : float
         Normal-force proportions (Eq. 48).
     mass, gravity : float
         Total mass (kg) and gravity (m/s^2).
-    knee_index : int
-        Coordinate of the knee task.
+    model : ModelTerms or None
+        This tick's model terms as a named record, for a researcher's
+        constraint that reads any of them (``ctx.model.com_rel`` ...).
+    equation : EquationTerms or None
+        The mode's equation's terms, likewise.
     """
 
     D: np.ndarray
@@ -78,17 +83,18 @@ class QPContext:
     J_U: np.ndarray
     Jdot_U_dqp: float = 0.0
     U_ddot_ref: float = 0.0
-    q2_ddot_ref: float = 0.0
+    posture_ddot_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
     mu: float = 0.0
     alpha_min: float = 0.5
     alpha_max: float = 2.5
     mass: float = 1.0
     gravity: float = 9.81
-    knee_index: int = -1
+    model: ModelTerms | None = None
+    equation: EquationTerms | None = None
 
     @classmethod
-    def zeros(cls, nq: int, n_act: int) -> QPContext:
-        """A context of the right shapes, filled with zeros."""
+    def zeros(cls, nq: int, n_act: int, n_posture_task: int = 1) -> QPContext:
+        """A context of the right shapes, filled with zeros (``n_posture_task`` posture-task joints)."""
         npost = nq - N_BASE
         return cls(
             D=np.eye(nq),
@@ -100,6 +106,7 @@ class QPContext:
             J_rel=np.zeros((2, npost)),
             drift_rel=np.zeros(2),
             J_U=np.zeros(npost),
+            posture_ddot_ref=np.zeros(n_posture_task),
         )
 
     def set_terms(self, model: ModelTerms, equation: EquationTerms) -> None:
@@ -113,6 +120,7 @@ class QPContext:
         self.drift_rel[:] = model.com_rel_drift
         self.J_U[:] = equation.J_U
         self.Jdot_U_dqp = equation.Jdot_U_dqp
+        self.model, self.equation = model, equation
 
     def force_map(self, standing: bool) -> tuple[np.ndarray, np.ndarray]:
         """F = S qdd + s0 (N) of the eliminated form: returns (S, s0), S of shape (2, nq)."""
@@ -203,15 +211,22 @@ class Layout:
 
 
 class Constraint:
-    """One block of QP rows: equalities A u = b or inequalities l <= C u <= u.
+    """One block of QP rows: equalities A u = b or inequalities l <= C u <= u, or a weighted task.
 
     Subclasses set ``name`` and ``equality`` and implement :meth:`size` and
     :meth:`fill`, which writes the rows into views of the stacked matrices;
     :meth:`variables` declares variables of the constraint's own.
+
+    A task (equality rows A u = b) is hard by default.  With ``weight`` set
+    to a number w > 0 it becomes a cost instead, w |A u - b|^2 added to the
+    QP's objective (the task's rows are then not constraints: ``H`` and
+    ``g`` change with them every tick).  ``weight`` may be a class attribute
+    or set by the constructor.
     """
 
     name = "constraint"
     equality = True
+    weight: float | None = None
 
     def variables(self) -> Sequence[Variable]:
         """Variables this constraint brings into the QP (none by default)."""
@@ -323,27 +338,44 @@ class EquilibriumTask(Constraint):
         lo[0] = hi[0] = ctx.U_ddot_ref - ctx.Jdot_U_dqp
 
 
-class KneeTask(Constraint):
-    """Second row of Eqs. (33)-(35): qdd_2 - delta_q = q2_ddot_ref (``docs/paper-equations.md``, Eq. 34).
+class PostureTask(Constraint):
+    """The other rows of Eqs. (33)-(35), one per posture joint j: qdd_j - delta_q,j = qdd_ref,j.
 
-    Brings the relaxation delta_q, weighted by rho_q (Eq. 31).
+    For the paper's biped the one joint is the knee (Eq. 34's second row of
+    A_i selects the knee acceleration, ``docs/paper-equations.md``); a robot's
+    description names its posture joints.  Brings the relaxations delta_q
+    (one per joint), weighted by rho_q (Eq. 31).
+
+    Parameters
+    ----------
+    joints : sequence of int
+        Velocity indices of the posture joints.
+    weight : float
+        rho_q.
+    bound : float
+        |delta_q| bound.
     """
 
-    name = "knee_task"
+    name = "posture_task"
 
-    def __init__(self, weight: float = 1.0, bound: float = np.inf) -> None:
-        self.variable = Variable("delta_q", 1, bound, weight)
+    def __init__(self, joints: Sequence[int], weight: float = 1.0, bound: float = np.inf) -> None:
+        self.joints = [int(j) for j in joints]
+        if not self.joints:
+            raise ValueError("the posture task needs at least one joint")
+        self.variable = Variable("delta_q", len(self.joints), bound, weight)
 
     def variables(self) -> Sequence[Variable]:
         return (self.variable,)
 
     def size(self, layout: Layout) -> int:
-        return 1
+        return len(self.joints)
 
     def fill(self, ctx, layout, A, lo, hi) -> None:
-        A[0, ctx.knee_index] = 1.0
-        A[0, layout.index("delta_q")] = -1.0
-        lo[0] = hi[0] = ctx.q2_ddot_ref
+        first = layout.index("delta_q")
+        for k, j in enumerate(self.joints):
+            A[k, j] = 1.0
+            A[k, first + k] = -1.0
+            lo[k] = hi[k] = ctx.posture_ddot_ref[k]
 
 
 class NormalForceBounds(Constraint):
@@ -431,13 +463,14 @@ class JointAccelerationBounds(Constraint):
 
 def paper_constraints(
     standing: bool,
+    posture_joints: Sequence[int],
     explicit_force: bool = False,
     rho_U: float = 1.0,
     rho_q: float = 1.0,
     slack_max: float = np.inf,
 ) -> list[Constraint]:
     """The constraint list of the paper's QP for one mode (Eq. 29), the tasks weighted by rho_U, rho_q."""
-    tasks: list[Constraint] = [EquilibriumTask(rho_U, slack_max), KneeTask(rho_q, slack_max)]
+    tasks: list[Constraint] = [EquilibriumTask(rho_U, slack_max), PostureTask(posture_joints, rho_q, slack_max)]
     if explicit_force:
         contact: list[Constraint] = [FootFixed()] if standing else [CoulombSliding(), FootOnGround()]
         dynamics: list[Constraint] = [ExplicitDynamics(), *contact]
@@ -467,6 +500,9 @@ class QPProblem:
     u: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+
+    #: True when H and g change from tick to tick (a weighted task), so a solver must take them again.
+    variable_cost: bool = False
 
     @property
     def n(self) -> int:
@@ -512,7 +548,8 @@ class QPProblem:
 
     def copy(self) -> QPProblem:
         """A snapshot of this problem's numbers (own arrays)."""
-        return QPProblem(*(np.array(a, copy=True, order="F") for a in self._arrays()))
+        arrays = (np.array(a, copy=True, order="F") for a in self._arrays())
+        return QPProblem(*arrays, variable_cost=self.variable_cost)
 
     def assign(self, other: QPProblem) -> None:
         """Copy ``other``'s numbers into this problem's arrays, in place (same shapes)."""
@@ -542,10 +579,13 @@ class Formulation:
 
     Notes
     -----
-    The stacks ``A, b, C, l, u`` are written either by :meth:`assemble`
-    (each constraint's ``fill``, the general path) or by a compiled function
-    that writes them directly (:meth:`attach_compiled`); both give the same
-    matrices up to rounding (tested).
+    The stacks ``A, b, C, l, u`` (and ``H``, ``g`` with weighted tasks) are
+    written either by :meth:`assemble` (each constraint's ``fill``, the
+    general path) or by a compiled function that writes them directly
+    (:meth:`attach_compiled`); both give the same matrices up to rounding
+    (tested).  A weighted task's rows A_c u = b_c add w |A_c u - b_c|^2 to
+    the objective: H = H_0 + 2 A_c^T W A_c, g = -2 A_c^T W b_c (ProxSuite's
+    1/2 u^T H u + g^T u convention).
     """
 
     def __init__(
@@ -563,16 +603,30 @@ class Formulation:
         n = layout.n
         self.eq_blocks: list[tuple[Constraint, slice]] = []
         self.in_blocks: list[tuple[Constraint, slice]] = []
-        n_eq = n_in = 0
+        self.cost_blocks: list[tuple[Constraint, slice]] = []
+        n_eq = n_in = n_cost = 0
+        weights: list[float] = []
         for c in self.constraints:
             k = c.size(layout)
-            if c.equality:
+            if c.weight is not None:
+                if not c.equality:
+                    raise ValueError(f"constraint {c.name!r}: only a task (equality rows) can be weighted")
+                if not (np.isfinite(c.weight) and c.weight > 0.0):
+                    raise ValueError(f"constraint {c.name!r}: weight must be a positive number, got {c.weight!r}")
+                self.cost_blocks.append((c, slice(n_cost, n_cost + k)))
+                n_cost += k
+                weights += [float(c.weight)] * k
+            elif c.equality:
                 self.eq_blocks.append((c, slice(n_eq, n_eq + k)))
                 n_eq += k
             else:
                 self.in_blocks.append((c, slice(n_in, n_in + k)))
                 n_in += k
-        self.n_eq, self.n_in = n_eq, n_in
+        self.n_eq, self.n_in, self.n_cost = n_eq, n_in, n_cost
+        #: The weighted tasks' rows (A_c u = b_c) and their weights, refilled each tick.
+        self.cost_A = np.zeros((n_cost, n), order="F")
+        self.cost_b = np.zeros(n_cost)
+        self.cost_weights = np.array(weights)
         H = np.zeros((n, n), order="F")
         H[layout.tau, layout.tau] = regularization * np.eye(layout.n_act)
         if layout.force is not None:
@@ -585,6 +639,8 @@ class Formulation:
             block = layout.blocks[var.name]
             H[block, block] = 2.0 * var.weight * np.eye(var.size)  # u^T H u / 2 convention of ProxSuite
             box_lo[block], box_hi[block] = -var.bound, var.bound
+        #: The objective's constant part (the relaxations' weights, the regularisation).
+        self.H0 = H.copy(order="F")
         self._own = QPProblem(
             H=H,
             g=np.zeros(n),
@@ -595,6 +651,7 @@ class Formulation:
             u=np.zeros(n_in),
             lower=box_lo,
             upper=box_hi,
+            variable_cost=n_cost > 0,
         )
         self.problem = self._own
         self.compiled = None
@@ -614,11 +671,27 @@ class Formulation:
         for c, rows in self.in_blocks:
             c.fill(ctx, self.layout, C[rows], l[rows], u[rows])
 
+    def fill_costs(self, ctx: QPContext, cost_A: np.ndarray, cost_b: np.ndarray) -> None:
+        """Write every weighted task's rows A_c u = b_c into the given arrays (zeroed first)."""
+        cost_A[...] = 0.0
+        for c, rows in self.cost_blocks:
+            c.fill(ctx, self.layout, cost_A[rows], cost_b[rows], cost_b[rows])
+
+    def objective(self, cost_A: np.ndarray, cost_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H = H_0 + 2 A_c^T W A_c and g = -2 A_c^T W b_c (float or object arrays)."""
+        weighted = cost_A * self.cost_weights[:, None]
+        return self.H0 + 2.0 * (weighted.T @ cost_A), -2.0 * (weighted.T @ cost_b)
+
     def assemble(self, ctx: QPContext) -> QPProblem:
-        """Write every constraint's rows for this tick into :attr:`problem` (no allocation)."""
+        """Write every constraint's rows for this tick into :attr:`problem` (no allocation of the stacks)."""
         p = self.problem
         with np.errstate(all="ignore"):  # garbage states are caught by the solver's checks, not warned about
             self.fill(ctx, p.A, p.b, p.C, p.l, p.u)
+            if self.cost_blocks:
+                self.fill_costs(ctx, self.cost_A, self.cost_b)
+                H, g = self.objective(self.cost_A, self.cost_b)
+                p.H[...] = H
+                p.g[...] = g
         return p
 
     def attach_compiled(self, function) -> None:
@@ -630,16 +703,21 @@ class Formulation:
         general :meth:`assemble` still works and writes into the same buffers.
         """
         out = function.named
-        shapes = {"A": (self.n_eq, self.layout.n), "b": (self.n_eq, 1), "C": (self.n_in, self.layout.n)}
+        n = self.layout.n
+        shapes = {"A": (self.n_eq, n), "b": (self.n_eq, 1), "C": (self.n_in, n)}
         shapes |= {"l": (self.n_in, 1), "u": (self.n_in, 1)}
+        if self.cost_blocks:
+            shapes |= {"H": (n, n), "g": (n, 1)}
         for key, shape in shapes.items():
             if key not in out or out[key].shape != shape:
                 got = None if key not in out else out[key].shape
                 raise ValueError(f"compiled QP function {function.name}: output {key} has shape {got}, need {shape}")
         own = self._own
+        H, g = (out["H"], out["g"][:, 0]) if self.cost_blocks else (own.H, own.g)
         self.problem = QPProblem(
-            own.H, own.g, out["A"], out["b"][:, 0], out["C"], out["l"][:, 0], out["u"][:, 0], own.lower, own.upper
-        )
+            H, g, out["A"], out["b"][:, 0], out["C"], out["l"][:, 0], out["u"][:, 0], own.lower, own.upper,
+            variable_cost=own.variable_cost,
+        )  # fmt: skip
         self.compiled = function
 
     def detach_compiled(self) -> None:

@@ -187,7 +187,8 @@ class ProxSuiteSolver:
     sliding states in a test); they are set to 1e-12, which leaves only
     genuinely infeasible QPs reported as such.  A warm-started solve that
     fails is retried once from a cold start.  H, g and the box are given
-    once (they do not change); each tick passes the stacks A, b, C, l, u.
+    once; each tick passes the stacks A, b, C, l, u (and H, g when a
+    weighted task makes them change, ``QPProblem.variable_cost``).
     """
 
     name = "proxsuite"
@@ -315,8 +316,11 @@ class ProxSuiteSolver:
             qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             self._initialised = True
         else:
-            # H, g and the box never change: only the constraint stacks are passed.
-            qp.update(None, None, p.A, p.b, p.C, p.l, p.u, None, None, False)
+            # The box never changes; H and g only with a weighted task.
+            if p.variable_cost:
+                qp.update(p.H, p.g, p.A, p.b, p.C, p.l, p.u, None, None, False)
+            else:
+                qp.update(None, None, p.A, p.b, p.C, p.l, p.u, None, None, False)
             qp.solve()
         res = qp.results
         info = res.info

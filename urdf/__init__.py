@@ -1,0 +1,1 @@
+"""The shipped robot descriptions (URDF + roles TOML), installed as the package ``biped_slide.robots``."""
