@@ -9,7 +9,7 @@ verify
     equations at random states against the model's dynamics.
 simulate
     Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
-    and, with --video, an animation.
+    and, with --video, an animated GIF; with --html, a replay page.
 reproduce
     Run the three scenarios in both engines and write report.md.
 bench
@@ -138,7 +138,8 @@ def _build_parser() -> _Parser:
         description=(
             "Run a scenario (trapezoid, sine-friction, stand-recovery, or a scenario .toml file) in closed loop and "
             "write into DIR: log.npz and log.csv (one row per tick, units in the column names), metrics.json, "
-            "scenario.json, the PNG figures of the paper's Figs. 6-18 and, with --video, video.gif."
+            "scenario.json, the PNG figures of the paper's Figs. 6-18, with --video video.gif and with --html "
+            "replay.html (a self-contained page: the run animated, with a time slider)."
         ),
     )
     sm.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name or a scenario .toml file")
@@ -147,7 +148,12 @@ def _build_parser() -> _Parser:
         "--engine", choices=["pybullet", "reference"], default="pybullet", help="simulator (default: pybullet)"
     )
     sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
-    sm.add_argument("--video", action="store_true", help="also write video.gif (PyBullet's software renderer)")
+    sm.add_argument(
+        "--video", action="store_true", help="also write video.gif (640x360: links in colour, ground, time, mode, mu)"
+    )
+    sm.add_argument(
+        "--html", action="store_true", help="also write replay.html (the run in the browser, with a time slider)"
+    )
     sm.add_argument("--gui", action="store_true", help="show PyBullet's GUI while running (needs a display)")
 
     rp = sub.add_parser(
@@ -249,7 +255,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         if args.gui and args.engine != "pybullet":
             raise BipedSlideError("--gui needs --engine pybullet")
         metrics = simulate(
-            scenario, args.engine, out, video=args.video, duration=args.duration, progress=bar, gui=args.gui
+            scenario,
+            args.engine,
+            out,
+            video=args.video,
+            duration=args.duration,
+            progress=bar,
+            gui=args.gui,
+            html=args.html,
         )
     finally:
         bar.close()

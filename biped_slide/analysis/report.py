@@ -3,7 +3,8 @@
 ``simulate`` writes into its folder: ``log.npz`` and ``log.csv`` (one row
 per tick, units in the column names), ``metrics.json``, ``scenario.json``
 (every resolved key, so the run can be repeated), the PNG figures of
-:mod:`biped_slide.analysis.plots` and, on request, ``video.gif``.
+:mod:`biped_slide.analysis.plots` and, on request, ``video.gif`` and
+``replay.html`` (:mod:`biped_slide.analysis.video`, :mod:`biped_slide.analysis.replay_html`).
 ``reproduce`` runs the three scenarios in each engine and writes
 ``report.md``: for each number the paper reports, the paper's value, ours
 and the difference, with the figures inline.
@@ -84,8 +85,13 @@ def simulate(
     duration: float | None = None,
     progress: Callable[[int, int], None] | None = None,
     gui: bool = False,
+    html: bool = False,
 ) -> dict:
-    """Run ``scenario`` in ``engine`` and write its results into ``out``; return the metrics."""
+    """Run ``scenario`` in ``engine`` and write its results into ``out``; return the metrics.
+
+    ``video`` adds ``video.gif`` (25 frames per second), ``html`` adds ``replay.html``
+    (the page of :mod:`biped_slide.analysis.replay_html`, 60 frames per second of data).
+    """
     out = prepare_output_dir(out)
     run = run_scenario(scenario, engine, duration=duration, progress=progress, workdir=out, gui=gui)
     cols = log_columns(run.log, run.scenario, run.model)
@@ -96,10 +102,17 @@ def simulate(
     (out / "scenario.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n")
     write_figures(cols, out, f"{scenario.name} ({engine})")
+    title = f"{scenario.name} ({engine})"
     if video:
-        from biped_slide.analysis.video import write_video
+        from biped_slide.analysis.frames import run_frames
+        from biped_slide.analysis.video import GIF_FPS, write_video
 
-        write_video(run.model, run.terrain, np.array(run.log.q), scenario["scenario.dt"], out / "video.gif")
+        write_video(run_frames(run, cols, GIF_FPS, title), out / "video.gif")
+    if html:
+        from biped_slide.analysis.frames import run_frames
+        from biped_slide.analysis.replay_html import HTML_FPS, write_html
+
+        write_html(run_frames(run, cols, HTML_FPS, title), out / "replay.html")
     return metrics
 
 
