@@ -11,11 +11,12 @@ from the model's kinematic tree, not from a fixed robot:
 * its segments run from its joint's origin to the origin of each child joint
   and of each link fixed to it (the knee for the thigh, the foot frame for the
   calf): forward kinematics (Pinocchio's ``oMi``) at the logged q places them;
-* a link with no such point (the torso, whose only child joint, the hip, is
-  its own origin) is drawn from its origin to the far end of its ``<visual>``
-  box, cylinder or sphere along the direction of the visual's centre (the
-  torso's 0.40 m box centred 0.20 m above the hip ends 0.40 m above it); with
-  no visual, to twice its centre of mass (a uniform rod's far end);
+* a link whose ``<visual>`` box, cylinder or sphere reaches beyond all those
+  points, along the direction of the visual's centre, gets one more segment
+  to the visual's far end: the torso, whose only child joint (the hip) is its
+  own origin, is drawn to the top of its 0.40 m box centred 0.20 m above the
+  hip; a link with neither, to twice its centre of mass (a uniform rod's far
+  end);
 * a link's drawn thickness is its visual's extent across the segment in the
   plane (0.03 m without a visual).
 
@@ -54,6 +55,8 @@ ROLE_WORDS: dict[str, tuple[str, ...]] = {
 DEFAULT_WIDTH = 0.03
 #: Length below which a segment counts as a point, m.
 _TINY = 1e-9
+#: How far a visual must reach beyond a link's joints to add a segment of its own, m.
+_REACH = 1e-3
 
 
 def _ramp(stops: Sequence[str], n: int) -> tuple[str, ...]:
@@ -163,12 +166,13 @@ class _Shape:
 
 
 def _visual_shapes(model: BipedModel) -> dict[int, list[_Shape]]:
-    """Box, cylinder and sphere visuals of each joint's links (merged fixed links included), joint frame."""
+    """Box, cylinder and sphere visuals of each joint's links (merged fixed links included, the foot, drawn as
+    its sphere, left out), in the joint's frame."""
     root = ET.parse(model.urdf_path).getroot()
     visuals = {link.get("name"): link.findall("visual") for link in root.iter("link")}
     shapes: dict[int, list[_Shape]] = {}
     for frame in model.model.frames:
-        if frame.type != pin.FrameType.BODY or frame.parentJoint <= N_BASE:
+        if frame.type != pin.FrameType.BODY or frame.parentJoint <= N_BASE or frame.name == model.foot_frame:
             continue
         for visual in visuals.get(frame.name, []):
             origin = visual.find("origin")
@@ -218,17 +222,18 @@ def chain_links(model: BipedModel) -> list[Link]:
         ends += [np.array(f.placement.translation) for f in body if f is not primary]
         ends = [e for e in ends if np.linalg.norm(e) > _TINY]
         mine = shapes.get(j, [])
-        if not ends:
-            tip = None
-            for shape in mine:
-                if np.linalg.norm(shape.centre) > _TINY:
-                    u = shape.centre / np.linalg.norm(shape.centre)
-                    tip = shape.centre + shape.support(u) * u
-                    break
-            if tip is None:
-                lever = np.array(pm.inertias[j].lever)
-                tip = 2.0 * lever if np.linalg.norm(lever) > _TINY else None
-            ends = [tip] if tip is not None else []
+        for shape in mine:  # a visual reaching beyond every joint of the link (the torso's top) adds its far end
+            distance = float(np.linalg.norm(shape.centre))
+            if distance <= _TINY:
+                continue
+            u = shape.centre / distance
+            tip = shape.centre + shape.support(u) * u
+            if float(tip @ u) > max((float(e @ u) for e in ends), default=0.0) + _REACH:
+                ends.append(tip)
+        if not ends:  # no joint beyond the origin and no visual: a uniform rod's far end, twice the CoM
+            lever = np.array(pm.inertias[j].lever)
+            if np.linalg.norm(lever) > _TINY:
+                ends.append(2.0 * lever)
         # thickness: the first visual's extent across the first segment, in the plane
         width = DEFAULT_WIDTH
         if mine:
