@@ -259,9 +259,11 @@ def test_gif_size_frames_and_colours(frames, tmp_path: Path) -> None:
         # the friction band under the contact point has the colour of mu there
         x, y = _pixel(frames, k, frames.contact[k] - [0.0, 0.5 * SCENE["band_m"]], MIN_SIZE)
         assert tuple(img[y, x]) == hex_rgb(SCENE["mu_colours"][mu_colour_index(frames.mu[k])])
-    # the overlay changes with the time; the ground scrolls under the followed foot
+    # the overlay changes with the time; the friction band scrolls under the followed foot
     assert np.any(images[0][:60, :200] != images[1][:60, :200])
-    assert np.any(images[0][300:] != images[-1][300:])
+    top = round(SCENE["ground_at"] * MIN_SIZE[1]) + 3
+    rows = slice(top, top + 6)
+    assert np.any(images[0][rows, :250] != images[-1][rows, :250])
 
 
 def test_gif_is_deterministic_and_sized(frames, tmp_path: Path) -> None:

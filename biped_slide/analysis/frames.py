@@ -236,10 +236,9 @@ def chain_links(model: BipedModel) -> list[Link]:
                 ends.append(2.0 * lever)
         # thickness: the first visual's extent across the first segment, in the plane
         width = DEFAULT_WIDTH
-        if mine:
+        if mine and ends:
             normal = np.array(model.data.oMi[j].rotation).T @ NORMAL  # the plane's normal in the joint frame
-            along = ends[0] if ends else np.cross(normal, [0.0, 1.0, 0.0]) + np.cross(normal, [1.0, 0.0, 0.0])
-            across = np.cross(normal, along)
+            across = np.cross(normal, ends[0])
             width = 2.0 * mine[0].support(across / np.linalg.norm(across))
         role = _role(name)
         if role == "other":
