@@ -1,7 +1,8 @@
 """A run replayed in the browser: one self-contained HTML page, a canvas, a time slider.
 
 :func:`write_html` embeds :class:`~biped_slide.analysis.frames.ReplayFrames`
-(the geometry the GIF draws too) as JSON in ``replay_template.html``, whose
+(the geometry the GIF draws too) as JSON in the page of
+:mod:`biped_slide.analysis.replay_page`, whose
 inline script draws each frame on a 2-D canvas as :mod:`biped_slide.analysis.video`
 draws the GIF's: the ground profile with its friction band and distance
 marks, the links in colour, the foot, the contact point and the CoM, the
@@ -25,17 +26,15 @@ import html
 import json
 import math
 import re
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from biped_slide.analysis.frames import SCENE, ReplayError, ReplayFrames
+from biped_slide.analysis.replay_page import PAGE
 
 #: Frames per second of the page's data (its animation runs at the display's rate, showing the latest frame).
 HTML_FPS = 60.0
-
-_TEMPLATE = "replay_template.html"
 
 
 def _rounded(values: np.ndarray, digits: int) -> list:
@@ -84,7 +83,7 @@ def render_html(frames: ReplayFrames) -> str:
     """The replay page of ``frames`` as one HTML string."""
     data = json.dumps(replay_data(frames), separators=(",", ":"), allow_nan=False)
     data = data.replace("</", "<\\/")  # nothing in the data can close its <script> element
-    template = (resources.files("biped_slide.analysis") / _TEMPLATE).read_text(encoding="utf-8")
+    template = PAGE
     title = html.escape(frames.title or "biped_slide replay")
     fill = {"__TITLE__": title, "__DATA__": data}
     return re.sub("__TITLE__|__DATA__", lambda m: fill[m.group(0)], template)

@@ -1,4 +1,14 @@
-<!DOCTYPE html>
+"""The replay page's HTML, style and script; :func:`biped_slide.analysis.replay_html.render_html` fills it in.
+
+``__TITLE__`` is replaced by the escaped title and ``__DATA__`` by the JSON of
+:func:`~biped_slide.analysis.replay_html.replay_data`.  The script draws a
+frame as :func:`biped_slide.analysis.video.draw_frame` draws the GIF's (same
+scene numbers, ``SCENE``, from the data), and exposes ``window.replay``
+(``frame()``, ``setFrame(k)``, ``play()``, ``pause()``, ``toPixel(k, x, y)``)
+for scripting; ``<body data-ready="1">`` marks the first frame drawn.
+"""
+
+PAGE = r"""<!DOCTYPE html>
 <html lang="en">
 <head>
 <meta charset="utf-8">
@@ -6,7 +16,8 @@
 <meta name="generator" content="biped_slide">
 <title>__TITLE__</title>
 <style>
-  body { margin: 0; padding: 12px; font-family: "DejaVu Sans", Verdana, sans-serif; background: #e9ecf0; color: #1d232b; }
+  body { margin: 0; padding: 12px; font-family: "DejaVu Sans", Verdana, sans-serif;
+         background: #e9ecf0; color: #1d232b; }
   h1 { font-size: 16px; font-weight: normal; margin: 0 0 8px 0; }
   #wrap { max-width: 1280px; }
   #view { display: block; width: 100%; height: 720px; background: #f3f5f8; border: 1px solid #9aa3ad; }
@@ -36,7 +47,8 @@
     </label>
     <label><input id="loop" type="checkbox"> loop</label>
   </div>
-  <div id="help">Space: play or pause; left and right arrows: one frame back or forward. The camera follows the contact point.</div>
+  <div id="help">Space: play or pause; left and right arrows: one frame back or forward.
+    The camera follows the contact point.</div>
 </div>
 <script type="application/json" id="replay-data">__DATA__</script>
 <script>
@@ -128,6 +140,13 @@
     lines.forEach(function (l, i) { ctx.fillStyle = l[1]; ctx.fillText(l[0], x + pad, y + pad + i * (size + gap)); });
   }
 
+  function profile(xs, cam) {  // the ground line through xs as the current path
+    xs.forEach(function (x, j) {
+      var p = cam.px(x, height(x));
+      if (j === 0) { ctx.moveTo(p[0], p[1]); } else { ctx.lineTo(p[0], p[1]); }
+    });
+  }
+
   function draw() {
     var k = frame;
     var u = H / 360;
@@ -142,7 +161,7 @@
     xs.push(cam.xHi);
     var band = S.band_m;
     ctx.beginPath();
-    xs.forEach(function (x, j) { var p = cam.px(x, height(x)); if (j === 0) { ctx.moveTo(p[0], p[1]); } else { ctx.lineTo(p[0], p[1]); } });
+    profile(xs, cam);
     ctx.lineTo(W, H);
     ctx.lineTo(0, H);
     ctx.closePath();
@@ -167,7 +186,7 @@
       ctx.stroke();
     }
     ctx.beginPath();
-    xs.forEach(function (x, j) { var p = cam.px(x, height(x)); if (j === 0) { ctx.moveTo(p[0], p[1]); } else { ctx.lineTo(p[0], p[1]); } });
+    profile(xs, cam);
     ctx.strokeStyle = S.ground_line;
     ctx.lineWidth = Math.max(2, 2 * u);
     ctx.stroke();
@@ -289,7 +308,10 @@
     ctx.fillText("\u03bc " + S.mu_scale[0].toFixed(2) + " - " + S.mu_scale[1].toFixed(2), x0 + 6 * u, y);
     y += sizeLeg + 3 * u;
     var step = (legendWidth - 12 * u) / S.mu_colours.length;
-    S.mu_colours.forEach(function (c, i) { ctx.fillStyle = c; ctx.fillRect(x0 + 6 * u + i * step, y, step + 0.5, 6 * u); });
+    S.mu_colours.forEach(function (c, i) {
+      ctx.fillStyle = c;
+      ctx.fillRect(x0 + 6 * u + i * step, y, step + 0.5, 6 * u);
+    });
 
     readout.textContent = "t = " + D.t[k].toFixed(3) + " s, " + mode;
   }
@@ -376,3 +398,4 @@
 </script>
 </body>
 </html>
+"""
