@@ -5,13 +5,16 @@ Subcommands
 codegen
     Generate, compile and describe (manifest.json) the controller's C terms.
 verify
-    Check the identity dE/dt = U P (Eq. 1) of the shipped convergence
-    equations at random states against the model's dynamics.
+    Check the identity dE/dt = U P (Eq. 1) of the configured convergence
+    equations (the paper's, or a researcher's by --set) at random states
+    against the model's dynamics.
 simulate
     Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
     and, with --video, an animated GIF; with --html, a replay page.
 reproduce
-    Run the three scenarios in both engines and write report.md.
+    Run the three scenarios in both engines, and the other robots', and write report.md.
+compare
+    Two run folders side by side: metrics and overlaid figures.
 bench
     Time the 1 kHz loop stage by stage, its code paths and QP solvers.
 
@@ -71,14 +74,29 @@ def _build_parser() -> _Parser:
 
     model_opts = _Parser(add_help=False)
     model_opts.add_argument(
+        "--robot",
+        default=None,
+        metavar="NAME|PATH",
+        help="robot description: a shipped one (point_foot_biped, biped_with_arm, child_biped) or a description "
+        ".toml (default: point_foot_biped, the Table 1 biped)",
+    )
+    model_opts.add_argument(
         "--urdf",
         type=Path,
         default=None,
         metavar="PATH",
-        help="robot description (default: the shipped Table 1 biped, urdf/point_foot_biped.urdf)",
+        help="a bare URDF instead of a description (its joints' roles inferred: see biped_slide.model.BipedModel)",
     )
     model_opts.add_argument(
-        "--foot-frame", default="foot", metavar="NAME", help="frame at the centre of the foot sphere (default: foot)"
+        "--foot-frame", default=None, metavar="NAME", help="frame at the centre of the foot sphere (default: foot)"
+    )
+    model_opts.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="override a controller key, e.g. standing.equation=mymodule:factory; repeatable",
     )
 
     cg = sub.add_parser(
@@ -111,11 +129,12 @@ def _build_parser() -> _Parser:
     vf = sub.add_parser(
         "verify",
         parents=[model_opts],
-        help="check dE/dt = U P (Eq. 1) of the shipped equations",
+        help="check dE/dt = U P (Eq. 1) of the configured equations",
         description=(
-            "Check the dual-objective identity dE/dt = U P (Eq. 1) of the sliding (Eqs. 10-12) and standing "
-            "(Eqs. 18-20) equations at seeded random states against the model's own dynamics; exit 1 if a "
-            "residual exceeds the tolerance."
+            "Check the dual-objective identity dE/dt = U P (Eq. 1) of the equations the controller parameters "
+            "name (sliding.equation, standing.equation: the paper's sliding, Eqs. 10-12, and standing, Eqs. "
+            "18-20, unless --set names others) at seeded random states against the model's own dynamics; exit 1 "
+            "if a residual exceeds the tolerance."
         ),
     )
     sim_opts = _Parser(add_help=False)
@@ -162,10 +181,19 @@ def _build_parser() -> _Parser:
         help="run the paper's three experiments and write report.md",
         description=(
             "Run trapezoid, sine-friction and stand-recovery in each engine into DIR/<scenario>/<engine>/ and "
-            "write DIR/report.md: every number the paper reports, ours beside it, and the figures."
+            "write DIR/report.md: every number the paper reports, ours beside it, and the figures; then the "
+            "other shipped robots' experiments into DIR/robots/."
         ),
     )
     rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    rp.add_argument(
+        "--robot",
+        action="append",
+        default=None,
+        dest="robots",
+        metavar="NAME",
+        help="another robot to run (repeatable; default: every shipped one; 'none' for the paper's alone)",
+    )
     rp.add_argument(
         "--engine",
         action="append",
@@ -173,6 +201,20 @@ def _build_parser() -> _Parser:
         default=None,
         dest="engines",
         help="engine to run (repeatable; default: both)",
+    )
+
+    cp = sub.add_parser(
+        "compare",
+        help="two runs side by side: metrics and overlaid figures",
+        description="Read two folders written by 'biped-slide simulate' and write DIR/compare.md (what each run "
+        "was, every metric of both and their difference) and DIR/compare_*.png (U and U_ref, E, the torso "
+        "angle and F_y of both runs).",
+    )
+    cp.add_argument("a", type=Path, metavar="A", help="the first run folder")
+    cp.add_argument("b", type=Path, metavar="B", help="the second run folder")
+    cp.add_argument("--out", type=Path, default=Path("compare"), metavar="DIR", help="output folder (default: compare)")
+    cp.add_argument(
+        "--label", action="append", default=None, dest="labels", metavar="NAME", help="names of A and B (twice)"
     )
 
     bn = sub.add_parser(
@@ -195,7 +237,22 @@ def _build_parser() -> _Parser:
 def _load_model(args: argparse.Namespace):
     from biped_slide.model import BipedModel
 
-    return BipedModel(args.urdf, foot_frame=args.foot_frame)
+    if args.urdf is not None and args.robot is not None:
+        raise BipedSlideError("give --robot or --urdf, not both")
+    if args.urdf is not None:
+        return BipedModel(args.urdf, foot_frame=args.foot_frame)
+    model = BipedModel.from_description(args.robot or "point_foot_biped")
+    return model if args.foot_frame is None else BipedModel(model.urdf_path, args.foot_frame, roles=model.roles)
+
+
+def _controller_config(args: argparse.Namespace, model):
+    """The controller parameters with the robot's own values and the command line's --set (controller keys)."""
+    from biped_slide.config import load_config
+    from biped_slide.scenario import parse_assignment
+
+    overrides = dict(parse_assignment(text) for text in args.overrides)
+    robot = model.description.controller if model.description is not None else {}
+    return load_config(overrides={**robot, **overrides})
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -203,7 +260,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from biped_slide.controller.compiled_qp import controller_functions
 
     model = _load_model(args)
-    functions = controller_functions(model)
+    functions = controller_functions(model, _controller_config(args, model))
     urdf_hash = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
     try:
         cflags = shlex.split(args.cflags)
@@ -226,14 +283,24 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from biped_slide.convergence import PostureSymbols, shipped_equations
+    from biped_slide.convergence import PostureSymbols
+    from biped_slide.equations import equation_from_reference, verification_ranges
     from biped_slide.symbolic import SymbolicModel
 
     model = _load_model(args)
+    config = _controller_config(args, model)
+    symbols = PostureSymbols(SymbolicModel(model))
     ok = True
-    for eq in shipped_equations(PostureSymbols(SymbolicModel(model))):
-        report = eq.verify(model, n_states=args.states, seed=args.seed, tolerance=args.tolerance)
-        print(report)
+    seen: set[str] = set()
+    for role in ("sliding", "standing"):
+        reference = getattr(config, role).equation
+        if reference in seen:
+            continue
+        seen.add(reference)
+        eq = equation_from_reference(reference, symbols, f"{role}.equation")
+        ranges = verification_ranges(eq, getattr(config, role).parameters)
+        report = eq.verify(model, n_states=args.states, seed=args.seed, tolerance=args.tolerance, params=ranges)
+        print(f"{role}.equation = {reference}: {report}")
         ok = ok and report.passed
     return 0 if ok else 1
 
@@ -277,9 +344,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from biped_slide.analysis.report import reproduce
 
+    robots = None if args.robots is None else [r for r in args.robots if r != "none"]
     path = reproduce(
-        args.out, engines=args.engines or ("pybullet", "reference"), duration=args.duration, overrides=_overrides(args)
+        args.out,
+        engines=args.engines or ("pybullet", "reference"),
+        duration=args.duration,
+        overrides=_overrides(args),
+        robots=robots,
     )
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from biped_slide.analysis.compare import compare
+
+    labels = args.labels or [args.a.name, args.b.name]
+    if len(labels) != 2:
+        raise BipedSlideError(f"--label must be given twice (for A and B), got {labels}")
+    path = compare(args.a, args.b, args.out, (labels[0], labels[1]))
     print(f"wrote {path}")
     return 0
 
@@ -307,6 +390,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "verify": _cmd_verify,
         "simulate": _cmd_simulate,
         "reproduce": _cmd_reproduce,
+        "compare": _cmd_compare,
         "bench": _cmd_bench,
     }
     try:

@@ -144,9 +144,15 @@ class ConvergenceEquation:
     symbols : PostureSymbols
         The symbols E, U and P are written in.
     E : casadi.SX
-        Posture stability criterion, linear in ``dqp``, free of ``ddqp``.
+        Posture stability criterion, free of ``ddqp``: the paper's are
+        E = J_E(qp) dqp; a term in ``qp`` alone (or E nonlinear in ``dqp``) is
+        allowed, dE/dt then being dE/d(dqp) ddqp + dE/d(qp) dqp.
     U : casadi.SX
-        Equilibrium variable, a function of ``qp`` (and parameters) only.
+        Equilibrium variable, free of ``ddqp``.  A function of ``qp`` alone
+        (the paper's) is tracked in acceleration: J_U qdd_p + Jdot_U qd_p =
+        Udd_ref (Eqs. 5, 33-37).  One with a velocity term (``order`` 1, for
+        example a capture point x + xd / omega) is tracked one derivative
+        lower: dU/d(dqp) qdd_p + dU/d(qp) qd_p = Ud_ref, Eq. (36) alone.
     P : casadi.SX
         Instantaneous constraint, affine in ``ddqp``.
     contact : Contact
@@ -204,19 +210,26 @@ class ConvergenceEquation:
         for label, expr in (("E", E), ("U", U), ("P", P)):
             if not isinstance(expr, ca.SX) or expr.numel() != 1:
                 raise BipedSlideError(f"{label} of equation {name!r} must be a scalar casadi.SX expression")
-        if ca.depends_on(U, ca.vertcat(s.dqp, s.ddqp)):
-            raise BipedSlideError(f"U of equation {name!r} must depend on qp only, not on dqp or ddqp")
+        if ca.depends_on(U, s.ddqp):
+            raise BipedSlideError(f"U of equation {name!r} must not depend on ddqp")
         if ca.depends_on(E, s.ddqp):
             raise BipedSlideError(f"E of equation {name!r} must not depend on ddqp")
         self.E, self.U, self.P = E, U, P
+        #: 2: U(qp), tracked in acceleration (the paper's); 1: U(qp, dqp), tracked in velocity.
+        self.order = 1 if ca.depends_on(U, s.dqp) else 2
 
         # Derived terms (Eqs. 1, 5, 34-35).
         self.J_E = ca.jacobian(E, s.dqp)
-        if ca.depends_on(self.J_E, s.dqp):
-            raise BipedSlideError(f"E of equation {name!r} must be linear in dqp (E = J_E(qp) dqp)")
-        self.Jdot_E_dqp = ca.jtimes(self.J_E @ s.dqp, s.qp, s.dqp)
+        if not ca.depends_on(self.J_E, s.dqp) and ca.substitute(E, s.dqp, ca.SX.zeros(s.n)).is_zero():
+            self.Jdot_E_dqp = ca.jtimes(self.J_E @ s.dqp, s.qp, s.dqp)  # E = J_E(qp) dqp: d/dt(J_E) dqp
+        else:
+            self.Jdot_E_dqp = ca.jtimes(E, s.qp, s.dqp)  # dE/d(qp) dqp: E's change at ddqp = 0
         self.J_U = ca.jacobian(U, s.qp)
         self.Jdot_U_dqp = ca.jtimes(self.J_U @ s.dqp, s.qp, s.dqp)
+        if self.order == 2:  # the equilibrium task's row and drift: Udd = J_U qdd_p + Jdot_U qd_p (Eq. 5)
+            self.task_row, self.task_drift = self.J_U, self.Jdot_U_dqp
+        else:  # Ud = dU/d(dqp) qdd_p + dU/d(qp) qd_p
+            self.task_row, self.task_drift = ca.jacobian(U, s.dqp), ca.jtimes(U, s.qp, s.dqp)
         self.J_P = ca.jacobian(P, s.ddqp)
         if ca.depends_on(self.J_P, s.ddqp):
             raise BipedSlideError(f"P of equation {name!r} must be affine in ddqp")
@@ -244,7 +257,9 @@ class ConvergenceEquation:
         """The terms the controller needs each tick, by name.
 
         E, U, J_E (1 x n), J_U (1 x n), Jdot_U qd_p (Eq. 35), Jdot_E qd_p,
-        J_P (1 x n) and P0 with P = J_P qdd_p + P0.
+        J_P (1 x n) and P0 with P = J_P qdd_p + P0, and the equilibrium
+        task's row and drift (``task_row`` qdd_p + ``task_drift`` is Udd for
+        an equation of order 2, Ud for one of order 1).
         """
         return {
             "E": self.E,
@@ -255,6 +270,8 @@ class ConvergenceEquation:
             "Jdot_E_dqp": self.Jdot_E_dqp,
             "J_P": self.J_P,
             "P0": self.P0,
+            "task_row": self.task_row,
+            "task_drift": self.task_drift,
         }
 
     def function(self) -> ca.Function:
@@ -416,6 +433,8 @@ def _sliding_numeric(model: BipedModel, qp: np.ndarray, dqp: np.ndarray, params:
         Jdot_E_dqp=drift,
         J_P=m * J_y,
         P0=m * (dy + g),
+        task_row=-(mu * J_y + J_x),
+        task_drift=-(mu * dy + dx),
     )
 
 
@@ -434,6 +453,8 @@ def _standing_numeric(model: BipedModel, qp: np.ndarray, dqp: np.ndarray, params
         Jdot_E_dqp=drift + m * (x * dy - y * dx),
         J_P=np.zeros(model.n_posture),
         P0=m * g,
+        task_row=-J_x,
+        task_drift=-dx,
     )
 
 

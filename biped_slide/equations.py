@@ -16,6 +16,7 @@ identity dE/dt = U P (Eq. 1) beyond the tolerance at seeded random states.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -74,7 +75,10 @@ def equation_from_reference(reference: str, symbols: PostureSymbols, key: str) -
             f"{key}: unknown equation {reference!r}; the shipped ones are {sorted(SHIPPED)}, "
             "or give 'module:attribute' or 'file.py:attribute'"
         )
-    obj = load_object(text, key)
+    try:
+        obj = load_object(text, key)
+    except BipedSlideError as exc:
+        raise EquationError(str(exc)) from None
     if not isinstance(obj, ConvergenceEquation) and callable(obj):
         try:
             obj = obj(symbols)
@@ -93,19 +97,42 @@ def equation_from_reference(reference: str, symbols: PostureSymbols, key: str) -
     return obj
 
 
-def _check(equation: ConvergenceEquation, model: BipedModel, role: str, key: str, reference: str) -> None:
+#: (reference, role, the robot's URDF bytes' hash, foot radius, parameters) of the equations verified here.
+_VERIFIED: set[tuple] = set()
+
+
+def verification_ranges(equation: ConvergenceEquation, values: dict[str, float]) -> dict[str, tuple[float, float]]:
+    """The sampling range of each parameter in :meth:`ConvergenceEquation.verify`: the configured value where
+    the config gives one (``sliding.parameters`` ...), the default range for the friction coefficient."""
+    return {name: (float(values[name]), float(values[name])) for name in equation.parameters if name in values}
+
+
+def _check(
+    equation: ConvergenceEquation, model: BipedModel, role: str, key: str, reference: str, values: dict[str, float]
+) -> None:
     want = ROLE_CONTACT[role]
     if equation.contact is not want:
         raise EquationError(
             f"{key}: {reference!r} holds under the {equation.contact.value} contact; the {role} mode needs "
             f"{want.value}"
         )
-    report = equation.verify(model, n_states=VERIFY_STATES, seed=0, tolerance=VERIFY_TOLERANCE)
+    robot = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
+    done = (reference, role, robot, model.foot_radius, tuple(sorted(values.items())))
+    if done in _VERIFIED:  # the same equation for the same robot: verified once per process
+        return
+    ranges = verification_ranges(equation, values)
+    report = equation.verify(model, n_states=VERIFY_STATES, seed=0, tolerance=VERIFY_TOLERANCE, params=ranges)
     if not report.passed:
         raise EquationError(
             f"{key}: {reference!r} fails dE/dt = U P (Eq. 1): max relative residual {report.max_residual:.3e} "
             f"> {VERIFY_TOLERANCE:.0e} at {report.n_states} random states"
         )
+    _VERIFIED.add(done)
+
+
+def names_other_equations(config: ControllerConfig) -> bool:
+    """True unless ``sliding.equation`` and ``standing.equation`` name the paper's own for their roles."""
+    return any(getattr(config, role).equation.strip() != role for role in ("sliding", "standing"))
 
 
 def resolve_mode_equations(
@@ -133,7 +160,7 @@ def resolve_mode_equations(
         if equation is None:
             equation = by_reference[reference] = equation_from_reference(reference, symbols, key)
         if reference.strip() not in SHIPPED:
-            _check(equation, model, role, key, reference)
+            _check(equation, model, role, key, reference, getattr(config, role).parameters)
         elif equation.contact is not ROLE_CONTACT[role]:
             raise EquationError(
                 f"{key}: the shipped {reference!r} equation holds under the {equation.contact.value} contact; "

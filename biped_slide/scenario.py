@@ -30,7 +30,7 @@ import numpy as np
 from biped_slide.config import ConfigError, ControllerConfig, load_config
 from biped_slide.controller import BalanceController, Mode
 from biped_slide.description import RobotDescription, load_description
-from biped_slide.equations import resolve_mode_equations
+from biped_slide.equations import names_other_equations, resolve_mode_equations
 from biped_slide.errors import ModelError
 from biped_slide.model import BipedModel
 from biped_slide.providers import compiled_provider
@@ -284,9 +284,11 @@ def _validate(s: Scenario) -> None:
     s.friction()
     s.robot()
     try:
-        s.controller_config()
+        config = s.controller_config()
     except ConfigError as exc:
         raise ScenarioError(str(exc)) from None
+    if names_other_equations(config):  # a researcher's equation is refused here, before anything runs or is written
+        resolve_mode_equations(config, s.model())
 
 
 # ---------------------------------------------------------------------------- running

@@ -100,6 +100,12 @@ class EquationTerms:
         dP/d qdd_p, (n_posture,): P = J_P qdd_p + P0.
     P0 : float
         P at zero posture acceleration.
+    task_row : numpy.ndarray
+        The equilibrium task's row, (n_posture,): ``task_row @ qdd_p +
+        task_drift`` is Udd for an equation of order 2 (J_U, Eq. 5), Ud for
+        one of order 1 (dU/d qd_p).
+    task_drift : float
+        Its drift (Jdot_U qd_p for order 2, dU/d q_p qd_p for order 1).
     """
 
     E: float = field(metadata=_term((), "posture stability criterion E, Eq. (1)"))
@@ -110,6 +116,8 @@ class EquationTerms:
     Jdot_E_dqp: float = field(metadata=_term((), "Jdot_E qd_p"))
     J_P: np.ndarray = field(metadata=_term(("n_posture",), "dP/d qdd_p (P = J_P qdd_p + P0)"))
     P0: float = field(metadata=_term((), "P at qdd_p = 0"))
+    task_row: np.ndarray = field(metadata=_term(("n_posture",), "the equilibrium task's row (Udd or Ud)"))
+    task_drift: float = field(metadata=_term((), "the equilibrium task's drift"))
 
 
 #: Field names of :class:`ModelTerms`, the output names of the ``model_terms`` function.

@@ -50,7 +50,7 @@ const casadi_int* sliding_terms_sparsity_out(casadi_int i);
 int sliding_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int sliding_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define sliding_terms_SZ_ARG 3
-#define sliding_terms_SZ_RES 8
+#define sliding_terms_SZ_RES 10
 #define sliding_terms_SZ_IW 0
 #define sliding_terms_SZ_W 0
 int standing_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -68,7 +68,7 @@ const casadi_int* standing_terms_sparsity_out(casadi_int i);
 int standing_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int standing_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define standing_terms_SZ_ARG 2
-#define standing_terms_SZ_RES 8
+#define standing_terms_SZ_RES 10
 #define standing_terms_SZ_IW 0
 #define standing_terms_SZ_W 0
 int qp_sliding(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

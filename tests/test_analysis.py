@@ -23,7 +23,7 @@ from biped_slide.scenario import load_scenario, run_scenario
 
 def test_a_short_reproduce_writes_the_report_and_every_metric(tmp_path: Path) -> None:
     path = reproduce(tmp_path, engines=("reference",), scenarios=("trapezoid", "stand-recovery"), duration=0.1,
-                     progress=False)  # fmt: skip
+                     progress=False, robots=("biped_with_arm",))  # fmt: skip
     report = path.read_text()
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"trapezoid", "stand-recovery"}
@@ -35,6 +35,10 @@ def test_a_short_reproduce_writes_the_report_and_every_metric(tmp_path: Path) ->
     assert results["trapezoid"]["reference"]["slope_change_times_s"] == [None, None, None, None]  # not reached
     assert results["stand-recovery"]["reference"]["foot_slip_m"] < 1e-6
     assert "Runs shortened to 0.1 s" in report
+    assert "## Other robots" in report and "| biped_with_arm | stand-recovery | reference | no |" in report
+    robots = json.loads((tmp_path / "robots.json").read_text())
+    assert set(robots["biped_with_arm"]) == {"trapezoid", "stand-recovery"}
+    assert (tmp_path / "robots" / "biped_with_arm" / "trapezoid" / "reference" / "torso.png").is_file()
 
 
 def _tiny_recording() -> Recording:

@@ -176,3 +176,14 @@ def test_unknown_name_is_an_attribute_error() -> None:
 
     with pytest.raises(AttributeError, match="no attribute 'Walker'"):
         biped_slide.Walker  # noqa: B018
+
+
+def test_every_package_is_listed_for_the_wheel() -> None:
+    import tomllib
+
+    pyproject = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {_module_name(p) for p in PACKAGE.rglob("__init__.py")}
+    assert set(pyproject["packages"]) == folders | {"biped_slide.robots"}
+    assert pyproject["package-dir"] == {"biped_slide.robots": "urdf"}
+    robots = PACKAGE.parent / "urdf"
+    assert sorted(p.stem for p in robots.glob("*.toml")) == sorted(p.stem for p in robots.glob("*.urdf"))

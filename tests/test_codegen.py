@@ -36,7 +36,7 @@ def built(tmp_path_factory: pytest.TempPathFactory, functions: list[ca.Function]
 def _inputs(fn: ca.Function, q: np.ndarray, v: np.ndarray, mu: float) -> list:
     if fn.name() == "model_terms":
         return [q, v]
-    if fn.name().startswith("qp_"):  # p = [mu, U_ddot_ref, q2_ddot_ref, alpha_min, alpha_max]
+    if fn.name().startswith("qp_"):  # p = [mu, U_task_ref, posture_ddot_ref[0], alpha_min, alpha_max]
         return [q, v, np.array([mu, 0.3, -0.2, 0.5, 2.5])]
     return [q[2:], v[2:], mu][: fn.n_in()]
 

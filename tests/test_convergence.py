@@ -159,10 +159,11 @@ def test_material_contact_drift_is_its_acceleration(model: BipedModel) -> None:
 # ------------------------------------------------------------ bad equations
 def test_structural_errors(symbols: PostureSymbols) -> None:
     s = symbols
-    with pytest.raises(BipedSlideError, match="U of equation 'u_dqp' must depend on qp only"):
-        ConvergenceEquation("u_dqp", s, E=s.L_c, U=s.dqp[0], P=ca.SX(1.0), contact=Contact.STANDING)
-    with pytest.raises(BipedSlideError, match="must be linear in dqp"):
-        ConvergenceEquation("e_sq", s, E=s.L_c**2, U=-s.x_com, P=ca.SX(1.0), contact=Contact.STANDING)
+    with pytest.raises(BipedSlideError, match="U of equation 'u_dd' must not depend on ddqp"):
+        ConvergenceEquation("u_dd", s, E=s.L_c, U=s.xdd_com, P=ca.SX(1.0), contact=Contact.STANDING)
+    # U with a velocity term is tracked in velocity (order 1); E may be nonlinear in dqp
+    assert ConvergenceEquation("u_dqp", s, E=s.L_c, U=s.dqp[0], P=ca.SX(1.0), contact=Contact.STANDING).order == 1
+    assert ConvergenceEquation("e_sq", s, E=s.L_c**2, U=-s.x_com, P=ca.SX(1.0), contact=Contact.STANDING).order == 2
     with pytest.raises(BipedSlideError, match="must not depend on ddqp"):
         ConvergenceEquation("e_dd", s, E=s.ddqp[0], U=-s.x_com, P=ca.SX(1.0), contact=Contact.STANDING)
     with pytest.raises(BipedSlideError, match="P of equation 'p_sq' must be affine"):

@@ -27,6 +27,7 @@ import numpy as np
 from biped_slide.analysis.log import log_columns, write_log
 from biped_slide.analysis.metrics import compute_metrics
 from biped_slide.analysis.plots import FIGURES, paper_figure, write_figures
+from biped_slide.description import DEFAULT_ROBOT, load_description, shipped_robots
 from biped_slide.files import prepare_output_dir
 from biped_slide.scenario import ENGINES, Scenario, load_scenario, run_scenario, scenario_names
 
@@ -148,8 +149,16 @@ def _diff(paper: Any, ours: Any, kind: str) -> str:
     return f"{ours - paper:+.3g}"
 
 
-def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence[str] = ()) -> Path:
-    """``report.md`` from ``results[scenario][engine]`` metrics; figures are linked from the run folders."""
+def write_report(
+    out: Path,
+    results: dict[str, dict[str, dict]],
+    notes: Sequence[str] = (),
+    robots: dict[str, dict[str, dict[str, dict]]] | None = None,
+) -> Path:
+    """``report.md`` from ``results[scenario][engine]`` metrics (and ``robots[robot][scenario][engine]``).
+
+    The figures are linked from the run folders.
+    """
     paper = paper_results()
     engines = sorted({e for per in results.values() for e in per}, key=ENGINES.index)
     lines = [
@@ -213,9 +222,39 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence
                 if number or fig in ("equilibrium.png", "torso.png", "fy.png"):
                     lines.append(f"![{label}]({name}/{engine}/{fig})")
                     lines.append("")
+    if robots:
+        lines += _robots_section(robots, engines)
     path = out / "report.md"
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
+
+
+def _robots_section(robots: dict[str, dict[str, dict[str, dict]]], engines: Sequence[str]) -> list[str]:
+    """The report's section on the other shipped robots: each experiment that makes physical sense for them."""
+    lines = [
+        "",
+        "## Other robots",
+        "",
+        "The same controller, with no code change, on the other shipped robots (`urdf/`): each runs the",
+        "experiments its description names, with the values its description carries (`docs/robots.md`).",
+        "",
+        "| robot | experiment | engine | fell | torso peak [deg] | torso at the end [deg] | stop [s] | QP failures "
+        "| torso figure |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for robot, per_scenario in robots.items():
+        for name, per_engine in per_scenario.items():
+            for engine in engines:
+                m = per_engine.get(engine)
+                if m is None:
+                    continue
+                fell = _fmt(m["fell"]) + (f" ({m['fall_reason']})" if m["fell"] else "")
+                lines.append(
+                    f"| {robot} | {name} | {engine} | {fell} | {_fmt(m['max_abs_torso_deg'])} "
+                    f"| {_fmt(m['final_torso_deg'])} | {_fmt(m.get('stop_time_s'))} | {m['qp_failures']} "
+                    f"| [torso.png](robots/{robot}/{name}/{engine}/torso.png) |"
+                )
+    return lines
 
 
 def reproduce(
@@ -225,25 +264,59 @@ def reproduce(
     duration: float | None = None,
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
+    robots: Sequence[str] | None = None,
 ) -> Path:
-    """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``."""
+    """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``.
+
+    ``robots`` (default: every shipped robot but the paper's) also run each
+    scenario their description names, into ``out/robots/<robot>/<scenario>/<engine>/``,
+    for the report's section on other robots.
+    """
     out = prepare_output_dir(out)
     results: dict[str, dict[str, dict]] = {}
-    for name in scenarios or scenario_names():
-        scenario = load_scenario(name, overrides=overrides)
-        for engine in engines:
-            bar = ProgressBar(f"{name:15s} {engine:9s}") if progress else None
-            try:
-                m = simulate(scenario, engine, out / name / engine, duration=duration, progress=bar)
-            finally:
-                if bar is not None:
-                    bar.close()
-            m["section"] = scenario["scenario.section"]
-            results.setdefault(name, {})[engine] = m
+    chosen = list(scenarios or scenario_names())
+    for name in chosen:
+        results[name] = _run_all(name, engines, out / name, duration, overrides, progress, label=name)
+    if robots is None:
+        robots = [r for r in shipped_robots() if r != DEFAULT_ROBOT]
+    robot_results: dict[str, dict[str, dict[str, dict]]] = {}
+    for robot in robots:
+        description = load_description(robot)
+        for name in [s for s in (description.scenarios or chosen) if s in chosen]:
+            per_engine = _run_all(
+                name, engines, out / "robots" / description.name / name, duration,
+                {**(overrides or {}), "robot.description": robot}, progress, label=f"{description.name}/{name}",
+            )  # fmt: skip
+            robot_results.setdefault(description.name, {})[name] = per_engine
     notes = []
     if duration is not None:
         notes.append(f"Runs shortened to {duration} s (the paper's runs are 10 s); late-time numbers are n/a.")
     if overrides:
         notes.append(f"Parameters overridden: {overrides}.")
     (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
-    return write_report(out, results, notes)
+    (out / "robots.json").write_text(json.dumps(robot_results, indent=2, default=_json_default) + "\n")
+    return write_report(out, results, notes, robot_results)
+
+
+def _run_all(
+    name: str,
+    engines: Sequence[str],
+    folder: Path,
+    duration: float | None,
+    overrides: dict[str, Any] | None,
+    progress: bool,
+    label: str,
+) -> dict[str, dict]:
+    """One scenario in each engine into ``folder/<engine>``: {engine: metrics}."""
+    scenario = load_scenario(name, overrides=overrides)
+    per_engine: dict[str, dict] = {}
+    for engine in engines:
+        bar = ProgressBar(f"{label:30s} {engine:9s}") if progress else None
+        try:
+            m = simulate(scenario, engine, folder / engine, duration=duration, progress=bar)
+        finally:
+            if bar is not None:
+                bar.close()
+        m["section"] = scenario["scenario.section"]
+        per_engine[engine] = m
+    return per_engine

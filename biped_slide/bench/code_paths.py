@@ -71,7 +71,7 @@ def bench_code_paths(model: BipedModel, recordings: list[Recording], equations: 
                 p = np.zeros(compiled.named_inputs["p"].shape)
                 names = qp_parameter_names(len(model.posture_joints), equations.role(mode_role(mode)))
                 slots = ParameterSlots(p, names)
-                slots["mu"], slots["U_ddot_ref"] = mu, 0.5 * math.sin(k)
+                slots["mu"], slots["U_task_ref"] = mu, 0.5 * math.sin(k)
                 for j in range(len(model.posture_joints)):
                     slots[f"posture_ddot_ref[{j}]"] = 0.3 * math.cos(k + j)
                 slots["alpha_min"], slots["alpha_max"] = qpar.alpha_min, qpar.alpha_max
@@ -140,7 +140,7 @@ def _context(ctrl: BalanceController, q: np.ndarray, v: np.ndarray, mode: Mode, 
     eq_terms = ctrl.provider.equation(eq.name)(q[N_BASE:], v[N_BASE:], params)
     ctx = deepcopy(ctrl.ctx)
     ctx.set_terms(terms, eq_terms)
-    ctx.U_ddot_ref = p["U_ddot_ref"]
+    ctx.U_ddot_ref = p["U_task_ref"]
     ctx.posture_ddot_ref[:] = [p[f"posture_ddot_ref[{j}]"] for j in range(len(ctx.posture_ddot_ref))]
     ctx.mu, ctx.alpha_min, ctx.alpha_max = p["mu"], p["alpha_min"], p["alpha_max"]
     return ctx

@@ -128,7 +128,7 @@ class _QPInputs:
     """Indices of the per-tick numbers in a compiled QP function's input ``p`` (and the equation's constants)."""
 
     mu: int
-    U_ddot_ref: int
+    U_task_ref: int
     posture: slice
     alpha_min: int
     alpha_max: int
@@ -241,6 +241,7 @@ class BalanceController:
         # each mode's equation's parameters by name: the friction parameter gets mu* (mu_0 standing), the
         # others the values of sliding.parameters / standing.parameters
         self._friction_parameter = {mode_: eq.friction_parameter for mode_, eq in mode_eqs.items()}
+        self._first_order = {mode_: eq.order == 1 for mode_, eq in mode_eqs.items()}
         self._eq_params: dict[Mode, dict[str, float] | None] = {
             mode_: self._equation_parameters(mode_, eq) for mode_, eq in mode_eqs.items()
         }
@@ -323,7 +324,7 @@ class BalanceController:
         own = {n.removeprefix("equation."): index[n] for n in names if n.startswith("equation.")}
         return _QPInputs(
             mu=index["mu"],
-            U_ddot_ref=index["U_ddot_ref"],
+            U_task_ref=index["U_task_ref"],
             posture=slice(posture[0], posture[-1] + 1),
             alpha_min=index["alpha_min"],
             alpha_max=index["alpha_max"],
@@ -356,6 +357,7 @@ class BalanceController:
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
         self._contact_seen = False
+        self._U_prev: float | None = None
         self.last_problem: QPProblem | None = None
         self.last_solution: QPSolution | None = None
 
@@ -458,11 +460,17 @@ class BalanceController:
 
         qp_, dqp = q[N_BASE:], v[N_BASE:]
         eq_params = self._eq_params[mode]
-        if eq_params is not None:
-            eq_params[self._friction_parameter[mode]] = mu_used
+        friction_parameter = self._friction_parameter[mode]
+        if friction_parameter is not None:
+            eq_params[friction_parameter] = mu_used
         eq = self._eq_terms[mode](qp_, dqp, eq_params)
-        E, U, J_U = eq.E, eq.U, eq.J_U
-        U_dot = float(J_U @ dqp)
+        E, U = eq.E, eq.U
+        first_order = self._first_order[mode]
+        if first_order:  # U(q, qd): its rate from the last tick (the task is tracked in velocity)
+            U_dot = 0.0 if switched or self._U_prev is None else (U - self._U_prev) / self.dt
+            self._U_prev = U
+        else:
+            U_dot = float(eq.J_U @ dqp)
         if marks is not None:
             marks.append(_ns())
 
@@ -480,6 +488,9 @@ class BalanceController:
             marks.append(_ns())
 
         U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
+        task_ref = U_ddot_ref  # the equilibrium task's reference: Udd_ref (Eqs. 36-37) ...
+        if first_order:  # ... or Ud_ref (Eq. 36) for an equilibrium variable with a velocity term
+            task_ref, U_ddot_ref = U_dot_ref, _NAN
         posture_dot_ref, posture_ddot_ref = [], []
         for j, ref in zip(self.posture_joints, self._posture_refs, strict=True):
             xd, xdd = saturated_pd(ref, q[j], v[j], p.pd_posture)
@@ -496,7 +507,7 @@ class BalanceController:
             q_in[:] = q
             v_in[:] = v
             p_in[slots.mu] = mu_used
-            p_in[slots.U_ddot_ref] = U_ddot_ref
+            p_in[slots.U_task_ref] = task_ref
             p_in[slots.posture] = posture_ddot_ref
             p_in[slots.alpha_min] = p.qp.alpha_min
             p_in[slots.alpha_max] = p.qp.alpha_max
@@ -507,7 +518,8 @@ class BalanceController:
         else:
             ctx = self.ctx
             ctx.set_terms(terms, eq)
-            ctx.U_ddot_ref = U_ddot_ref
+            ctx.q, ctx.v = q, v
+            ctx.U_ddot_ref = task_ref
             ctx.posture_ddot_ref[:] = posture_ddot_ref
             ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, p.qp.alpha_min, p.qp.alpha_max
             problem = formulation.assemble(ctx)

@@ -52,13 +52,14 @@ def qp_parameter_names(n_posture_task: int, equation: ConvergenceEquation) -> tu
     """The entries of a compiled QP function's input ``p``, in order.
 
     ``mu`` (the equation's friction parameter, and the friction cone's),
-    ``U_ddot_ref``, ``posture_ddot_ref[k]`` for each posture joint,
+    ``U_task_ref`` (Udd_ref, or Ud_ref for an equation of order 1),
+    ``posture_ddot_ref[k]`` for each posture joint,
     ``alpha_min``, ``alpha_max``, then ``equation.<name>`` for each of the
     equation's other parameters.
     """
     posture = tuple(f"posture_ddot_ref[{k}]" for k in range(n_posture_task))
     own = tuple(f"equation.{name}" for name in equation.parameters if name != equation.friction_parameter)
-    return ("mu", "U_ddot_ref", *posture, "alpha_min", "alpha_max", *own)
+    return ("mu", "U_task_ref", *posture, "alpha_min", "alpha_max", *own)
 
 
 def qp_function_name(mode: str) -> str:
@@ -218,9 +219,9 @@ def qp_function(
         drift_pc=_as_objects(terms["drift_pc"])[:, 0],
         J_rel=_as_objects(terms["J_com_rel"]),
         drift_rel=_as_objects(terms["com_rel_drift"])[:, 0],
-        J_U=_as_objects(eq_out["J_U"])[0],
-        Jdot_U_dqp=_Expr(eq_out["Jdot_U_dqp"][0, 0]),
-        U_ddot_ref=par["U_ddot_ref"],
+        J_U=_as_objects(eq_out["task_row"])[0],
+        Jdot_U_dqp=_Expr(eq_out["task_drift"][0, 0]),
+        U_ddot_ref=par["U_task_ref"],
         posture_ddot_ref=np.array([par[f"posture_ddot_ref[{k}]"] for k in range(n_posture)], dtype=object),
         mu=par["mu"],
         alpha_min=par["alpha_min"],
@@ -230,6 +231,7 @@ def qp_function(
     )
     ctx.model = _symbolic_record(ModelTerms, terms, nq, nq - N_BASE)
     ctx.equation = _symbolic_record(EquationTerms, eq_out, nq, nq - N_BASE)
+    ctx.q, ctx.v = _as_objects(q)[:, 0], _as_objects(v)[:, 0]
     n = layout.n
     A = np.zeros((formulation.n_eq, n), dtype=object)
     b = np.zeros(formulation.n_eq, dtype=object)

@@ -52,11 +52,13 @@ class QPContext:
     J_rel, drift_rel : numpy.ndarray
         [J_x; J_y] (2 x n_posture) and [Jdot_x qd_p, Jdot_y qd_p].
     J_U : numpy.ndarray
-        Jacobian of the equilibrium variable (n_posture).
+        The equilibrium task's row (n_posture): J_U of Eq. (5) for the
+        paper's equations, dU/d qd_p for one tracked in velocity.
     Jdot_U_dqp : float
         Its drift.
     U_ddot_ref : float
-        The equilibrium task's acceleration from the PD (Eqs. 36-37).
+        The equilibrium task's reference from the PD: Udd_ref (Eqs. 36-37),
+        or Ud_ref (Eq. 36) for an equation tracked in velocity.
     posture_ddot_ref : numpy.ndarray
         The posture task's accelerations from the PD, one per posture joint (Eqs. 36-37).
     mu : float
@@ -70,6 +72,8 @@ class QPContext:
         constraint that reads any of them (``ctx.model.com_rel`` ...).
     equation : EquationTerms or None
         The mode's equation's terms, likewise.
+    q, v : numpy.ndarray or None
+        This tick's configuration and velocity.
     """
 
     D: np.ndarray
@@ -91,6 +95,8 @@ class QPContext:
     gravity: float = 9.81
     model: ModelTerms | None = None
     equation: EquationTerms | None = None
+    q: np.ndarray | None = None
+    v: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, nq: int, n_act: int, n_posture_task: int = 1) -> QPContext:
@@ -118,8 +124,8 @@ class QPContext:
         self.drift_pc[:] = model.drift_pc
         self.J_rel[:] = model.J_com_rel
         self.drift_rel[:] = model.com_rel_drift
-        self.J_U[:] = equation.J_U
-        self.Jdot_U_dqp = equation.Jdot_U_dqp
+        self.J_U[:] = equation.task_row
+        self.Jdot_U_dqp = equation.task_drift
         self.model, self.equation = model, equation
 
     def force_map(self, standing: bool) -> tuple[np.ndarray, np.ndarray]:
