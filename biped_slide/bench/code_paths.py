@@ -104,7 +104,9 @@ def bench_code_paths(
                     numpy_label = "NumPy twins of the equations (Pinocchio quantities)"
                     twin = numpy_twin.equation(eq.name)
                     params = dict.fromkeys(eq.parameters, MU)
-                    numpy_ns.append(timed(lambda twin=twin, q=q, v=v, params=params: twin(q[N_BASE:], v[N_BASE:], params)))
+                    numpy_ns.append(
+                        timed(lambda twin=twin, q=q, v=v, params=params: twin(q[N_BASE:], v[N_BASE:], params))
+                    )
                     ref = _record_values(twin(q[N_BASE:], v[N_BASE:], params))
                     err_numpy = max(err_numpy, *(rel_err(got[key], ref[key]) for key in ref))
         entry = {

@@ -196,7 +196,8 @@ def markdown(r: dict) -> str:
         "",
         "Per call, on recorded states: the compiled library through the direct call (inputs copied into its "
         "buffers, one ctypes call), the same through `CompiledFunction.__call__`, `casadi.Function` called from "
-        f"Python, and the NumPy path (Pinocchio, the equations' NumPy twins, the constraint objects). Agreement: max |a - b| / max(1, |b|) <= {AGREEMENT_TOL:g}.",
+        "Python, and the NumPy path (Pinocchio, the equations' NumPy twins, the constraint objects). "
+        f"Agreement: max |a - b| / max(1, |b|) <= {AGREEMENT_TOL:g}.",
         "",
         "| function | compiled direct | compiled __call__ | casadi.Function | ratio | Pinocchio / NumPy | ratio "
         "| agreement casadi | agreement NumPy | ok |",

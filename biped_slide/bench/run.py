@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import gc
-import math
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
