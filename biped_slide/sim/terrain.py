@@ -233,9 +233,24 @@ class Friction:
             return self.mean
         return self.mean + self.amplitude * math.sin(2.0 * math.pi * s / self.wavelength + self.phase)
 
-    def on(self, terrain: Terrain):
+    def on(self, terrain: Terrain) -> FrictionAlong:
         """mu as a function of the ground x (m) on ``terrain``."""
-        if self.amplitude == 0.0:
-            mean = self.mean
-            return lambda _x: mean
-        return lambda x: self(terrain.arc_length(x))
+        return FrictionAlong(self, terrain)
+
+
+@dataclass(frozen=True, eq=False)
+class FrictionAlong:
+    """A :class:`Friction` laid along a terrain: mu(x) = friction(terrain.arc_length(x)), x the ground x in m.
+
+    What :meth:`Friction.on` returns; a simulator can read its parameters
+    (the compiled reference simulator evaluates it in C).
+    """
+
+    friction: Friction
+    terrain: Terrain
+
+    def __call__(self, x: float) -> float:
+        """mu at ground x (m)."""
+        if self.friction.amplitude == 0.0:
+            return self.friction.mean
+        return self.friction(self.terrain.arc_length(x))
