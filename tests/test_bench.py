@@ -20,6 +20,9 @@ KEYS = (
     "qp_solve_median_us",
     "proxsuite_warm_median_us",
     "realtime_factor",
+    "pybullet_realtime_factor",
+    "reference_realtime_factor",
+    "reference_step_median_us",
     "machine",
     "tick",
     "code_paths",
@@ -58,11 +61,24 @@ def test_writes_json_and_markdown_with_the_keys(bench) -> None:
     assert data["realtime_factor"]["stand-recovery"]["reference"]["realtime_factor"] == 3.0
     pybullet = next(t for t in data["targets"] if t["key"] == "pybullet_realtime_factor")
     assert pybullet["value"] == 12.0 and pybullet["met"] is True
+    ref = next(t for t in data["targets"] if t["key"] == "reference_realtime_factor")
+    assert data["reference_realtime_factor"] == ref["value"] == 3.0 and ref["met"] is False
+    assert ref["limit"] == 20.0 and "the controller's step alone has median" in ref["note"]
     md = (out / "bench.md").read_text()
     for heading in ("## Targets", "## 1. A tick", "## 2. Code paths", "## 3. QP solvers", "## 4.", "## 5. Scaling"):
         assert heading in md
     assert data["machine"]["cores"] and data["machine"]["python"] in md
     assert "| stand-recovery / pybullet | 12.00 | 150.0 |" in md
+    assert "| reference simulator, simulated s per wall s (slowest scenario) | >= 20 | 3.00 | **no** |" in md
+    assert "The reference engine's own step" in md
+
+
+def test_the_reference_step_is_timed_in_both_backends(bench) -> None:
+    _, result = bench
+    step = result["reference_step"]
+    assert step["compiled"]["n"] > step["python"]["n"] > 0
+    assert result["reference_step_median_us"] == step["compiled"]["median_us"]
+    assert step["max_velocity_diff"] < 1e-9  # the same physics (tests/test_reference_compiled.py)
 
 
 def test_agreement_checks_pass(bench) -> None:

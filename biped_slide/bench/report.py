@@ -15,6 +15,7 @@ TARGETS = {
     "proxsuite_warm_median_us": 15.0,
     "qp_solve_median_us": 15.0,
     "pybullet_realtime_factor": 10.0,
+    "reference_realtime_factor": 20.0,
 }
 
 
@@ -36,6 +37,16 @@ def realtime_rows(rt: dict | None) -> list[tuple[tuple[str, ...], dict]]:
 
     walk(rt or {}, ())
     return rows
+
+
+def slowest_realtime(rt: dict | None, engine: str) -> float | None:
+    """The smallest realtime factor among the leaves whose key path names ``engine``, or None."""
+    factors = [
+        float(leaf["realtime_factor"])
+        for path, leaf in realtime_rows(rt)
+        if engine in path and leaf.get("realtime_factor") is not None
+    ]
+    return min(factors) if factors else None
 
 
 def _peak_memory(leaf: dict) -> float | None:
@@ -69,11 +80,15 @@ def targets(result: dict) -> list[dict]:
         f"{solve.get('resolve_unchanged_median_us', math.nan):.1f} us is the fixed cost of a call (re-solving an "
         "unchanged solved QP); the controller avoids it on most ticks with the hot start (row below)"
     )
-    pyb = [
-        float(leaf["realtime_factor"])
-        for path, leaf in realtime_rows(result.get("realtime_factor"))
-        if "pybullet" in path and leaf.get("realtime_factor") is not None
-    ]
+    rt = result.get("realtime_factor")
+    ref_step = result.get("reference_step") or {}
+    budget = 1e6 / TARGETS["reference_realtime_factor"] / 1e3  # us of wall time per 1 ms tick
+    ref_profile = (
+        f"a tick may take {budget:.0f} us; the controller's step alone has median "
+        f"{result['tick_median_us']:.1f} us (section 1), the reference engine's step "
+        f"{ref_step.get('compiled', {}).get('median_us', math.nan):.1f} us (section 4; Python backend "
+        f"{ref_step.get('python', {}).get('median_us', math.nan):.0f} us)"
+    )
     checks = [
         ("whole step, compiled path, median", "tick_median_us", result["tick_median_us"], "<=", profile),
         ("whole step, compiled path, p99", "tick_p99_us", result["tick_p99_us"], "<=", p99_profile),
@@ -101,9 +116,16 @@ def targets(result: dict) -> list[dict]:
         (
             "PyBullet simulated s per wall s (slowest scenario)",
             "pybullet_realtime_factor",
-            min(pyb) if pyb else None,
+            slowest_realtime(rt, "pybullet"),
             ">=",
             "see section 4",
+        ),
+        (
+            "reference simulator, simulated s per wall s (slowest scenario)",
+            "reference_realtime_factor",
+            slowest_realtime(rt, "reference"),
+            ">=",
+            ref_profile,
         ),
     ]
     out = []
@@ -247,6 +269,18 @@ def markdown(r: dict) -> str:
             lines.append(
                 f"| {' / '.join(path)} | {_fmt(leaf.get('realtime_factor'), 2)} | {_fmt(_peak_memory(leaf), 1)} |"
             )
+    ref = r.get("reference_step")
+    if ref:
+        c, p = ref["compiled"], ref["python"]
+        lines += [
+            "",
+            "The reference engine's own step (`ReferenceSimulator.step`, one 1 ms period in 10 substeps) from "
+            "the recorded states under the controller's torques: compiled backend "
+            f"{_fmt(c['median_us'])} / {_fmt(c['p99_us'])} / {_fmt(c['max_us'], 0)} us over {c['n']} steps, "
+            f"Python backend {_fmt(p['median_us'], 0)} / {_fmt(p['p99_us'], 0)} / {_fmt(p['max_us'], 0)} us over "
+            f"{p['n']} ({ref['python_over_compiled']:.0f}x); largest velocity difference between the two "
+            f"{ref['max_velocity_diff']:.1e}.",
+        ]
     sc = r["scaling"]
     lines += [
         "",

@@ -10,8 +10,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from biped_slide.bench.code_paths import bench_code_paths
+from biped_slide.bench.engine import bench_reference_step
 from biped_slide.bench.inputs import Recording, recorded_inputs
-from biped_slide.bench.report import markdown, targets
+from biped_slide.bench.report import markdown, slowest_realtime, targets
 from biped_slide.bench.scaling import EXTRA_ROWS, bench_scaling
 from biped_slide.bench.solvers import bench_solvers, recorded_qps
 from biped_slide.bench.tick import bench_tick
@@ -47,9 +48,10 @@ def run_bench(
     realtime : callable, optional
         ``realtime(quick) -> {scenario: {engine: {"realtime_factor": simulated s per wall s,
         "peak_memory_MiB": ..., ...}}}`` (any nesting; a leaf is a dict with ``realtime_factor``,
-        see :func:`realtime_rows`); stored as is under ``realtime_factor``, and the PyBullet target
-        is checked on the leaves whose key path names ``pybullet``.  When None the section is
-        skipped (``realtime_factor`` is None).
+        see :func:`realtime_rows`); stored as is under ``realtime_factor``; the slowest leaf whose key
+        path names ``pybullet`` (``reference``) is ``pybullet_realtime_factor``
+        (``reference_realtime_factor``), each checked against its target.  When None the section is
+        skipped (those keys are None).
     recordings : list of Recording, optional
         The inputs (default :func:`~biped_slide.bench.inputs.recorded_inputs`, quick or full).
     extra_rows : tuple of int
@@ -60,7 +62,9 @@ def run_bench(
     dict
         What ``bench.json`` holds; among others ``tick_median_us``, ``tick_p99_us``,
         ``compiled_call_median_us``, ``casadi_call_median_us``, ``qp_solve_median_us``,
-        ``proxsuite_warm_median_us``, ``realtime_factor``, ``targets``, ``agreement_ok``.
+        ``proxsuite_warm_median_us``, ``realtime_factor``, ``reference_realtime_factor``,
+        ``reference_step_median_us`` (the reference engine's own step, compiled backend), ``targets``,
+        ``agreement_ok``.
     """
     start = time.perf_counter()
     say = progress or (lambda _msg: None)
@@ -81,27 +85,32 @@ def run_bench(
             {"name": rec.name, "ticks": len(rec), "modes": {m_: modes.count(m_) for m_ in dict.fromkeys(modes)}}
         )
     gc.collect()
-    say("1/5 tick stages")
+    say("1/6 tick stages")
     result["tick"] = bench_tick(model, recordings, provider, repeats=1 if quick else 3)
     comp = result["tick"]["compiled"]
     result["tick_median_us"] = comp["step"]["median_us"]
     result["tick_p99_us"] = comp["step"]["p99_us"]
     result["tick_max_us"] = comp["step"]["max_us"]
     result["general_tick_median_us"] = result["tick"]["general"]["step"]["median_us"]
-    say("2/5 code paths")
+    say("2/6 code paths")
     result["code_paths"] = bench_code_paths(model, recordings, equations, n_states=100 if quick else 1000)
     result["compiled_call_median_us"] = result["code_paths"]["model_terms"]["compiled_direct"]["median_us"]
     result["casadi_call_median_us"] = result["code_paths"]["model_terms"]["casadi"]["median_us"]
-    say("3/5 QP solvers")
+    say("3/6 QP solvers")
     qps = recorded_qps(model, recordings, provider, limit=300 if quick else 10**9)
     result["qp_count"] = len(qps)
     result["qp_solvers"] = bench_solvers(qps, dict(comp["stages"]["qp_solve"]), probe.layout.tau)
     result["qp_solve_median_us"] = comp["stages"]["qp_solve"]["median_us"]
     result["qp_solve_p99_us"] = comp["stages"]["qp_solve"]["p99_us"]
     result["proxsuite_warm_median_us"] = result["qp_solvers"]["proxsuite_warm"].get("median_us", math.nan)
-    say("4/5 realtime factor" + ("" if realtime else " (skipped: no realtime callable)"))
+    say("4/6 realtime factor" + ("" if realtime else " (skipped: no realtime callable)"))
     result["realtime_factor"] = realtime(quick) if realtime is not None else None
-    say("5/5 scaling with extra rows")
+    result["pybullet_realtime_factor"] = slowest_realtime(result["realtime_factor"], "pybullet")
+    result["reference_realtime_factor"] = slowest_realtime(result["realtime_factor"], "reference")
+    say("5/6 the reference engine's step")
+    result["reference_step"] = bench_reference_step(model, recordings, provider, n_python=50 if quick else 300)
+    result["reference_step_median_us"] = result["reference_step"]["compiled"]["median_us"]
+    say("6/6 scaling with extra rows")
     result["scaling"] = bench_scaling(
         model, recordings[0], provider, n_ticks=500 if quick else 2000, rounds=1 if quick else 3, extra_rows=extra_rows
     )
