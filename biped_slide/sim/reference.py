@@ -43,8 +43,16 @@ Two backends run the same physics:
   (:mod:`biped_slide.sim.reference_compiled`);
 * ``"python"``: the methods below, NumPy and Pinocchio, the readable twin
   the compiled step is tested against (``tests/test_reference_compiled.py``:
-  the same state to about 1e-12 after a step in every contact phase, the
-  same closed loop, the same scenario metrics).
+  the same state to 1e-12 after a step in every contact phase, the same
+  closed loop to 1e-11 in q over 0.5 s, the same scenario metrics to the
+  report's three digits).  They agree to rounding, not bit for bit (LAPACK's
+  LU against plain elimination, Pinocchio's kinematics against the
+  generated ones).
+
+One control period (10 substeps) takes about 11 us in the compiled backend
+against about 2 ms in the Python one (a shared 2-core machine; the
+benchmarks' ``reference_step`` measures it on recorded states), so a
+closed-loop run is bounded by the controller's tick (docs/experiments.md).
 
 This isolates the controller from a physics engine's contact artefacts:
 what the QP predicts is what happens, up to the integration step.

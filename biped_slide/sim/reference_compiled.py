@@ -42,6 +42,7 @@ from biped_slide.files import write_bytes_atomic
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.symbolic import SymbolicModel
+from biped_slide.terms import MODEL_FUNCTION
 
 SOURCE = Path(__file__).with_name("reference.c")
 #: Compiler flags: those of the term library, so that the shared ``model_terms`` gives the same bits.
@@ -256,9 +257,10 @@ class CompiledReference:
         The robot.
     terrain : Terrain
         The ground profile.
-    mu : float or FrictionAlong-like pair
+    mu : float or tuple of (Friction, Terrain)
         The constant coefficient, or ``(friction, terrain)``: mu(s) of a
-        :class:`~biped_slide.sim.terrain.Friction` along that terrain's arc length.
+        :class:`~biped_slide.sim.terrain.Friction` along that terrain's arc
+        length (what :class:`~biped_slide.sim.terrain.FrictionAlong` holds).
     dt, substeps, kp, kd, max_airborne, impact_speed
         As in the simulator (``kp = 1 / baumgarte^2``, ``kd = 2 / baumgarte``).
 
@@ -293,7 +295,7 @@ class CompiledReference:
         self.tau = np.zeros(len(model.actuated))
         self.push_force = np.zeros(2)
         fns = ref.functions
-        self.terms = _Bound(self._lib, fns["model_terms"], {"q": self.q, "v": self.v})
+        self.terms = _Bound(self._lib, fns[MODEL_FUNCTION], {"q": self.q, "v": self.v})
         self.kinematics = _Bound(self._lib, fns[KINEMATICS_FUNCTION], {"q": self.q})
         self.push = _Bound(self._lib, fns[PUSH_FUNCTION], {"q": self.q})
         # the calf's angular-velocity row, from the generated terms at q = 0 as the Python backend does
