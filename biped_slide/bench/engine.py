@@ -10,8 +10,9 @@ from biped_slide.bench.inputs import Recording
 from biped_slide.bench.timing import stats
 from biped_slide.controller import BalanceController
 from biped_slide.model import BipedModel
-from biped_slide.scenario import load_scenario
+from biped_slide.scenario import load_scenario, scenario_names
 from biped_slide.sim.reference import ReferenceSimulator
+from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.terms import TermProvider
 
 
@@ -23,7 +24,8 @@ def bench_reference_step(
     Each recorded tick gives a state and, from a replay of the controller,
     the torque of that tick; each backend is reset to the state and timed
     over one step under the torque, on the recording's own terrain and
-    friction.  The Python backend runs on every k-th tick (at most
+    friction (flat ground and the recording's mu if it is not a shipped
+    scenario's).  The Python backend runs on every k-th tick (at most
     ``n_python`` in all).  ``max_velocity_diff`` is the largest difference
     of the two backends' velocities after those steps (they run the same
     physics; see ``tests/test_reference_compiled.py``).
@@ -36,8 +38,12 @@ def bench_reference_step(
     tick = 0
     ctrl = BalanceController(model, provider=provider)
     for rec in recordings:
-        scenario = load_scenario(rec.name.removesuffix("-stop"))
-        terrain, friction = scenario.terrain(), scenario.friction()
+        name = rec.name.removesuffix("-stop")
+        if name in scenario_names():
+            scenario = load_scenario(name)
+            terrain, friction = scenario.terrain(), scenario.friction()
+        else:  # a recording of the caller's own: flat ground, its friction
+            terrain, friction = Terrain.flat(), Friction(rec.mu)
         sims = {
             "compiled": ReferenceSimulator(model, friction, terrain=terrain, backend="compiled"),
             "python": ReferenceSimulator(model, friction, terrain=terrain, provider=provider, backend="python"),
