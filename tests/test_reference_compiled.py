@@ -528,3 +528,53 @@ def test_the_constants_are_the_python_backends(model, provider) -> None:
         == (2500.0, 100.0, 2e-3 / 7, 2e-3, 7)
     )
     assert (s.max_airborne, s.r, s.theta_index) == (0.25, model.foot_radius, N_BASE)
+
+
+def test_without_a_compiler_the_python_backend_runs_with_a_warning(model, provider, monkeypatch) -> None:
+    monkeypatch.setattr(reference.build, "find_compiler", lambda cc=None: None)
+    with pytest.warns(RuntimeWarning, match="no C compiler found; using the Python backend"):
+        sim = ReferenceSimulator(model, MU, provider=provider)
+    assert sim.backend == "python"
+
+
+def test_generated_kinematics_against_pinocchio(model) -> None:
+    """reference_kinematics (foot centre, joints) and reference_push (the point) against Pinocchio's placements."""
+    from biped_slide.sim.reference_compiled import joint_of_link
+
+    cc = ReferenceSimulator(model, MU, backend="compiled")
+    engine = cc._engine
+    rng = np.random.default_rng(17)
+    m, d = model.model, model.model.createData()
+    for _ in range(20):
+        q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-1.5, 1.5, model.nq - N_BASE)])
+        engine.q[:] = q
+        out = engine.kinematics()
+        np.testing.assert_allclose(out["foot_centre"][:, 0], model.foot_centre(q), rtol=0, atol=1e-15)
+        pin.framesForwardKinematics(m, d, q)
+        joints = np.array([PLANE @ d.oMi[j].translation for j in range(N_BASE + 1, m.njoints)]).T
+        np.testing.assert_allclose(out["joints"], joints, rtol=0, atol=1e-15)
+        for link in ("torso", "calf", "foot"):
+            point = rng.uniform(-0.2, 0.2, 3)
+            fid, joint, placement = joint_of_link(model, link)
+            engine.set_push(joint, np.asarray(placement.act(point)), np.zeros(2))
+            pushed = engine.push()
+            np.testing.assert_allclose(pushed["position"][:, 0], PLANE @ d.oMf[fid].act(point), rtol=0, atol=1e-15)
+            np.testing.assert_allclose(pushed["J"], _pinocchio_point_jacobian(model, link, point, q), atol=1e-14)
+
+
+def test_a_struct_layout_mismatch_is_refused() -> None:
+    """The ctypes mirror of reference.c's struct is checked field by field on loading."""
+    from biped_slide.errors import CodegenError
+    from biped_slide.sim.reference_compiled import _check_layout
+
+    class _Lib:
+        pass
+
+    def layout(out) -> int:
+        out[0], out[1] = 8, 0  # a struct of one pointer
+        return 2
+
+    lib = _Lib()
+    lib.bs_ref_layout = layout
+    with pytest.raises(CodegenError, match="struct layout \\[8, 0\\] differs from its ctypes mirror"):
+        _check_layout(lib)
