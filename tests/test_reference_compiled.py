@@ -484,6 +484,9 @@ def test_bad_inputs_name_the_value(model, provider) -> None:
             sim.step(1.0)
         assert sim.t == 0.0  # nothing advanced
         np.testing.assert_array_equal(sim.q, q)
+        if sim.backend == "compiled":
+            with pytest.raises(ValueError, match="read-only"):  # the C step's buffer: change the state with reset
+                sim.q[0] = 1.0
         with pytest.raises(BipedSlideError, match=r"no link 'arm'.*\['base_x_link', 'base_z_link', 'torso'"):
             sim.apply_external_force("arm", np.zeros(3), np.zeros(2))
         with pytest.raises(BipedSlideError, match=r"point must be 3 finite numbers, got \[0.0, 0.1\]"):

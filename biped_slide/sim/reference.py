@@ -108,6 +108,12 @@ class _Push:
     force: np.ndarray
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
 def _vector(name: str, value: object, size: int) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
@@ -204,7 +210,10 @@ class ReferenceSimulator:
         if self._engine is not None:
             self.backend = "compiled"
             self.provider = provider
-            self._q, self._v, self._force = self._engine.q, self._engine.v, self._engine.force
+            # read-only views of the buffers the C step writes (change the state with reset)
+            self._q, self._v, self._force = (
+                _read_only(a) for a in (self._engine.q, self._engine.v, self._engine.force)
+            )
             self._tau = self._engine.tau
             return
         self.provider = provider if provider is not None else compiled_provider(model, ())
@@ -263,12 +272,12 @@ class ReferenceSimulator:
     # ----------------------------------------------------------------- state
     @property
     def q(self) -> np.ndarray:
-        """Configuration now."""
+        """Configuration now (the compiled backend's: a read-only view of its buffer; change it with reset)."""
         return self._q
 
     @property
     def v(self) -> np.ndarray:
-        """Velocity now."""
+        """Velocity now (as :attr:`q`)."""
         return self._v
 
     @property
