@@ -147,12 +147,7 @@ def with_foot_radius(urdf: Path, foot_link: str, radius: float, workdir: Path | 
     # A URDF may name meshes relative to itself; its copy elsewhere would lose them.
     if any(m.get("filename", "").strip() for m in tree.getroot().iter("mesh")):
         raise ModelError(f"{urdf} uses mesh files: set its foot radius in the URDF itself, not through the scenario")
-    spheres = [
-        s
-        for link in tree.getroot().iter("link")
-        if link.get("name") == foot_link
-        for s in link.iter("sphere")
-    ]
+    spheres = [s for link in tree.getroot().iter("link") if link.get("name") == foot_link for s in link.iter("sphere")]
     if not spheres:
         raise ModelError(f"cannot set the foot radius: link {foot_link!r} of {urdf} has no <sphere>")
     for s in spheres:

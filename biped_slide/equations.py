@@ -113,8 +113,7 @@ def _check(
     want = ROLE_CONTACT[role]
     if equation.contact is not want:
         raise EquationError(
-            f"{key}: {reference!r} holds under the {equation.contact.value} contact; the {role} mode needs "
-            f"{want.value}"
+            f"{key}: {reference!r} holds under the {equation.contact.value} contact; the {role} mode needs {want.value}"
         )
     robot = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
     done = (reference, role, robot, model.foot_radius, tuple(sorted(values.items())))

@@ -168,9 +168,7 @@ class Browser:
 
     def requests(self) -> list[str]:
         """URLs the page requested."""
-        return [
-            e["params"]["request"]["url"] for e in self.events if e.get("method") == "Network.requestWillBeSent"
-        ]
+        return [e["params"]["request"]["url"] for e in self.events if e.get("method") == "Network.requestWillBeSent"]
 
     def close(self) -> None:
         if self.ws is not None:

@@ -250,7 +250,7 @@ def _user_robot(folder: Path) -> Path:
     """The child-size biped with every joint renamed, as a description of the user's own (not shipped)."""
     shipped = Path(__file__).resolve().parents[1] / "urdf"
     urdf = (shipped / "child_biped.urdf").read_text()
-    for old, new in (("\"theta\"", "\"pitch\""), ("\"hip\"", "\"hip_pitch\""), ("\"knee\"", "\"knee_pitch\"")):
+    for old, new in (('"theta"', '"pitch"'), ('"hip"', '"hip_pitch"'), ('"knee"', '"knee_pitch"')):
         urdf = urdf.replace(f"name={old}", f"name={new}")
     (folder / "robot.urdf").write_text(urdf)
     toml = (shipped / "child_biped.toml").read_text()

@@ -444,9 +444,7 @@ class BalanceController:
         # slide; the measured F_y carries the controller's own transients (tens of percent
         # over ~10 ms), which made the prediction, and the mode, flip every tick.
         decel = abs(mu_est) * m.gravity
-        prepare = should_prepare_stop(
-            cfg.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed
-        )
+        prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed)
         switched = self.switch.update(foot_speed, t, prepare)
         if switched:
             self._u_error_prev = math.inf
@@ -480,9 +478,7 @@ class BalanceController:
         delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso)
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
-            U_ref = paced_target(
-                cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel
-            )
+            U_ref = paced_target(cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel)
         self._u_error_prev = U_ref - U
         if marks is not None:
             marks.append(_ns())
