@@ -31,10 +31,11 @@ from biped_slide.config import ConfigError, ControllerConfig, load_config
 from biped_slide.controller import BalanceController, Mode
 from biped_slide.description import RobotDescription, load_description
 from biped_slide.equations import names_other_equations, resolve_mode_equations
-from biped_slide.errors import ModelError
+from biped_slide.errors import BipedSlideError, ModelError
 from biped_slide.model import BipedModel
 from biped_slide.providers import compiled_provider
 from biped_slide.sim.engine import Engine
+from biped_slide.sim.faults import FaultConfig
 from biped_slide.sim.posture import balanced_posture, release_state
 from biped_slide.sim.runner import RunLog, run_closed_loop
 from biped_slide.sim.terrain import Friction, Terrain
@@ -87,8 +88,12 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 #: Keys whose value is a table of the user's own (joint name -> value), kept whole.
 _TABLE_KEYS = ("release.joints",)
-#: Keys a scenario may set that the shipped ones leave to the robot's description.
-_OPTIONAL_KEYS: dict[str, Any] = {"robot.foot_radius": 0.0}
+#: Keys a scenario may set that the shipped ones leave out: the robot's foot (its description's
+#: otherwise) and the faults (:mod:`biped_slide.sim.faults`, all off by default).
+_OPTIONAL_KEYS: dict[str, Any] = {
+    "robot.foot_radius": 0.0,
+    **{f"faults.{name}": value for name, value in FaultConfig().__dict__.items()},
+}
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -178,6 +183,13 @@ class Scenario:
             self["terrain.slope_deg"],
         )
 
+    def faults(self) -> FaultConfig:
+        """The sensor and actuator faults and the push (``[faults]``; all off unless set)."""
+        try:
+            return FaultConfig.from_values(self.values)
+        except BipedSlideError as exc:
+            raise ScenarioError(f"scenario key {exc}") from None
+
     def friction(self) -> Friction:
         """mu(s) along the ground."""
         return Friction(
@@ -252,7 +264,8 @@ def load_scenario(
             values[key] = value
         else:
             raise ScenarioError(
-                f"unknown scenario key {key!r}; the keys are {sorted(values)} or sliding./standing./controller."
+                f"unknown scenario key {key!r}; the keys are {sorted({*values, *_OPTIONAL_KEYS})} "
+                "or sliding./standing./controller."
             )
     for key in values:
         template_value = flat_template.get(key, _OPTIONAL_KEYS.get(key, values[key]))
@@ -269,7 +282,7 @@ def load_scenario(
 def _validate(s: Scenario) -> None:
     positive = ["scenario.duration", "scenario.dt", "fall.max_airborne", "friction.wavelength"]
     nonnegative = ["release.speed", "release.perturbation", "friction.mean", "friction.amplitude"]
-    nonnegative += [key for key in _OPTIONAL_KEYS if key in s.values]
+    nonnegative += [key for key in ("robot.foot_radius",) if key in s.values]
     for key in positive:
         if not s[key] > 0.0:
             raise ScenarioError(f"scenario key {key!r} must be positive, got {s[key]!r}")
@@ -282,6 +295,7 @@ def _validate(s: Scenario) -> None:
         raise ScenarioError(f"scenario key 'scenario.dt' must be at most 0.01 s, got {s['scenario.dt']!r}")
     s.terrain()
     s.friction()
+    s.faults()
     s.robot()
     try:
         config = s.controller_config()
@@ -439,7 +453,9 @@ def run_scenario(
     q0, v0 = release(scenario, model)
     try:
         sim.reset(q0, v0)
-        log = run_closed_loop(controller, sim, duration, progress, engine=engine)
+        log = run_closed_loop(
+            controller, sim, duration, progress, engine=engine, faults=scenario.faults(), seed=scenario["scenario.seed"]
+        )
     finally:
         sim.close()
     return ScenarioRun(copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, q0, v0)

@@ -47,6 +47,7 @@ _RECORD_COLUMNS = {
     "fx_pred": "fx_pred_N",
     "fy_pred": "fy_pred_N",
     "flight": "flight",
+    "force_held": "force_held",
 }
 
 
@@ -123,6 +124,31 @@ def log_columns(log: RunLog, scenario: Scenario, model: BipedModel | None = None
     cols["fy_max_N"] = np.array([alpha[m][1] * mg for m in cols["mode"]])
     cols["fx_limit_N"] = cols["mu_true"] * np.maximum(force[:, 1], 0.0)
     cols["fx_limit_ctrl_N"] = np.abs(cols["mu_used"]) * np.maximum(force[:, 1], 0.0)
+    cols.update(_fault_columns(log, model, per_joint, n))
+    return cols
+
+
+def _fault_columns(log: RunLog, model: BipedModel, per_joint: dict[str, list[str]], n: int) -> dict[str, np.ndarray]:
+    """What the faults changed (:mod:`biped_slide.sim.faults`), only for a run that had them.
+
+    ``sensed_*``: the controller's measurement (``sensed_fx_N``, ``sensed_hip_rad`` ...);
+    ``applied_tau_*``: the torque delivered under ``faults.torque_scale``;
+    ``push_N``: the push's horizontal force.
+    """
+    cols: dict[str, np.ndarray] = {}
+    if log.sensed_force:
+        f = np.array(log.sensed_force[:n]).reshape(n, 2)
+        cols["sensed_fx_N"], cols["sensed_fy_N"] = f[:, 0], f[:, 1]
+        q = np.array(log.sensed_q[:n]).reshape(n, model.nq)
+        v = np.array(log.sensed_v[:n]).reshape(n, model.nq)
+        for k, (name, rate) in enumerate(zip(per_joint["q"], per_joint["v"], strict=True)):
+            cols[f"sensed_{name}"], cols[f"sensed_{rate}"] = q[:, k], v[:, k]
+    if log.tau_applied:
+        tau = np.array(log.tau_applied[:n]).reshape(n, len(per_joint["tau"]))
+        for k, name in enumerate(per_joint["tau"]):
+            cols[f"applied_{name}"] = tau[:, k]
+    if log.push:
+        cols["push_N"] = np.array(log.push[:n], dtype=float)
     return cols
 
 

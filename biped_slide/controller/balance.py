@@ -85,7 +85,9 @@ class TickRecord:
     references (``posture_*`` one per posture joint, in the order of the
     robot's description); ``slack_U``, ``slack_posture`` the QP relaxations;
     ``fx_pred``, ``fy_pred`` the contact force the QP solution implies;
-    ``tau`` the torque returned, one per actuated joint.
+    ``tau`` the torque returned, one per actuated joint; ``force_held``
+    True when the contact force given was not finite (a lost sample) and
+    the last finite one was used in its place.
     """
 
     t: float
@@ -117,6 +119,7 @@ class TickRecord:
     fy_pred: float
     tau: tuple[float, ...]
     flight: bool
+    force_held: bool
 
     def as_dict(self) -> dict:
         """The record as a plain dict."""
@@ -357,6 +360,7 @@ class BalanceController:
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
         self._contact_seen = False
+        self._force_last = np.zeros(2)
         self._U_prev: float | None = None
         self.last_problem: QPProblem | None = None
         self.last_solution: QPSolution | None = None
@@ -381,6 +385,7 @@ class BalanceController:
             fallback=True,
             tau=tuple(tau.tolist()),
             flight=False,
+            force_held=False,
         )
         return tau, TickRecord(**values)
 
@@ -434,10 +439,16 @@ class BalanceController:
         com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
         if marks is not None:
             marks.append(_ns())
-        mu_est = self.friction.update(force[0], force[1])
+        force_held = not (math.isfinite(force[0]) and math.isfinite(force[1]))
+        if force_held:  # a lost sample: the last finite force stands in (the estimate holds, no false flight)
+            force = self._force_last
+            mu_est = self.friction.mu
+        else:
+            self._force_last = force.copy()
+            mu_est = self.friction.update(force[0], force[1])
         # Flight: no contact force although the foot has touched the ground before
         # (the first tick of a run has no measurement yet).
-        in_contact = math.isfinite(force[1]) and force[1] > cfg.flight.fy_max
+        in_contact = force[1] > cfg.flight.fy_max
         flight = self._contact_seen and not in_contact
         self._contact_seen = self._contact_seen or in_contact
         # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
@@ -576,6 +587,7 @@ class BalanceController:
             fy_pred=float(fy_pred),
             tau=tuple(tau.tolist()),
             flight=flight,
+            force_held=force_held,
         )
         if marks is not None:
             marks.append(_ns())

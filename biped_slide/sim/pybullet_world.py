@@ -128,6 +128,7 @@ class PyBulletWorld:
         self.force = np.zeros(2)
         self.airborne_time = 0.0
         self._points: list[tuple] = []
+        self._push: tuple[int, np.ndarray, np.ndarray] | None = None
         self._read_state()
 
     def _build_terrain(self) -> list[int]:
@@ -182,8 +183,53 @@ class PyBulletWorld:
         self.force = np.zeros(2)
         self.airborne_time = 0.0
         self._points = []
+        self._push = None
         self._read_state()
         self._set_friction()
+
+    def apply_external_force(self, link: str, point: np.ndarray, force: np.ndarray) -> None:
+        """Push: the force [F_x, F_y] (N, paper plane) at ``point`` (m, in the frame of ``link``) from now on.
+
+        PyBullet clears external forces after every step, so it is applied
+        again before each one, at the point's position then, until
+        :meth:`clear_external_force` or :meth:`reset`.
+
+        Raises
+        ------
+        BipedSlideError
+            For a link the robot does not have (the message lists its links),
+            or a point or force that is not 3 (2) finite numbers.
+        """
+        c = self.client
+        links = {pb.getJointInfo(self.robot, j, physicsClientId=c)[12].decode(): j for j in range(self._n_joints())}
+        if link not in links:
+            raise BipedSlideError(f"no link {link!r} moved by a joint; the robot's links are {sorted(links)}")
+        p = np.asarray(point, dtype=float)
+        f = np.asarray(force, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise BipedSlideError(f"point must be 3 finite numbers (m), got {np.asarray(point).tolist()}")
+        if f.shape != (2,) or not np.all(np.isfinite(f)):
+            raise BipedSlideError(f"force must be 2 finite numbers (N), got {np.asarray(force).tolist()}")
+        self._push = (links[link], p, f)
+
+    def clear_external_force(self) -> None:
+        """No external force from now on."""
+        self._push = None
+
+    def _apply_push(self) -> None:
+        link, point, force = self._push
+        c = self.client
+        state = pb.getLinkState(self.robot, link, computeForwardKinematics=True, physicsClientId=c)
+        rotation = np.array(pb.getMatrixFromQuaternion(state[5], physicsClientId=c)).reshape(3, 3)
+        at = np.asarray(state[4]) + rotation @ point
+        pb.applyExternalForce(
+            self.robot,
+            link,
+            [float(force[0]), 0.0, float(force[1])],
+            at.tolist(),
+            pb.WORLD_FRAME,
+            physicsClientId=c,
+        )
 
     def _read_state(self) -> None:
         """Read the joint states once per step; q, v and the friction use this copy."""
@@ -251,6 +297,8 @@ class PyBulletWorld:
         if tau.shape != (len(self.actuated),) or not np.all(np.isfinite(tau)):
             raise BipedSlideError(f"torque must be {len(self.actuated)} finite numbers, got {tau.tolist()}")
         self._set_friction()
+        if self._push is not None:
+            self._apply_push()
         pb.setJointMotorControlArray(
             self.robot, self.actuated, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
         )

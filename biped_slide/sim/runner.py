@@ -10,8 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from biped_slide.controller.balance import BalanceController, TickRecord
+from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.sim.engine import Engine
+from biped_slide.sim.faults import FaultConfig, Sensors, push_point
 
 
 @dataclass
@@ -23,9 +25,18 @@ class RunLog:
     records : list of TickRecord
         The controller's record of each tick.
     q, v, force : list of numpy.ndarray
-        The state the controller saw and the contact force it was given, per tick.
+        The engine's state and contact force at each tick (the truth; the
+        controller saw them as they are unless sensor faults were set).
     mu_true : list of float
         The ground's friction under the foot, per tick.
+    sensed_q, sensed_v, sensed_force : list of numpy.ndarray
+        What the controller was given instead, per tick, when sensor faults
+        were set (:class:`~biped_slide.sim.faults.FaultConfig`); empty otherwise.
+    tau_applied : list of numpy.ndarray
+        The torque the actuators delivered when ``faults.torque_scale`` clipped
+        it below the controller's limits; empty otherwise.
+    push : list of float
+        The push's horizontal force on the torso per tick (N) when a push was set; empty otherwise.
     fall_reason : str or None
         Why the run ended early, or None.
     engine : str
@@ -39,6 +50,11 @@ class RunLog:
     v: list[np.ndarray] = field(default_factory=list)
     force: list[np.ndarray] = field(default_factory=list)
     mu_true: list[float] = field(default_factory=list)
+    sensed_q: list[np.ndarray] = field(default_factory=list)
+    sensed_v: list[np.ndarray] = field(default_factory=list)
+    sensed_force: list[np.ndarray] = field(default_factory=list)
+    tau_applied: list[np.ndarray] = field(default_factory=list)
+    push: list[float] = field(default_factory=list)
     fall_reason: str | None = None
     engine: str = ""
     wall_time_s: float = 0.0
@@ -62,13 +78,22 @@ def run_closed_loop(
     duration: float,
     progress: Callable[[int, int], None] | None = None,
     engine: str = "",
+    faults: FaultConfig | None = None,
+    seed: int = 0,
 ) -> RunLog:
     """Run ``duration`` seconds; stop early at a fall.
 
     Each tick the controller sees the simulator's state and the contact force
     of the previous period, and its torque is held for the next period.
-    ``engine`` names the simulator in the log.
+    ``engine`` names the simulator in the log.  ``faults`` (with ``seed``
+    for their noise) puts sensor faults between the engine and the
+    controller, clips the delivered torque to ``torque_scale`` times the
+    controller's limits, and pushes the torso (the engine must have
+    ``apply_external_force`` and ``clear_external_force`` for a push).
     """
+    faults = faults or FaultConfig()
+    if faults.pushes and not hasattr(sim, "apply_external_force"):
+        raise BipedSlideError(f"the engine {engine or type(sim).__name__!r} cannot push the robot (faults.push_force)")
     log = RunLog(engine=engine)
     n = round(duration / controller.dt)
     # The log keeps every tick's record; the cyclic garbage collector would walk
@@ -78,7 +103,10 @@ def run_closed_loop(
     gc.disable()
     start = time.perf_counter()
     try:
-        _loop(controller, sim, n, log, progress)
+        if faults == FaultConfig():
+            _loop(controller, sim, n, log, progress)
+        else:
+            _faulty_loop(controller, sim, n, log, progress, faults, seed)
     finally:
         log.wall_time_s = time.perf_counter() - start
         if gc_enabled:
@@ -97,6 +125,53 @@ def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progr
         log.v.append(v)
         log.force.append(force.copy())
         log.mu_true.append(sim.mu_at_foot())
+        force = sim.step(tau)
+        reason = sim.fall_reason()
+        if reason is not None:
+            log.fall_reason = reason
+            break
+        if progress is not None:
+            progress(k + 1, n)
+
+
+def _faulty_loop(
+    controller: BalanceController, sim: Engine, n: int, log: RunLog, progress, faults: FaultConfig, seed: int
+) -> None:
+    """:func:`_loop` with the faults between the engine and the controller (the log keeps the truth)."""
+    sensors = Sensors(faults, seed) if faults.sensors_faulty else None
+    limit = faults.torque_scale * controller.tau_max
+    clip = faults.torque_scale < 1.0
+    link, point = push_point(controller.model) if faults.pushes else ("", np.zeros(3))
+    pushing = False
+    force = np.array(sim.force, dtype=float)
+    for k in range(n):
+        t = sim.t
+        q, v = sim.q.copy(), sim.v.copy()
+        if sensors is not None:
+            qm, vm, fm = sensors.measure(q, v, force)
+            log.sensed_q.append(qm)
+            log.sensed_v.append(vm)
+            log.sensed_force.append(fm)
+        else:
+            qm, vm, fm = q, v, force
+        tau, rec = controller.step(qm, vm, fm, t)
+        log.records.append(rec)
+        log.q.append(q)
+        log.v.append(v)
+        log.force.append(force.copy())
+        log.mu_true.append(sim.mu_at_foot())
+        if clip:
+            tau = np.clip(tau, -limit, limit)
+            log.tau_applied.append(tau)
+        if faults.pushes:
+            push = faults.push_at(t)
+            log.push.append(push)
+            if push != 0.0:
+                sim.apply_external_force(link, point, np.array([push, 0.0]))
+                pushing = True
+            elif pushing:
+                sim.clear_external_force()
+                pushing = False
         force = sim.step(tau)
         reason = sim.fall_reason()
         if reason is not None:
