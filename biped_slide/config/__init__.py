@@ -162,9 +162,18 @@ class SolverParams:
     name: str = _field(_ANY, "the solver", SOLVER_NAMES)
 
 
+#: Where the controller's tick runs (``controller.backend``): ``auto`` the C tick when it can be built, else Python.
+BACKEND_NAMES: tuple[str, ...] = ("auto", "c", "python")
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Everything :class:`~biped_slide.controller.BalanceController` needs."""
+    """Everything :class:`~biped_slide.controller.BalanceController` needs.
+
+    ``backend`` is ``controller.backend``: ``"c"`` (the whole tick as compiled C,
+    :mod:`biped_slide.controller.ctick`), ``"python"``, or ``"auto"`` (C when the
+    controller can have it, else Python).
+    """
 
     sliding: ModeParams
     standing: ModeParams
@@ -174,6 +183,7 @@ class ControllerConfig:
     stopping: StoppingParams
     flight: FlightParams
     solver: SolverParams
+    backend: str = "auto"
 
 
 def default_path(name: str) -> Path:
@@ -362,12 +372,15 @@ def load_config(
     }
     tree = {name: _read(path) for name, path in paths.items()}
     apply_overrides(tree, overrides or {})
-    ctrl = tree["controller"]
+    ctrl = {"backend": "auto", **tree["controller"]}
     _check_keys(
         ctrl,
-        ["limits", "friction", "switch", "stopping", "flight", "solver"],
+        ["backend", "limits", "friction", "switch", "stopping", "flight", "solver"],
         f"controller ({paths['controller']})",
     )
+    backend = ctrl["backend"]
+    if not isinstance(backend, str) or backend not in BACKEND_NAMES:
+        raise ConfigError(f"controller.backend must be one of {list(BACKEND_NAMES)}, got {backend!r}")
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding"),
         standing=_mode(tree["standing"], "standing"),
@@ -377,6 +390,7 @@ def load_config(
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
+        backend=backend,
     )
     if config.stopping.exit_duration < config.stopping.duration:
         raise ConfigError(

@@ -36,6 +36,7 @@ not exist (``docs/controller.md``, "Flight").
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 import warnings
@@ -51,6 +52,9 @@ from biped_slide.controller.compiled_qp import (
     qp_functions,
     qp_parameter_names,
 )
+from biped_slide.controller.ctick import MODES as C_MODES
+from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
+from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.modes import (
@@ -63,7 +67,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
+from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
 from biped_slide.controller.stopping import paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
@@ -186,6 +190,16 @@ class BalanceController:
     equations : sequence of ConvergenceEquation, optional
         The convergence equations the modes run (by ``sliding.equation``
         and ``standing.equation``); default the shipped two.
+    backend : {"auto", "c", "python"}, optional
+        Where :meth:`step` runs (default ``controller.backend`` of the
+        config, shipped ``"auto"``): ``"c"`` the whole tick as compiled C
+        (:mod:`biped_slide.controller.ctick`, built into the build cache on
+        first use; the same :class:`TickRecord`, its QP solved by the C
+        active-set solver and polished by the same ``kkt.c``), ``"python"``
+        this module's Python tick, ``"auto"`` C whenever the controller can
+        have it (compiled terms and QP assembly, the eliminated-force form,
+        solver ``proxsuite``, a C compiler), else Python.  ``"c"`` when it
+        cannot be had raises a :class:`BipedSlideError` that says why.
 
     Attributes
     ----------
@@ -197,6 +211,10 @@ class BalanceController:
         Whether the compiled QP assembly is in use.
     compiled_path_reason : str
         Why not, when it is not.
+    backend : str
+        ``"c"`` or ``"python"``: where :meth:`step` runs.
+    backend_reason : str
+        Why the tick is not in C, when it is not.
     last_problem : QPProblem or None
         The QP of the last tick that reached the solver (its arrays are reused by the next tick).
     last_solution : QPSolution or None
@@ -214,7 +232,9 @@ class BalanceController:
         extra_constraints: Sequence[Constraint] = (),
         compiled_qp: bool | None = None,
         equations: ModeEquations | None = None,
+        backend: str | None = None,
     ) -> None:
+        self._ctick: CompiledTick | None = None
         self.model = model or BipedModel()
         self.config = config or load_config()
         if not (math.isfinite(dt) and dt > 0.0):
@@ -261,7 +281,116 @@ class BalanceController:
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
+        self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
+        self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
+
+    # ------------------------------------------------------------ C backend
+    def _attach_backend(self, wanted: str | None, explicit_force: bool) -> tuple[str, str]:
+        """Build and bind the C tick when asked or possible; (backend, why not C)."""
+        from biped_slide.config import BACKEND_NAMES
+
+        choice = self._config.backend if wanted is None else wanted
+        if choice not in BACKEND_NAMES:
+            raise BipedSlideError(f"backend must be one of {list(BACKEND_NAMES)}, got {choice!r}")
+        if choice == "python":
+            return "python", "backend 'python' chosen"
+        reason = tick_support(self.model, self._config, explicit_force)
+        if not reason and not self.compiled_path:
+            reason = f"the QP assembly is not compiled ({self.compiled_path_reason})"
+        if not reason:
+            try:
+                self._bind_tick(self._config)
+            except CodegenError as exc:
+                reason = str(exc)
+        if reason:
+            if choice == "c":
+                raise BipedSlideError(f"the C backend is unavailable: {reason}; use backend='python'")
+            return "python", reason
+        return "c", ""
+
+    def _bind_tick(self, config: ControllerConfig) -> None:
+        """Load (build) the C tick of ``config`` and make it this controller's tick, keeping its history."""
+        path, _ = load_tick(self.model, config, self.equations, self.dt)
+        tick = CompiledTick(path, self.model.nq, len(self.tau_max), len(self.posture_joints))
+        old = self._ctick
+        if old is not None:
+            if old._memory.shape != tick._memory.shape:
+                raise BipedSlideError("the new parameters change the C tick's sizes: construct a new controller")
+            tick._memory[:] = old._memory  # the history (the same struct), then the new parameters
+            params = tick.lib.bs_tick_set_params
+            params.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            params(tick.state, ctypes.addressof(ctypes.c_void_p.in_dll(tick.lib, "bs_tick_default_params")))
+        self._ctick = tick
+        self._c_problems = {}
+        for mode_, f in self.formulations.items():
+            arrays = tick.qp_arrays(mode_, f.layout.n, f.n_eq, f.n_in)
+            own = f.problem
+            problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
+            self._c_problems[mode_] = (problem, arrays[9:])
+        n_p = len(self.posture_joints)
+        k = 14
+        self._c_slices = (slice(k, k + n_p), slice(k + n_p, k + 2 * n_p), slice(k + 2 * n_p, k + 3 * n_p))
+        k += 3 * n_p
+        self._c_slack = (k, slice(k + 1, k + 1 + n_p))
+        k += 1 + n_p
+        self._c_force = (k, k + 1)
+        self._c_tau = slice(k + 2, k + 2 + len(self.tau_max))
+
+    @property
+    def last_solution(self) -> QPSolution | None:
+        """The solution of the last tick's QP (with the C backend, read from its buffers when asked)."""
+        pending = self._c_pending
+        if pending is not None:
+            mode_, ok, status, iterations = pending
+            problem, (x, duals, stats) = self._c_problems[mode_]
+            if ok:
+                n_eq, n_in = problem.n_eq, problem.n_in
+                d = duals.copy()
+                self._last_solution = QPSolution(
+                    True, status, x.copy(), iterations, float(stats[0]), float(stats[1]),
+                    d[:n_eq], d[n_eq : n_eq + n_in], d[n_eq + n_in :], float(stats[2]),
+                )  # fmt: skip
+            else:
+                self._last_solution = failed_solution(problem, status, iterations)
+            self._c_pending = None
+        return self._last_solution
+
+    @last_solution.setter
+    def last_solution(self, value: QPSolution | None) -> None:
+        self._c_pending = None
+        self._last_solution = value
+
+    def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
+        """:meth:`step` in C (bs_tick_step): one foreign call, the record read from its struct."""
+        ct = self._ctick
+        nq = self.model.nq
+        try:
+            ct.q[:] = np.asarray(q, dtype=float).reshape(nq)
+            ct.v[:] = np.asarray(v, dtype=float).reshape(nq)
+            ct.force[:] = np.asarray(contact_force, dtype=float).reshape(2)
+            t = float(t)
+        except (TypeError, ValueError):
+            t = _NAN  # the C tick's fallback
+        ct.step(t)
+        d = ct.record_doubles.tolist()
+        mode_i, switched, ok, status_i, iterations, fallback, flight, held = ct.record_ints.tolist()
+        mode = C_MODES[mode_i]
+        self.switch.mode = mode
+        status = C_QP_STATUS[status_i]
+        if status_i != 3:  # a QP was assembled (not an invalid input)
+            self.last_problem = self._c_problems[mode][0]
+            self._c_pending = (mode, bool(ok), status, iterations)
+        s1, s2, s3 = self._c_slices
+        i_U, i_q = self._c_slack
+        fx, fy = self._c_force
+        tau = ct.tau.copy()
+        rec = TickRecord(
+            d[0], mode.value, bool(switched), d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
+            d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), bool(ok), status, iterations, bool(fallback),
+            d[i_U], tuple(d[i_q]), d[fx], d[fy], tuple(d[self._c_tau]), bool(flight), bool(held),
+        )  # fmt: skip
+        return tau, rec
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
         """The parameters the mode's equation is evaluated with (the friction one is refreshed each tick)."""
@@ -341,8 +470,24 @@ class BalanceController:
 
     @config.setter
     def config(self, config: ControllerConfig) -> None:
+        if self._ctick is not None:  # the C tick bakes its parameters in: the new ones' tick, the same history
+            self._check_same_rows(config)
+            self._bind_tick(config)
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
+
+    def _check_same_rows(self, config: ControllerConfig) -> None:
+        old = self._config
+        for role in ("sliding", "standing"):
+            a, b = getattr(old, role), getattr(config, role)
+            if (a.equation, a.parameters, a.constraints, a.qp.rho_U, a.qp.rho_q) != (
+                b.equation, b.parameters, b.constraints, b.qp.rho_U, b.qp.rho_q
+            ):
+                raise BipedSlideError(
+                    f"{role}: a new equation, its parameters, constraints or task weights need a new controller"
+                )
+        if (old.limits, old.solver, old.backend) != (config.limits, config.solver, config.backend):
+            raise BipedSlideError("new limits, solver or backend need a new controller")
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
@@ -363,7 +508,9 @@ class BalanceController:
         self._force_last = np.zeros(2)
         self._U_prev: float | None = None
         self.last_problem: QPProblem | None = None
-        self.last_solution: QPSolution | None = None
+        self.last_solution = None
+        if self._ctick is not None:
+            self._ctick.reset(mode, mu)
 
     # ------------------------------------------------------------------ tick
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
@@ -419,6 +566,10 @@ class BalanceController:
             N m (N for a prismatic joint), always finite and within limits.
         record : TickRecord
         """
+        if self._ctick is not None:
+            if marks is not None:
+                raise BipedSlideError("stage marks time the Python tick: use a controller of backend='python'")
+            return self._step_c(q, v, contact_force, t)
         if marks is not None:
             marks.append(_ns())
         try:
