@@ -3,7 +3,8 @@
 Subcommands
 -----------
 codegen
-    Generate, compile and describe (manifest.json) the controller's C terms.
+    Generate, compile and describe (manifest.json) the controller's C terms;
+    with --controller, the whole controller tick as a self-contained C library.
 verify
     Check the identity dE/dt = U P (Eq. 1) of the configured convergence
     equations (the paper's, or a researcher's by --set) at random states
@@ -124,6 +125,15 @@ def _build_parser() -> _Parser:
         "--check",
         action="store_true",
         help="do not write: check that DIR holds what this command would write (exit 1 if not)",
+    )
+    cg.add_argument(
+        "--controller",
+        action="store_true",
+        help=(
+            "write the whole controller tick as a self-contained C library instead (bs_tick.h API, the tick, its "
+            "QP solver, the baked-in parameters, the CasADi terms, an example main.c, a Makefile, manifest.json; "
+            "docs/embedded.md)"
+        ),
     )
 
     vf = sub.add_parser(
@@ -260,6 +270,8 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from biped_slide.controller.compiled_qp import controller_functions
 
     model = _load_model(args)
+    if args.controller:
+        return _codegen_tick(args, model)
     functions = controller_functions(model, _controller_config(args, model))
     urdf_hash = hashlib.sha256(model.urdf_path.read_bytes()).hexdigest()
     try:
@@ -279,6 +291,30 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     names = ", ".join(f["name"] for f in manifest["functions"])
     built = f"library {manifest['library']['file']}" if manifest["library"] else "no library (--no-compile)"
     print(f"wrote {args.out}: {names}; {built}")
+    return 0
+
+
+def _codegen_tick(args: argparse.Namespace, model) -> int:
+    from biped_slide.controller.ctick import check_tick, generate_tick, tick_sources
+
+    config = _controller_config(args, model)
+    try:
+        cflags = tuple(shlex.split(args.cflags))
+    except ValueError as exc:
+        raise BipedSlideError(f"cannot parse --cflags {args.cflags!r}: {exc}") from None
+    sources = tick_sources(model, config)
+    if args.check:
+        problems = check_tick(args.out, sources, require_library=False)
+        if problems:
+            print(f"{args.out}: " + "; ".join(problems), file=sys.stderr)
+            return 1
+        print(f"{args.out}: up to date")
+        return 0
+    manifest = generate_tick(args.out, model, config, compile=not args.no_compile, cc=args.cc, cflags=cflags,
+                             sources=sources)  # fmt: skip
+    built = f"library {manifest['library']['file']}" if manifest["library"] else "no library (--no-compile)"
+    print(f"wrote {args.out}: the controller tick of {model.urdf_path.name} ({len(manifest['sources'])} files; "
+          f"{built}; make builds the example)")  # fmt: skip
     return 0
 
 

@@ -364,15 +364,25 @@ class BalanceController:
     def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
         """:meth:`step` in C (bs_tick_step): one foreign call, the record read from its struct."""
         ct = self._ctick
+        inputs = ct.inputs
         nq = self.model.nq
         try:
-            ct.q[:] = np.asarray(q, dtype=float).reshape(nq)
-            ct.v[:] = np.asarray(v, dtype=float).reshape(nq)
-            ct.force[:] = np.asarray(contact_force, dtype=float).reshape(2)
-            t = float(t)
+            if type(q) is np.ndarray and q.shape == ct.shape:  # the common case, without conversions
+                inputs[:nq] = q
+            else:
+                inputs[:nq] = np.asarray(q, dtype=float).reshape(nq)
+            if type(v) is np.ndarray and v.shape == ct.shape:
+                inputs[nq : 2 * nq] = v
+            else:
+                inputs[nq : 2 * nq] = np.asarray(v, dtype=float).reshape(nq)
+            if type(contact_force) is np.ndarray and contact_force.shape == (2,):
+                inputs[2 * nq : 2 * nq + 2] = contact_force
+            else:
+                inputs[2 * nq : 2 * nq + 2] = np.asarray(contact_force, dtype=float).reshape(2)
+            inputs[ct.i_t] = t
         except (TypeError, ValueError):
-            t = _NAN  # the C tick's fallback
-        ct.step(t)
+            inputs[ct.i_t] = _NAN  # the C tick's fallback
+        ct._step(*ct._args)
         d = ct.record_doubles.tolist()
         mode_i, switched, ok, status_i, iterations, fallback, flight, held = ct.record_ints.tolist()
         mode = C_MODES[mode_i]

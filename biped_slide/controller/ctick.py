@@ -479,18 +479,27 @@ class CompiledTick:
         self._rec_bytes = np.zeros(rec.nbytes // 8, dtype=np.float64)
         self.record_doubles = self._rec_bytes[: rec.n_double]
         self.record_ints = self._rec_bytes[rec.n_double :].view(np.int32)
-        self.q, self.v, self.force, self.tau = np.zeros(nq), np.zeros(nq), np.zeros(2), np.zeros(n_act)
-        self._step = self.lib.bs_tick_step
-        self._args = (self.q.ctypes.data, self.v.ctypes.data, self.force.ctypes.data)
-        self._out = (self.tau.ctypes.data, self._rec_bytes.ctypes.data)
+        #: The packed input [q, v, fx, fy, t] of bs_tick_step_packed.
+        self.inputs = np.zeros(2 * nq + 3)
+        self.q, self.v, self.force = self.inputs[:nq], self.inputs[nq : 2 * nq], self.inputs[2 * nq : 2 * nq + 2]
+        self.tau = np.zeros(n_act)
+        self._step = self.lib.bs_tick_step_packed
+        self._step.argtypes = None  # called with ctypes pointers made once (the fastest foreign call)
+        self._step.restype = ctypes.c_int
+        vp = ctypes.c_void_p
+        self._args = (vp(self.state), vp(self.inputs.ctypes.data), vp(self.tau.ctypes.data),
+                      vp(self._rec_bytes.ctypes.data))  # fmt: skip
+        self.i_t = 2 * nq + 2
+        self.shape = (nq,)
 
     def reset(self, mode: Mode, mu: float | None) -> None:
         """bs_tick_reset."""
         self.lib.bs_tick_reset(self.state, MODES.index(mode), math.nan if mu is None else float(mu))
 
     def step(self, t: float) -> int:
-        """bs_tick_step on the contents of :attr:`q`, :attr:`v`, :attr:`force`; returns its code."""
-        return self._step(self.state, *self._args, t, *self._out)
+        """bs_tick_step on the contents of :attr:`q`, :attr:`v`, :attr:`force` at time t; returns its code."""
+        self.inputs[self.i_t] = t
+        return self._step(*self._args)
 
     def qp_arrays(self, mode: Mode, n: int, n_eq: int, n_in: int) -> list[np.ndarray]:
         """Views of the mode's QP buffers: H, g, A, b, C, l, u, lower, upper, x, duals, stats."""

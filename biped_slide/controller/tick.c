@@ -448,3 +448,9 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     }
     return ok ? BS_TICK_OK : BS_TICK_QP_FAILED;
 }
+
+int bs_tick_step_packed(bs_tick *s, const double *in, double *tau, bs_tick_record *record)
+{
+    if (!in) return bs_tick_step(s, NULL, NULL, NULL, NAN, tau, record);
+    return bs_tick_step(s, in, in + BS_NQ, in + 2 * BS_NQ, in[2 * BS_NQ + 2], tau, record);
+}

@@ -125,6 +125,9 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
 /* Replace the parameters (same sizes: a library generated for the same robot, equations and constraints), keeping
  * the history; the solver's hot start is dropped.  Returns 0, or -1 for a NULL argument. */
 int bs_tick_set_params(bs_tick *s, const bs_tick_params *params);
+/* bs_tick_step with q, v, force and t packed in one buffer in = [q (BS_NQ), v (BS_NQ), fx, fy, t] (fewer arguments
+ * for a foreign-function caller such as Python's ctypes).  record may be NULL. */
+int bs_tick_step_packed(bs_tick *s, const double *in, double *tau, bs_tick_record *record);
 int bs_tick_mode(const bs_tick *s);               /* the current mode */
 const char *bs_qp_status_name(int status);        /* TickRecord.qp_status of a BS_QP_* code */
 const char *bs_mode_name(int mode);               /* "sliding", "stopping", "standing" */

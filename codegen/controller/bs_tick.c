@@ -1,0 +1,456 @@
+/* The whole 1 kHz controller tick of biped_slide in C (the API is bs_tick.h).
+ *
+ * Hand-written (not generated); each stage is the twin of one Python function of biped_slide.controller, named
+ * in its comment, written with the same operations in the same order so that the same inputs give the same
+ * numbers.  BalanceController.step (balance.py) is bs_tick_step.  The generated parts are the robot's sizes
+ * (bs_tick_config.h), the parameters and the glue to the CasADi functions (bs_tick_model.c).
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bs_tick.h"
+
+#define ACTIVE_TOL 1e-7 /* solvers.ACTIVE_TOL */
+#define QP_MAX_ITER 100
+
+#define M_MAX BS_QP_M(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)
+
+/* One mode's QP: its stacks (the assembly's outputs), the solution, the solver's hot start. */
+typedef struct {
+    double H[BS_N_MAX * BS_N_MAX], g[BS_N_MAX];
+    double A[BS_NEQ_MAX * BS_N_MAX], b[BS_NEQ_MAX], C[BS_NIN_MAX * BS_N_MAX + 1], l[BS_NIN_MAX + 1],
+        u[BS_NIN_MAX + 1];
+    double S[2 * BS_NQ], s0[2];
+    double lower[BS_N_MAX], upper[BS_N_MAX];
+    double x[BS_N_MAX], duals[BS_NEQ_MAX + BS_NIN_MAX + BS_N_MAX], stats[3];
+    int act[BS_NIN_MAX + BS_N_MAX];
+    int hot_valid;
+} mode_qp;
+
+struct bs_tick {
+    bs_tick_params par;
+    /* FrictionEstimator */
+    double mu;
+    int mu_valid;
+    /* ModeSwitch */
+    int mode;
+    double slow_since; /* NAN: None */
+    /* BalanceController */
+    double u_error_prev, tau_last[BS_NACT], force_last[2], U_prev; /* U_prev NAN: None */
+    int contact_seen;
+    mode_qp qp[BS_N_MODES];
+    /* work */
+    double J_pc[2 * BS_NQ], com_rel[2], J_com_rel[2 * (BS_NQ - BS_NBASE)], J_U[BS_NQ - BS_NBASE];
+    double K[M_MAX * M_MAX], rhs[M_MAX], x_in[BS_N_MAX], qp_work[BS_QP_WORK(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)];
+    int qp_iwork[BS_QP_IWORK(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)];
+    long long iw[BS_CASADI_IW + 1];
+    double w[BS_CASADI_W + 1];
+};
+
+static const char *const QP_STATUS[BS_QP_N_STATUS] = {
+    "HOT_START", "ACTIVE_SET_SOLVED", "non_finite_qp", "invalid_input", "ACTIVE_SET_SINGULAR",
+    "ACTIVE_SET_INFEASIBLE", "ACTIVE_SET_MAX_ITER", "ACTIVE_SET_INACCURATE"};
+static const char *const MODE_NAME[BS_N_MODES] = {"sliding", "stopping", "standing"};
+
+const char *bs_qp_status_name(int status) { return status >= 0 && status < BS_QP_N_STATUS ? QP_STATUS[status] : "?"; }
+const char *bs_mode_name(int mode) { return mode >= 0 && mode < BS_N_MODES ? MODE_NAME[mode] : "?"; }
+
+/* ------------------------------------------------------------------ stages */
+/* torso.clamp (Eq. 26): NaN passes through, as in Python. */
+static double clamp(double x, double low, double high) { return x < low ? low : (x > high ? high : x); }
+
+/* FrictionEstimator.update (Eq. 15). */
+double bs_friction_update(const bs_friction_params *p, double *mu, int *valid, double fx, double fy)
+{
+    if (isfinite(fx) && isfinite(fy) && fy > p->fy_min) {
+        double bound = p->mu_abs_max, raw = -fx / fy;
+        raw = -bound > raw ? -bound : raw; /* min(max(raw, -bound), bound) */
+        raw = bound < raw ? bound : raw;
+        *mu += p->alpha * (raw - *mu);
+        *valid = 1;
+    } else {
+        *valid = 0;
+    }
+    return *mu;
+}
+
+/* ModeSwitch.update. */
+int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, double foot_speed, double t, int prepare)
+{
+    double speed = isfinite(foot_speed) ? fabs(foot_speed) : INFINITY;
+    if (*mode == BS_SLIDING && prepare) {
+        *mode = BS_STOPPING;
+        *slow_since = NAN;
+        return 1;
+    }
+    if (*mode == BS_STOPPING && !prepare && speed > p->slip_speed) {
+        *mode = BS_SLIDING;
+        return 1;
+    }
+    if (*mode != BS_STANDING) {
+        if (speed < p->stop_speed) {
+            if (isnan(*slow_since)) *slow_since = t;
+            if (t - *slow_since >= p->stop_time) {
+                *mode = BS_STANDING;
+                *slow_since = NAN;
+                return 1;
+            }
+        } else {
+            *slow_since = NAN;
+        }
+        return 0;
+    }
+    if (speed > p->slip_speed) {
+        *mode = BS_SLIDING;
+        return 1;
+    }
+    return 0;
+}
+
+/* stopping.time_to_stop. */
+double bs_time_to_stop(double foot_speed, double decel)
+{
+    if (!(isfinite(foot_speed) && isfinite(decel)) || decel <= 0.0) return INFINITY;
+    return fabs(foot_speed) / decel;
+}
+
+/* stopping.should_prepare_stop. */
+int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping, double com_speed)
+{
+    if (!p->enabled) return 0;
+    if (stopping && p->pace_shift) return bs_time_to_stop(com_speed, decel) <= p->exit_duration;
+    return bs_time_to_stop(foot_speed, decel) <= p->duration;
+}
+
+/* stopping.paced_target. */
+double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, double y_com, double com_speed,
+                       double foot_speed, double decel)
+{
+    double s, floor_;
+    if (!p->pace_shift) return U_ref;
+    if (!(mu * foot_speed > 0.0 && fabs(foot_speed) > p->pace_speed)) return U_ref;
+    s = bs_time_to_stop(com_speed, decel) / p->duration;
+    s = 1.0 < s ? 1.0 : s; /* min(s, 1.0) */
+    floor_ = s * mu * y_com;
+    if (mu > 0.0) return floor_ > U_ref ? floor_ : U_ref; /* max(U_ref, floor) */
+    return floor_ < U_ref ? floor_ : U_ref;               /* min(U_ref, floor) */
+}
+
+/* torso.torso_recovery_coefficient (Eqs. 21-22). */
+void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_prev, double *beta_E, double *beta_U)
+{
+    *beta_E = clamp((p->rho_E - fabs(E)) / p->delta_rho_E, 0.0, 1.0);
+    *beta_U = clamp((p->rho_U - fabs(u_error_prev)) / p->delta_rho_U, 0.0, 1.0);
+}
+
+#define TORSO_SIGN (-1.0) /* torso.TORSO_SIGN */
+
+/* torso.equilibrium_offset (Eqs. 23-25). */
+double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot, double coefficient)
+{
+    double th = TORSO_SIGN * theta, th_ref = TORSO_SIGN * p->theta_ref, thd = TORSO_SIGN * thetadot;
+    double du_theta = clamp((th_ref - th) / p->delta_theta, -1.0, 1.0);
+    double du_thetadot = clamp(thd / p->delta_thetadot, -1.0, 1.0);
+    return coefficient * (p->beta_theta * du_theta + p->beta_thetadot * du_thetadot);
+}
+
+/* pd.saturated_pd (Eqs. 36-37). */
+void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot, double *xdot_ref, double *xddot_ref)
+{
+    double r = p->kp1 * clamp((x_ref - x) / p->delta_x, -1.0, 1.0) - p->kd1 * clamp(p->kc * xdot, -1.0, 1.0);
+    *xdot_ref = r;
+    *xddot_ref = p->kp2 * clamp((r - xdot) / p->delta_xdot, -1.0, 1.0);
+}
+
+/* BalanceController._fallback's torque: np.clip(tau_last, -tau_max, tau_max). */
+void bs_fallback_torque(const double *tau_last, const double *tau_max, double *tau)
+{
+    int i;
+    for (i = 0; i < BS_NACT; ++i) {
+        double x = tau_last[i];
+        x = x < -tau_max[i] ? -tau_max[i] : x;
+        tau[i] = x > tau_max[i] ? tau_max[i] : x;
+    }
+}
+
+/* ------------------------------------------------------------- life cycle */
+unsigned long bs_tick_size(void) { return (unsigned long)sizeof(bs_tick); }
+
+int bs_tick_set_params(bs_tick *s, const bs_tick_params *params)
+{
+    int m, i;
+    if (!s || !params) return -1;
+    s->par = *params;
+    for (m = 0; m < BS_N_MODES; ++m) {
+        const bs_qp_layout *L = &params->mode[m].qp;
+        mode_qp *Q = &s->qp[m];
+        memcpy(Q->H, L->H0, sizeof(double) * (size_t)(L->n * L->n));
+        memcpy(Q->g, L->g0, sizeof(double) * (size_t)L->n);
+        for (i = 0; i < L->n; ++i) {
+            Q->lower[i] = L->lower[i];
+            Q->upper[i] = L->upper[i];
+        }
+        Q->hot_valid = 0;
+    }
+    return 0;
+}
+
+bs_tick *bs_tick_init(void *memory, const bs_tick_params *params)
+{
+    bs_tick *s = memory;
+    if (!s || !params) return NULL;
+    memset(s, 0, sizeof(*s));
+    bs_tick_set_params(s, params);
+    bs_tick_reset(s, BS_SLIDING, NAN);
+    return s;
+}
+
+bs_tick *bs_tick_create(void)
+{
+    void *memory = malloc(sizeof(bs_tick));
+    if (!memory) return NULL;
+    return bs_tick_init(memory, &bs_tick_default_params);
+}
+
+void bs_tick_destroy(bs_tick *s) { free(s); }
+
+int bs_tick_reset(bs_tick *s, int mode, double mu)
+{
+    int m, i;
+    if (!s || mode < 0 || mode >= BS_N_MODES) return -1;
+    s->mu = isnan(mu) ? s->par.friction.mu_0 : mu; /* FrictionEstimator.reset */
+    s->mu_valid = 0;
+    s->mode = mode; /* ModeSwitch.reset */
+    s->slow_since = NAN;
+    s->u_error_prev = INFINITY;
+    for (i = 0; i < BS_NACT; ++i) s->tau_last[i] = 0.0;
+    s->contact_seen = 0;
+    s->force_last[0] = s->force_last[1] = 0.0;
+    s->U_prev = NAN;
+    for (m = 0; m < BS_N_MODES; ++m) s->qp[m].hot_valid = 0;
+    return 0;
+}
+
+int bs_tick_mode(const bs_tick *s) { return s ? s->mode : -1; }
+
+int bs_tick_qp_buffers(bs_tick *s, int mode, double **out)
+{
+    mode_qp *Q;
+    if (!s || mode < 0 || mode >= BS_N_MODES) return -1;
+    Q = &s->qp[mode];
+    out[0] = Q->H, out[1] = Q->g, out[2] = Q->A, out[3] = Q->b, out[4] = Q->C, out[5] = Q->l, out[6] = Q->u;
+    out[7] = Q->lower, out[8] = Q->upper, out[9] = Q->x, out[10] = Q->duals, out[11] = Q->stats;
+    return 0;
+}
+
+/* -------------------------------------------------------------- the solve */
+/* ProxSuiteSolver.solve's flow with this file's solver in ProxSuite's place: the stack check, the hot start
+ * (the last polished active set, kkt.c), else the active-set solve and the polish on its active set (kkt.c). */
+static int solve_qp(bs_tick *s, int mode, int *iterations)
+{
+    const bs_qp_layout *L = &s->par.mode[mode].qp;
+    mode_qp *Q = &s->qp[mode];
+    const int dims[3] = {L->n, L->n_eq, L->n_in};
+    void *p[16];
+    const double *prob[9];
+    int rc, i;
+    p[0] = Q->H, p[1] = Q->g, p[2] = Q->A, p[3] = Q->b, p[4] = Q->C, p[5] = Q->l, p[6] = Q->u, p[7] = Q->lower;
+    p[8] = Q->upper, p[9] = s->x_in, p[10] = Q->x, p[11] = Q->stats, p[12] = s->K, p[13] = s->rhs, p[14] = Q->act;
+    p[15] = Q->duals;
+    *iterations = 0;
+    if (bs_stacks_ok(dims, p) != 1) {
+        Q->hot_valid = 0;
+        return BS_QP_NON_FINITE;
+    }
+    if (Q->hot_valid && bs_kkt_hot(dims, p, ACTIVE_TOL) == 0) return BS_QP_HOT_START;
+    for (i = 0; i < 9; ++i) prob[i] = p[i];
+    Q->hot_valid = 0;
+    rc = bs_qp_solve(dims, prob, QP_MAX_ITER, Q->act, s->x_in, s->qp_work, s->qp_iwork, iterations);
+    if (rc != BS_QP_SOLVED) return rc;
+    if (bs_kkt_polish(dims, p, ACTIVE_TOL) == 0) {
+        Q->hot_valid = 1;
+        return BS_QP_SOLVED;
+    }
+    { /* not polished: the solver's own point, if accurate (ProxSuiteSolver._solve_once) */
+        const int n = L->n, n_eq = L->n_eq, n_in = L->n_in;
+        double eq_res = 0.0, viol = 0.0;
+        int r, j;
+        for (r = 0; r < n_eq; ++r) {
+            double t = -Q->b[r];
+            for (j = 0; j < n; ++j) t += Q->A[r + j * n_eq] * s->x_in[j];
+            if (fabs(t) > eq_res) eq_res = fabs(t);
+        }
+        for (r = 0; r < n_in; ++r) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += Q->C[r + j * n_in] * s->x_in[j];
+            if (Q->l[r] - t > viol) viol = Q->l[r] - t;
+            if (t - Q->u[r] > viol) viol = t - Q->u[r];
+        }
+        for (j = 0; j < n; ++j) {
+            if (Q->lower[j] - s->x_in[j] > viol) viol = Q->lower[j] - s->x_in[j];
+            if (s->x_in[j] - Q->upper[j] > viol) viol = s->x_in[j] - Q->upper[j];
+        }
+        if (!(eq_res <= 1e-6 && viol <= 1e-6)) return BS_QP_INACCURATE;
+        for (j = 0; j < n; ++j) Q->x[j] = s->x_in[j];
+        for (j = 0; j < n_eq + n_in + n; ++j) Q->duals[j] = NAN; /* ProxSuite's multipliers are not at hand */
+        Q->stats[0] = eq_res, Q->stats[1] = viol, Q->stats[2] = NAN;
+        return BS_QP_SOLVED;
+    }
+}
+
+/* --------------------------------------------------------------- the tick */
+static void fallback_record(const bs_tick *s, double t, const double *tau, bs_tick_record *r)
+{
+    int i;
+    r->t = t;
+    r->foot_speed = r->mu_used = r->E = r->U = r->U_dot = r->U_ref = r->delta_U = NAN;
+    r->beta_E = r->beta_U = r->torso_coefficient = r->U_dot_ref = r->U_ddot_ref = NAN;
+    r->mu_est = s->mu;
+    for (i = 0; i < BS_NPOSTURE; ++i) {
+        r->posture_ref[i] = s->par.posture_refs[i];
+        r->posture_dot_ref[i] = r->posture_ddot_ref[i] = r->slack_posture[i] = NAN;
+    }
+    r->slack_U = r->fx_pred = r->fy_pred = NAN;
+    for (i = 0; i < BS_NACT; ++i) r->tau[i] = tau[i];
+    r->mode = s->mode;
+    r->switched = r->qp_ok = r->qp_iterations = r->flight = r->force_held = 0;
+    r->qp_status = BS_QP_INVALID_INPUT;
+    r->fallback = 1;
+}
+
+int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *force, double t, double *tau,
+                 bs_tick_record *record)
+{
+    const bs_tick_params *par;
+    const bs_mode_params *p;
+    const bs_qp_layout *L;
+    mode_qp *Q;
+    double foot_speed, com_speed, fx, fy, mu_est, decel, mu_used, E, U, U_dot, beta_E, beta_U, coefficient;
+    double delta_U, U_ref, U_dot_ref, U_ddot_ref, task_ref, fx_pred, fy_pred, slack_U;
+    double posture_dot_ref[BS_NPOSTURE], posture_ddot_ref[BS_NPOSTURE], slack_posture[BS_NPOSTURE];
+    int i, j, mode, switched, prepare, flight, in_contact, force_held, first_order, qp_status, iterations, ok;
+    if (!s || !q || !v || !force || !tau) {
+        if (tau)
+            for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+        return BS_TICK_NULL_ARGUMENT;
+    }
+    par = &s->par;
+    /* input check (BalanceController.step: the fallback of a non-finite input) */
+    ok = isfinite(t);
+    for (i = 0; i < BS_NQ; ++i) ok = ok && isfinite(q[i]) && isfinite(v[i]);
+    if (!ok) {
+        bs_fallback_torque(s->tau_last, par->tau_max, tau);
+        if (record) fallback_record(s, t, tau, record);
+        return BS_TICK_INVALID_INPUT;
+    }
+    /* model terms: the foot's and the CoM's horizontal speed */
+    bs_model_kinematics(q, v, s->J_pc, s->com_rel, s->J_com_rel, s->iw, s->w);
+    foot_speed = 0.0;
+    for (j = 0; j < BS_NQ; ++j) foot_speed += s->J_pc[2 * j] * v[j];
+    com_speed = 0.0;
+    for (j = 0; j < BS_NQ - BS_NBASE; ++j) com_speed += s->J_com_rel[2 * j] * v[BS_NBASE + j];
+    com_speed = foot_speed + com_speed;
+    /* friction estimate, held over a lost force sample */
+    fx = force[0], fy = force[1];
+    force_held = !(isfinite(fx) && isfinite(fy));
+    if (force_held) {
+        fx = s->force_last[0], fy = s->force_last[1];
+        mu_est = s->mu;
+    } else {
+        s->force_last[0] = fx, s->force_last[1] = fy;
+        mu_est = bs_friction_update(&par->friction, &s->mu, &s->mu_valid, fx, fy);
+    }
+    (void)fx;
+    /* flight, stop prediction, mode switch */
+    in_contact = fy > par->fy_flight;
+    flight = s->contact_seen && !in_contact;
+    s->contact_seen = s->contact_seen || in_contact;
+    decel = fabs(mu_est) * par->gravity;
+    prepare = bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed);
+    switched = bs_mode_switch(&par->sw, &s->mode, &s->slow_since, foot_speed, t, prepare);
+    if (switched) s->u_error_prev = INFINITY;
+    mode = s->mode;
+    p = &par->mode[mode];
+    L = &p->qp;
+    Q = &s->qp[mode];
+    mu_used = p->sliding_contact ? mu_est : par->friction.friction_margin * par->friction.mu_0;
+    /* the mode's convergence equation */
+    bs_model_equation(mode, q + BS_NBASE, v + BS_NBASE, mu_used, &E, &U, s->J_U, s->iw, s->w);
+    first_order = p->first_order;
+    if (first_order) {
+        U_dot = switched || isnan(s->U_prev) ? 0.0 : (U - s->U_prev) / par->dt;
+        s->U_prev = U;
+    } else {
+        U_dot = 0.0;
+        for (j = 0; j < BS_NQ - BS_NBASE; ++j) U_dot += s->J_U[j] * v[BS_NBASE + j];
+    }
+    /* torso recovery and the equilibrium target (Eqs. 21-27), paced while stopping */
+    bs_torso_coefficient(&p->torso, E, s->u_error_prev, &beta_E, &beta_U);
+    coefficient = beta_E * beta_U;
+    delta_U = bs_equilibrium_offset(&p->torso, q[BS_NBASE], v[BS_NBASE], coefficient);
+    U_ref = -p->epsilon * E - delta_U;
+    if (mode == BS_STOPPING)
+        U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel);
+    s->u_error_prev = U_ref - U;
+    /* the saturated PDs (Eqs. 36-37) */
+    bs_saturated_pd(&p->pd_U, U_ref, U, U_dot, &U_dot_ref, &U_ddot_ref);
+    task_ref = U_ddot_ref;
+    if (first_order) task_ref = U_dot_ref, U_ddot_ref = NAN;
+    for (i = 0; i < BS_NPOSTURE; ++i) {
+        j = par->posture_joints[i];
+        bs_saturated_pd(&p->pd_posture, par->posture_refs[i], q[j], v[j], &posture_dot_ref[i], &posture_ddot_ref[i]);
+    }
+    /* the QP: assembly (generated), solve */
+    bs_model_qp(mode, q, v, mu_used, task_ref, posture_ddot_ref, p->alpha_min, p->alpha_max, Q->A, Q->b, Q->C, Q->l,
+                Q->u, Q->S, Q->s0, L->variable_cost ? Q->H : NULL, L->variable_cost ? Q->g : NULL, s->iw, s->w);
+    qp_status = solve_qp(s, mode, &iterations);
+    ok = qp_status == BS_QP_HOT_START || qp_status == BS_QP_SOLVED;
+    /* output: the torque (clipped), the predicted force, the relaxations; the fallback */
+    if (ok) {
+        for (i = 0; i < BS_NACT; ++i) {
+            double x = Q->x[L->i_tau + i];
+            x = x > -par->tau_max[i] ? x : -par->tau_max[i]; /* np.minimum(np.maximum(x, -tau_max), tau_max) */
+            tau[i] = x < par->tau_max[i] ? x : par->tau_max[i];
+            s->tau_last[i] = tau[i];
+        }
+        fx_pred = fy_pred = 0.0;
+        for (j = 0; j < BS_NQ; ++j) {
+            fx_pred += Q->S[2 * j] * Q->x[j];
+            fy_pred += Q->S[2 * j + 1] * Q->x[j];
+        }
+        fx_pred += Q->s0[0];
+        fy_pred += Q->s0[1];
+        slack_U = Q->x[L->i_delta_U];
+        for (i = 0; i < BS_NPOSTURE; ++i) slack_posture[i] = Q->x[L->i_delta_q + i];
+    } else {
+        bs_fallback_torque(s->tau_last, par->tau_max, tau);
+        fx_pred = fy_pred = slack_U = NAN;
+        for (i = 0; i < BS_NPOSTURE; ++i) slack_posture[i] = NAN;
+    }
+    if (flight)
+        for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+    if (record) {
+        bs_tick_record *r = record;
+        r->t = t, r->foot_speed = foot_speed, r->mu_est = mu_est, r->mu_used = mu_used, r->E = E, r->U = U;
+        r->U_dot = U_dot, r->U_ref = U_ref, r->delta_U = delta_U, r->beta_E = beta_E, r->beta_U = beta_U;
+        r->torso_coefficient = coefficient, r->U_dot_ref = U_dot_ref, r->U_ddot_ref = U_ddot_ref;
+        for (i = 0; i < BS_NPOSTURE; ++i) {
+            r->posture_ref[i] = par->posture_refs[i];
+            r->posture_dot_ref[i] = posture_dot_ref[i];
+            r->posture_ddot_ref[i] = posture_ddot_ref[i];
+            r->slack_posture[i] = slack_posture[i];
+        }
+        r->slack_U = slack_U, r->fx_pred = fx_pred, r->fy_pred = fy_pred;
+        for (i = 0; i < BS_NACT; ++i) r->tau[i] = tau[i];
+        r->mode = mode, r->switched = switched, r->qp_ok = ok, r->qp_status = qp_status;
+        r->qp_iterations = iterations, r->fallback = !ok, r->flight = flight, r->force_held = force_held;
+    }
+    return ok ? BS_TICK_OK : BS_TICK_QP_FAILED;
+}
+
+int bs_tick_step_packed(bs_tick *s, const double *in, double *tau, bs_tick_record *record)
+{
+    if (!in) return bs_tick_step(s, NULL, NULL, NULL, NAN, tau, record);
+    return bs_tick_step(s, in, in + BS_NQ, in + 2 * BS_NQ, in[2 * BS_NQ + 2], tau, record);
+}
