@@ -100,7 +100,8 @@ def test_committed_codegen_folder_is_up_to_date(tmp_path: Path, functions: list[
     folder = REPO / "codegen"
     manifest = json.loads((folder / "manifest.json").read_text())
     sources = codegen.generate_sources(functions)
-    assert sorted(p.name for p in folder.iterdir()) == sorted([*sources, "manifest.json", codegen.library_name()]), (
+    names = sorted(p.name for p in folder.iterdir() if p.name != "controller")  # codegen --controller's (test_ctick)
+    assert names == sorted([*sources, "manifest.json", codegen.library_name()]), (
         "codegen/ must hold only what the command writes"
     )
     assert manifest["functions"] == [codegen._signature(fn) for fn in functions], "codegen/ is stale: other functions"

@@ -59,7 +59,7 @@ def compare(rows: np.ndarray) -> tuple[float, int]:
 def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        rows, timing = replay(build_example(work), work)
+        rows, _ = replay(build_example(work), work)
         diff, modes = compare(rows)
     ok = diff <= TOLERANCE and modes == 0
     print(f"C tick example on the recorded log: {rows.shape[0]} ticks, largest torque difference {diff:.3g} N m, "

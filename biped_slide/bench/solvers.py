@@ -38,7 +38,7 @@ def recorded_qps(
     model: BipedModel, recordings: list[Recording], provider: TermProvider, limit: int
 ) -> list[RecordedQP]:
     """The QPs of the controller's ticks over the recordings (at most ``limit`` per recording)."""
-    ctrl = BalanceController(model, provider=provider)
+    ctrl = BalanceController(model, provider=provider, backend="python")  # ProxSuite's polished answers
     out = []
     for rec in recordings:
         ctrl.reset(mode=rec.mode, mu=rec.mu)

@@ -51,7 +51,7 @@ def bench_tick(model: BipedModel, recordings: list[Recording], provider: TermPro
     """
     out: dict = {}
     for path, compiled in (("compiled", True), ("general", False)):
-        ctrl = BalanceController(model, provider=provider, compiled_qp=compiled)
+        ctrl = BalanceController(model, provider=provider, compiled_qp=compiled, backend="python")
         step_ns: list[int] = []
         acc: dict[str, list[int]] = {k: [] for k in STAGES}
         statuses: list[str] = []

@@ -1,0 +1,477 @@
+"""The whole tick in C (biped_slide.controller.ctick): each stage against its Python twin, the C API, the backend."""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biped_slide.config import load_config
+from biped_slide.controller import BalanceController, Mode
+from biped_slide.controller.ctick import (
+    CompiledTick,
+    check_tick,
+    generate_tick,
+    load_tick,
+    tick_sources,
+)
+from biped_slide.controller.formulation import Constraint
+from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.pd import saturated_pd
+from biped_slide.controller.stopping import paced_target, should_prepare_stop, time_to_stop
+from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
+from biped_slide.errors import BipedSlideError
+from biped_slide.model import BipedModel
+from biped_slide.scenario import load_scenario, run_scenario
+from tests import tick_example
+
+REPO = Path(__file__).resolve().parents[1]
+D = ctypes.c_double
+P = ctypes.POINTER
+
+
+class _Torso(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot",
+                                 "beta_theta", "beta_thetadot", "theta_ref")]  # fmt: skip
+
+
+class _PD(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")]
+
+
+class _Friction(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("mu_0", "mu_abs_max", "friction_margin", "fy_min", "alpha")]
+
+
+class _Switch(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("stop_speed", "stop_time", "slip_speed")]
+
+
+class _Stopping(ctypes.Structure):
+    _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("duration", D), ("pace_speed", D),
+                ("exit_duration", D)]  # fmt: skip
+
+
+def _struct(cls, params):
+    return cls(*(getattr(params, name) for name, _ in cls._fields_))
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
+    path, _ = load_tick(model, config)
+    lib = ctypes.CDLL(str(path))
+    lib.bs_friction_update.restype = D
+    lib.bs_friction_update.argtypes = [P(_Friction), P(D), P(ctypes.c_int), D, D]
+    lib.bs_mode_switch.argtypes = [P(_Switch), P(ctypes.c_int), P(D), D, D, ctypes.c_int]
+    lib.bs_time_to_stop.restype = D
+    lib.bs_time_to_stop.argtypes = [D, D]
+    lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D]
+    lib.bs_paced_target.restype = D
+    lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D]
+    lib.bs_torso_coefficient.argtypes = [P(_Torso), D, D, P(D), P(D)]
+    lib.bs_equilibrium_offset.restype = D
+    lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D]
+    lib.bs_saturated_pd.argtypes = [P(_PD), D, D, D, P(D), P(D)]
+    lib.bs_fallback_torque.argtypes = [P(D), P(D), P(D)]
+    return lib
+
+
+def _specials(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    """Random numbers with zeros, infinities and NaNs among them (the stages' edge cases)."""
+    x = rng.normal(0.0, scale, n)
+    k = rng.integers(0, n, n // 10)
+    x[k] = rng.choice([0.0, math.inf, -math.inf, math.nan], len(k))
+    return x
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+# --------------------------------------------------------------- stage twins
+def test_friction_update_is_the_python_twin(tick_lib, model, config) -> None:
+    rng = np.random.default_rng(1)
+    for time_constant in (0.005, 0.0):
+        params = dataclasses.replace(config.friction, time_constant=time_constant)
+        py = FrictionEstimator(params, model.total_mass, model.gravity, 1e-3)
+        c = _Friction(params.mu_0, params.mu_abs_max, params.friction_margin, py.fy_min, py.alpha)
+        mu, valid = D(py.mu), ctypes.c_int(0)
+        fx, fy = _specials(rng, 400, 60.0), rng.normal(50.0, 60.0, 400)
+        for a, b in zip(fx, fy, strict=True):
+            want = py.update(a, b)
+            got = tick_lib.bs_friction_update(ctypes.byref(c), ctypes.byref(mu), ctypes.byref(valid), a, b)
+            assert got == want and mu.value == py.mu and bool(valid.value) == py.valid
+
+
+def test_mode_switch_is_the_python_twin(tick_lib, config) -> None:
+    rng = np.random.default_rng(2)
+    p = config.switch
+    c = _struct(_Switch, p)
+    for start in Mode:
+        py = ModeSwitch(p, start)
+        mode, slow = ctypes.c_int(list(Mode).index(start)), D(math.nan)
+        t = 0.0
+        for _ in range(600):
+            t += 1e-3
+            speed = float(rng.choice([0.0, 0.01, 0.05, 0.15, -0.3, math.nan]))
+            prepare = bool(rng.integers(0, 2))
+            want = py.update(speed, t, prepare)
+            got = tick_lib.bs_mode_switch(ctypes.byref(c), ctypes.byref(mode), ctypes.byref(slow), speed, t, prepare)
+            assert bool(got) == want and list(Mode)[mode.value] is py.mode
+
+
+def test_stopping_is_the_python_twin(tick_lib, config) -> None:
+    rng = np.random.default_rng(3)
+    for enabled in (True, False):
+        for pace_shift in (True, False):
+            p = dataclasses.replace(config.stopping, enabled=enabled, pace_shift=pace_shift)
+            c = _struct(_Stopping, p)
+            for _ in range(300):
+                foot, decel, com, mu, y, u_ref = _specials(rng, 6, 1.0)
+                decel = abs(decel) if rng.random() < 0.8 else decel
+                stopping = bool(rng.integers(0, 2))
+                assert _same(tick_lib.bs_time_to_stop(foot, decel), time_to_stop(foot, decel))
+                assert bool(tick_lib.bs_should_prepare_stop(c, foot, decel, stopping, com)) == should_prepare_stop(
+                    p, foot, decel, stopping, com
+                )
+                assert _same(tick_lib.bs_paced_target(c, u_ref, mu, y, com, foot, decel),
+                             paced_target(p, u_ref, mu, y, com, foot, decel))  # fmt: skip
+
+
+def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
+    rng = np.random.default_rng(4)
+    for mode_params in (config.sliding, config.standing):
+        torso, pd = _struct(_Torso, mode_params.torso), _struct(_PD, mode_params.pd_U)
+        for _ in range(300):
+            E, err, theta, thetadot, coef, x_ref, x, xd = _specials(rng, 8, 0.5)
+            be, bu = D(), D()
+            tick_lib.bs_torso_coefficient(torso, E, err, be, bu)
+            want = torso_recovery_coefficient(E, err, mode_params.torso)
+            assert _same(be.value, want[0]) and _same(bu.value, want[1])
+            assert _same(tick_lib.bs_equilibrium_offset(torso, theta, thetadot, coef),
+                         equilibrium_offset(theta, thetadot, coef, mode_params.torso))  # fmt: skip
+            r, rr = D(), D()
+            tick_lib.bs_saturated_pd(pd, x_ref, x, xd, r, rr)
+            want = saturated_pd(x_ref, x, xd, mode_params.pd_U)
+            assert _same(r.value, want[0]) and _same(rr.value, want[1])
+
+
+def test_fallback_torque_is_the_clip(tick_lib, model) -> None:
+    n = model.actuation_matrix().shape[1]
+    rng = np.random.default_rng(5)
+    tau_max = np.full(n, 150.0)
+    out = np.zeros(n)
+    for _ in range(50):
+        last = rng.normal(0.0, 200.0, n)
+        tick_lib.bs_fallback_torque(*(a.ctypes.data_as(P(D)) for a in (last, tau_max, out)))
+        np.testing.assert_array_equal(out, np.clip(last, -tau_max, tau_max))
+
+
+# --------------------------------------------------------------------- C API
+@pytest.fixture(scope="module")
+def tick(model, config) -> CompiledTick:
+    path, _ = load_tick(model, config)
+    return CompiledTick(path, model.nq, model.actuation_matrix().shape[1], len(model.posture_joints))
+
+
+def _recorded():
+    inputs = np.loadtxt(tick_example.DATA / "tick_log_input.csv", delimiter=",", skiprows=1)
+    mode, mu = (tick_example.DATA / "tick_log_start.txt").read_text().split()
+    return inputs, Mode(mode), float(mu)
+
+
+def _replay(tick: CompiledTick, inputs: np.ndarray, mode: Mode, mu: float) -> tuple[np.ndarray, list[int]]:
+    nq = tick.nq
+    tick.reset(mode, mu)
+    taus, codes = [], []
+    for row in inputs:
+        tick.q[:], tick.v[:], tick.force[:] = row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :]
+        codes.append(tick.step(row[0]))
+        taus.append(tick.tau.copy())
+    return np.array(taus), codes
+
+
+def test_reset_makes_the_tick_deterministic(tick) -> None:
+    inputs, mode, mu = _recorded()
+    first, codes = _replay(tick, inputs, mode, mu)
+    again, codes_again = _replay(tick, inputs, mode, mu)
+    np.testing.assert_array_equal(first, again)
+    assert codes == codes_again and set(codes) == {0, 1}  # the recorded log holds a non-finite state
+    assert np.isfinite(first).all()
+
+
+def test_non_finite_inputs_give_the_last_good_torque_and_change_nothing(tick, model) -> None:
+    inputs, mode, mu = _recorded()
+    nq = model.nq
+    clean = inputs[:80].copy()
+    clean[:, 1:] = np.where(np.isfinite(clean[:, 1:]), clean[:, 1:], clean[0, 1:])  # no bad sample
+    want, _ = _replay(tick, clean, mode, mu)
+    for column, value in ((1, math.nan), (1 + nq, math.inf), (0, math.nan)):
+        bad = np.insert(clean, 50, clean[49], axis=0)
+        bad[50, column] = value
+        got, codes = _replay(tick, bad, mode, mu)
+        assert codes[50] == 1 and codes.count(1) == 1
+        np.testing.assert_array_equal(got[50], want[49])  # the last good torque (within the limits)
+        np.testing.assert_array_equal(np.delete(got, 50, axis=0), want)  # nothing else changed
+    # a lost force sample is held, as the Python controller does
+    held = clean.copy()
+    held[60, -2:] = math.nan
+    ctrl = BalanceController(model, backend="python")
+    ctrl.reset(mode, mu)
+    got, codes = _replay(tick, held, mode, mu)
+    for k, row in enumerate(held):
+        tau, rec = ctrl.step(row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        assert rec.force_held == (k == 60)
+        assert np.max(np.abs(got[k] - tau)) <= 1e-9
+
+
+def test_c_api_null_arguments_and_bad_mode(tick) -> None:
+    lib = tick.lib
+    tau = np.ones(tick.n_act)
+    lib.bs_tick_step.argtypes = [ctypes.c_void_p] * 4 + [D] + [ctypes.c_void_p] * 2
+    assert lib.bs_tick_step(tick.state, None, None, None, 0.0, tau.ctypes.data, None) == -1
+    np.testing.assert_array_equal(tau, 0.0)
+    assert lib.bs_tick_reset(tick.state, 7, 0.1) == -1
+    assert lib.bs_tick_reset(None, 0, 0.1) == -1
+    lib.bs_qp_status_name.restype = ctypes.c_char_p
+    assert lib.bs_qp_status_name(0) == b"HOT_START" and lib.bs_qp_status_name(99) == b"?"
+
+
+NO_ALLOC_HARNESS = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "bs_tick.h"
+static long n_alloc = 0;
+void *__real_malloc(size_t n);
+void *__real_calloc(size_t n, size_t m);
+void *__real_realloc(void *p, size_t n);
+void *__wrap_malloc(size_t n) { ++n_alloc; return __real_malloc(n); }
+void *__wrap_calloc(size_t n, size_t m) { ++n_alloc; return __real_calloc(n, m); }
+void *__wrap_realloc(void *p, size_t n) { ++n_alloc; return __real_realloc(p, n); }
+int main(void)
+{
+    double q[BS_NQ] = {0}, v[BS_NQ] = {0}, f[2] = {-15.0, 500.0}, tau[BS_NACT];
+    bs_tick_record r;
+    long before, k;
+    bs_tick *s = bs_tick_create();
+    if (!s) return 3;
+    before = n_alloc;
+    q[BS_NBASE + 1] = -0.3;
+    for (k = 0; k < 2000; ++k) {
+        q[BS_NBASE] = 0.01 * (double)(k % 17);
+        f[1] = k % 100 == 0 ? 0.0 / 0.0 : 500.0;
+        bs_tick_step(s, q, v, f, 1e-3 * (double)k, tau, &r);
+    }
+    bs_tick_reset(s, BS_STANDING, 0.15);
+    for (k = 0; k < 200; ++k) bs_tick_step(s, q, v, f, 1e-3 * (double)k, tau, &r);
+    printf("%ld %ld\n", before, n_alloc - before);
+    bs_tick_destroy(s);
+    return 0;
+}
+"""
+
+
+@pytest.mark.slow  # compiles the whole tick (about 10 s)
+def test_step_never_allocates(tmp_path: Path, model, config) -> None:
+    """Every malloc, calloc and realloc of the tick's objects is counted (the linker's --wrap): none in step."""
+    generate_tick(tmp_path, model, config, compile=False)
+    (tmp_path / "harness.c").write_text(NO_ALLOC_HARNESS)
+    wrap = "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc"
+    sources = ["harness.c", "bs_tick.c", "bs_qp.c", "bs_kkt.c", "bs_tick_model.c", "biped_slide_terms.c"]
+    subprocess.run(["cc", "-O1", wrap, "-o", "harness", *sources, "-lm"], cwd=tmp_path, check=True)
+    out = subprocess.run([str(tmp_path / "harness")], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["1", "0"], out  # one allocation (create), none in 2200 steps and a reset
+
+
+# --------------------------------------------------------------- the backend
+def test_backend_choice_and_errors(model) -> None:
+    with pytest.raises(BipedSlideError, match=r"backend must be one of \['auto', 'c', 'python'\], got 'fortran'"):
+        BalanceController(model, backend="fortran")
+    with pytest.raises(BipedSlideError, match=r"controller\.backend must be one of"):
+        load_config(overrides={"controller.backend": "gpu"})
+    assert BalanceController(model).backend == "c"
+    assert BalanceController(model, config=load_config(overrides={"controller.backend": "python"})).backend == "python"
+    with pytest.raises(BipedSlideError, match="the C backend is unavailable: the explicit-force form"):
+        BalanceController(model, explicit_force=True, backend="c")
+    auto = BalanceController(model, explicit_force=True)
+    assert auto.backend == "python" and "explicit-force" in auto.backend_reason
+    with pytest.raises(BipedSlideError, match="stage marks"):
+        BalanceController(model, backend="c").step(np.zeros(5), np.zeros(5), np.zeros(2), 0.0, marks=[])
+
+
+class _Opaque(Constraint):
+    """A constraint that only NumPy can fill (it calls a NumPy routine on the state)."""
+
+    name = "opaque"
+    equality = False
+
+    def size(self, layout) -> int:
+        return 1
+
+    def fill(self, ctx, layout, A, lo, hi) -> None:
+        A[0, layout.tau] = np.sign(np.asarray(ctx.q, dtype=float)[2]) + 1.0
+        lo[0], hi[0] = -np.inf, 1e6
+
+
+def test_untraceable_constraint_refuses_the_c_backend(model) -> None:
+    with pytest.warns(RuntimeWarning, match="cannot be compiled"):
+        auto = BalanceController(model, extra_constraints=[_Opaque()])
+    assert auto.backend == "python" and "QP assembly is not compiled" in auto.backend_reason
+    with pytest.raises(BipedSlideError, match=r"C backend is unavailable: the QP assembly is not compiled"):
+        with pytest.warns(RuntimeWarning):
+            BalanceController(model, extra_constraints=[_Opaque()], backend="c")
+
+
+def _records_agree(a, b, tol: float = 1e-9) -> None:
+    for field in dataclasses.fields(a):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if field.name in ("qp_status", "qp_iterations"):  # the solvers' own names and counts
+            continue
+        if isinstance(x, tuple):
+            np.testing.assert_allclose(np.array(y, float), np.array(x, float), rtol=0, atol=tol, err_msg=field.name)
+        elif isinstance(x, float):
+            assert _same(x, y) or abs(x - y) <= tol * max(1.0, abs(x)), (field.name, x, y)
+        else:
+            assert x == y, (field.name, x, y)
+
+
+def test_c_backend_gives_the_python_records_on_the_recorded_log(model) -> None:
+    inputs, mode, mu = _recorded()
+    nq = model.nq
+    py, c = BalanceController(model, backend="python"), BalanceController(model, backend="c")
+    for ctrl in (py, c):
+        ctrl.reset(mode, mu)
+    for row in inputs:
+        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        tau_p, rec_p = py.step(*args)
+        tau_c, rec_c = c.step(*args)
+        assert np.max(np.abs(tau_c - tau_p)) <= 1e-9
+        _records_agree(rec_p, rec_c)
+        assert c.mode is py.mode
+        if rec_c.qp_ok:
+            sol_p, sol_c = py.last_solution, c.last_solution
+            np.testing.assert_allclose(sol_c.x, sol_p.x, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(c.last_problem.A, py.last_problem.A, rtol=0, atol=1e-9)
+    bad, _ = c.step("not a state", np.zeros(nq), np.zeros(2), 0.0)
+    assert np.isfinite(bad).all()
+
+
+def test_c_backend_takes_new_parameters_keeping_its_history(model) -> None:
+    inputs, mode, mu = _recorded()
+    nq = model.nq
+    py, c = BalanceController(model, backend="python"), BalanceController(model, backend="c")
+    for ctrl in (py, c):
+        ctrl.reset(mode, mu)
+    for k, row in enumerate(inputs[:120]):
+        if k == 60:
+            for ctrl in (py, c):
+                cfg = ctrl.config
+                ctrl.config = dataclasses.replace(cfg, sliding=dataclasses.replace(cfg.sliding, epsilon=0.05))
+        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        assert np.max(np.abs(c.step(*args)[0] - py.step(*args)[0])) <= 1e-9
+    with pytest.raises(BipedSlideError, match="need a new controller"):
+        c.config = dataclasses.replace(c.config, sliding=dataclasses.replace(c.config.sliding, equation="standing"))
+
+
+# ----------------------------------------------------------------- artefacts
+def test_committed_controller_folder_is_up_to_date(model, config) -> None:
+    """codegen/controller holds what ``biped-slide codegen --controller --no-compile --out codegen/controller``
+    writes now (sources and manifest; the example is built by make, in CI)."""
+    sources = tick_sources(model, config)
+    folder = REPO / "codegen" / "controller"
+    assert sorted(p.name for p in folder.iterdir()) == sorted([*sources.files, "manifest.json"])
+    assert check_tick(folder, sources, require_library=False) == []
+
+
+def test_tick_manifest_detects_stale_and_edited_sources(tmp_path: Path, model, config) -> None:
+    sources = tick_sources(model, config)
+    generate_tick(tmp_path, model, config, compile=False, sources=sources)
+    assert check_tick(tmp_path, sources, require_library=False) == []
+    assert "no compiled library recorded in the manifest" in check_tick(tmp_path, sources)
+    other = tick_sources(model, dataclasses.replace(config, sliding=dataclasses.replace(config.sliding, epsilon=0.03)))
+    assert any("stale" in p for p in check_tick(tmp_path, other, require_library=False))
+    edited = tmp_path / "bs_tick.c"
+    edited.write_bytes(edited.read_bytes() + b"\n")
+    assert check_tick(tmp_path, sources, require_library=False) == ["bs_tick.c does not match its hash in the manifest"]
+
+
+@pytest.mark.slow  # make compiles the whole tick (about 10 s)
+def test_example_reproduces_the_recorded_log(tmp_path: Path) -> None:
+    example = tick_example.build_example(tmp_path)
+    rows, timing = tick_example.replay(example, tmp_path)
+    diff, modes = tick_example.compare(rows)
+    assert diff <= tick_example.TOLERANCE and modes == 0
+    assert timing["ticks"] == rows.shape[0] and timing["median_us"] > 0.0
+
+
+def replay_agreement(scenario: str, engine: str, robot: str | None = None, duration: float | None = None) -> dict:
+    """Run ``scenario`` with the Python controller, replay its logged inputs through the C tick; the differences."""
+    overrides = {"controller.backend": "python", **({"robot.description": robot} if robot else {})}
+    sc = load_scenario(scenario, overrides=overrides)
+    run = run_scenario(sc, engine, duration=duration)
+    py = run.controller
+    mode = Mode(sc["scenario.initial_mode"])
+    c = BalanceController(py.model, dataclasses.replace(py.config, backend="c"), dt=sc["scenario.dt"], mode=mode,
+                          equations=py.equations)  # fmt: skip
+    c.reset(mode, mu=run.friction(0.0) if mode is Mode.SLIDING else None)
+    log = run.log
+    qs, vs, fs = log.sensed_q or log.q, log.sensed_v or log.v, log.sensed_force or log.force
+    worst, modes, records = 0.0, 0, []
+    for k, rec in enumerate(log.records):
+        tau, rec_c = c.step(qs[k], vs[k], fs[k], rec.t)
+        worst = max(worst, float(np.max(np.abs(tau - np.array(rec.tau)))))
+        modes += rec_c.mode != rec.mode
+        records.append(rec_c)
+    return {"run": run, "records": records, "max_tau_diff": worst, "mode_differences": modes, "c": c}
+
+
+@pytest.mark.slow
+def test_other_robot_c_tick_agrees() -> None:
+    """biped_with_arm (6 coordinates, 3 actuators): the C tick replays the Python run's inputs to 1e-9 N m."""
+    out = replay_agreement("stand-recovery", "reference", robot="biped_with_arm", duration=1.5)
+    assert out["c"].backend == "c" and out["run"].model.nq == 6 and len(out["records"][0].tau) == 3
+    assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
+    for rec_p, rec_c in zip(out["run"].log.records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+@pytest.mark.parametrize("scenario", ["trapezoid", "sine-friction", "stand-recovery"])
+def test_shipped_scenarios_c_tick_agrees_with_python(scenario: str, engine: str) -> None:
+    """The three shipped scenarios, whole: the C tick fed the Python run's logged q, v, force and t gives its
+    torques within 1e-9 N m at every tick, with the same mode sequence, and the same metrics."""
+    from biped_slide.analysis.log import log_columns
+    from biped_slide.analysis.metrics import compute_metrics
+
+    out = replay_agreement(scenario, engine)
+    assert out["max_tau_diff"] <= 1e-9, out["max_tau_diff"]
+    assert out["mode_differences"] == 0
+    run = out["run"]
+    for rec_p, rec_c in zip(run.log.records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
+    replayed = dataclasses.replace(run.log, records=out["records"])
+    want = compute_metrics(run.log, run.scenario, log_columns(run.log, run.scenario, run.model))
+    got = compute_metrics(replayed, run.scenario, log_columns(replayed, run.scenario, run.model))
+    _metrics_agree(want, got)
+
+
+def _metrics_agree(want, got, where: str = "") -> None:
+    if isinstance(want, dict):
+        assert set(want) == set(got), where
+        for key in want:
+            _metrics_agree(want[key], got[key], f"{where}.{key}")
+    elif isinstance(want, float):
+        assert _same(want, got) or abs(want - got) <= 1e-9 * max(1.0, abs(want)), (where, want, got)
+    else:
+        assert want == got, (where, want, got)
