@@ -470,7 +470,8 @@ def _metrics_agree(want, got, where: str = "") -> None:
     if isinstance(want, dict):
         assert set(want) == set(got), where
         for key in want:
-            _metrics_agree(want[key], got[key], f"{where}.{key}")
+            if "iterations" not in key:  # the solvers' own counts (ProxSuite's against the active-set solver's)
+                _metrics_agree(want[key], got[key], f"{where}.{key}")
     elif isinstance(want, float):
         assert _same(want, got) or abs(want - got) <= 1e-9 * max(1.0, abs(want)), (where, want, got)
     else:

@@ -16,6 +16,10 @@ TARGETS = {
     "qp_solve_median_us": 15.0,
     "pybullet_realtime_factor": 10.0,
     "reference_realtime_factor": 20.0,
+    "c_tick_median_us": 5.0,
+    "c_tick_p99_us": 15.0,
+    "python_c_tick_median_us": 10.0,
+    "pybullet_c_realtime_factor": 15.0,
 }
 
 
@@ -128,6 +132,23 @@ def targets(result: dict) -> list[dict]:
             ref_profile,
         ),
     ]
+    ct = result.get("c_tick") or {}
+    loop = result.get("pybullet_loop") or {}
+    floor = loop.get("floor_realtime_factor", math.nan)
+    checks += [
+        ("the C tick timed from C (the generated example), median", "c_tick_median_us",
+         result.get("c_tick_median_us"), "<=", "see section 6"),
+        ("the C tick timed from C, p99", "c_tick_p99_us", result.get("c_tick_p99_us"), "<=",
+         f"noise: load average {result['machine']['load_average']}"),
+        ("BalanceController(backend='c').step, median", "python_c_tick_median_us",
+         result.get("python_c_tick_median_us"), "<=",
+         f"the C tick {ct.get('step', {}).get('median_us', math.nan):.1f} us, the rest is ctypes, copies, TickRecord"),
+        ("PyBullet closed loop with the C controller, simulated s per wall s", "pybullet_c_realtime_factor",
+         result.get("pybullet_c_realtime_factor"), ">=",
+         f"PyBullet's step alone allows {floor:.1f}x (the floor); controller median "
+         f"{loop.get('controller', {}).get('median_us', math.nan):.1f} us, PyBullet step "
+         f"{loop.get('pybullet_step', {}).get('median_us', math.nan):.1f} us"),
+    ]  # fmt: skip
     out = []
     for label, key, value, sense, why in checks:
         target = TARGETS[key]
@@ -318,4 +339,23 @@ def markdown(r: dict) -> str:
         f"Agreement checks: {'all passed' if r['agreement_ok'] else '**FAILED**'}.",
         "",
     ]
+    ct, pc, loop = r.get("c_tick") or {}, r.get("python_c_tick") or {}, r.get("pybullet_loop") or {}
+    if ct or pc or loop:
+        lines += ["## 6. The whole tick in C (docs/embedded.md)", "", "| measure | median | p99 | max | n |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for label, e in (("bs_tick_step timed from C (generated example, clock_gettime)", ct.get("step")),
+                         ("BalanceController(backend='c').step", pc.get("step")),
+                         ("closed loop: the C controller's step", loop.get("controller")),
+                         ("closed loop: PyBullet's step", loop.get("pybullet_step"))):  # fmt: skip
+            if e:
+                lines.append(f"| {label} | {_fmt(e['median_us'], 2)} | {_fmt(e['p99_us'], 2)} "
+                             f"| {_fmt(e['max_us'], 0)} | {e['n']} |")  # fmt: skip
+        if "error" in ct:
+            lines.append(f"| bs_tick_step timed from C | failed: {ct['error']} | | | |")
+        if loop:
+            lines += ["", f"PyBullet closed loop ({loop['scenario']}, {loop['simulated_s']:.1f} s): "
+                      f"{loop['realtime_factor']:.1f}x real time with the C controller; PyBullet's step alone "
+                      f"{loop['floor_realtime_factor']:.1f}x (the floor). Torques of the C backend against the "
+                      f"Python backend: largest difference {pc.get('max_torque_diff_vs_python', math.nan):.1e} N m.",
+                      ""]  # fmt: skip
     return "\n".join(lines)

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from biped_slide.bench.code_paths import bench_code_paths
+from biped_slide.bench.ctick import bench_c_tick, bench_pybullet_loop, bench_python_c_tick
 from biped_slide.bench.engine import bench_reference_step
 from biped_slide.bench.inputs import Recording, recorded_inputs
 from biped_slide.bench.report import markdown, slowest_realtime, targets
@@ -63,8 +64,10 @@ def run_bench(
         What ``bench.json`` holds; among others ``tick_median_us``, ``tick_p99_us``,
         ``compiled_call_median_us``, ``casadi_call_median_us``, ``qp_solve_median_us``,
         ``proxsuite_warm_median_us``, ``realtime_factor``, ``reference_realtime_factor``,
-        ``reference_step_median_us`` (the reference engine's own step, compiled backend), ``targets``,
-        ``agreement_ok``.
+        ``reference_step_median_us`` (the reference engine's own step, compiled backend), ``c_tick_median_us``,
+        ``c_tick_p99_us`` (the C tick timed from C by the generated example), ``python_c_tick_median_us``
+        (``BalanceController(backend="c").step``), ``pybullet_c_realtime_factor`` (a PyBullet closed loop with
+        the C controller), ``targets``, ``agreement_ok``.
     """
     start = time.perf_counter()
     say = progress or (lambda _msg: None)
@@ -85,38 +88,47 @@ def run_bench(
             {"name": rec.name, "ticks": len(rec), "modes": {m_: modes.count(m_) for m_ in dict.fromkeys(modes)}}
         )
     gc.collect()
-    say("1/6 tick stages")
+    say("1/7 tick stages")
     result["tick"] = bench_tick(model, recordings, provider, repeats=1 if quick else 3)
     comp = result["tick"]["compiled"]
     result["tick_median_us"] = comp["step"]["median_us"]
     result["tick_p99_us"] = comp["step"]["p99_us"]
     result["tick_max_us"] = comp["step"]["max_us"]
     result["general_tick_median_us"] = result["tick"]["general"]["step"]["median_us"]
-    say("2/6 code paths")
+    say("2/7 code paths")
     result["code_paths"] = bench_code_paths(model, recordings, equations, n_states=100 if quick else 1000)
     result["compiled_call_median_us"] = result["code_paths"]["model_terms"]["compiled_direct"]["median_us"]
     result["casadi_call_median_us"] = result["code_paths"]["model_terms"]["casadi"]["median_us"]
-    say("3/6 QP solvers")
+    say("3/7 QP solvers")
     qps = recorded_qps(model, recordings, provider, limit=300 if quick else 10**9)
     result["qp_count"] = len(qps)
     result["qp_solvers"] = bench_solvers(qps, dict(comp["stages"]["qp_solve"]), probe.layout.tau)
     result["qp_solve_median_us"] = comp["stages"]["qp_solve"]["median_us"]
     result["qp_solve_p99_us"] = comp["stages"]["qp_solve"]["p99_us"]
     result["proxsuite_warm_median_us"] = result["qp_solvers"]["proxsuite_warm"].get("median_us", math.nan)
-    say("4/6 realtime factor" + ("" if realtime else " (skipped: no realtime callable)"))
+    say("4/7 realtime factor" + ("" if realtime else " (skipped: no realtime callable)"))
     result["realtime_factor"] = realtime(quick) if realtime is not None else None
     result["pybullet_realtime_factor"] = slowest_realtime(result["realtime_factor"], "pybullet")
     result["reference_realtime_factor"] = slowest_realtime(result["realtime_factor"], "reference")
-    say("5/6 the reference engine's step")
+    say("5/7 the reference engine's step")
     result["reference_step"] = bench_reference_step(model, recordings, provider, n_python=50 if quick else 300)
     result["reference_step_median_us"] = result["reference_step"]["compiled"]["median_us"]
-    say("6/6 scaling with extra rows")
+    say("6/7 scaling with extra rows")
     result["scaling"] = bench_scaling(
         model, recordings[0], provider, n_ticks=500 if quick else 2000, rounds=1 if quick else 3, extra_rows=extra_rows
     )
+    say("7/7 the whole tick in C")
+    result["c_tick"] = bench_c_tick(model, recordings, repeats=2 if quick else 5)
+    result["c_tick_median_us"] = result["c_tick"].get("step", {}).get("median_us")
+    result["c_tick_p99_us"] = result["c_tick"].get("step", {}).get("p99_us")
+    result["python_c_tick"] = bench_python_c_tick(model, recordings, provider, repeats=1 if quick else 3)
+    result["python_c_tick_median_us"] = result["python_c_tick"]["step"]["median_us"]
+    result["pybullet_loop"] = bench_pybullet_loop(model, "trapezoid", duration=2.0 if quick else 10.0)
+    result["pybullet_c_realtime_factor"] = result["pybullet_loop"]["realtime_factor"]
     result["agreement_ok"] = bool(
         all(e["agrees"] for e in result["code_paths"].values())
         and all(result["tick"][p]["staged_matches_step_max_torque_diff"] <= 1e-9 for p in ("compiled", "general"))
+        and result["python_c_tick"]["max_torque_diff_vs_python"] <= 1e-9
     )
     result["targets"] = targets(result)
     result["elapsed_s"] = time.perf_counter() - start

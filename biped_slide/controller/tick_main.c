@@ -1,6 +1,6 @@
 /* Example of the C tick: replay a CSV of states, forces and times through bs_tick_step, write the torques.
  *
- *     ./bs_tick_example IN.csv OUT.csv [MODE [MU [REPEATS]]]
+ *     ./bs_tick_example IN.csv OUT.csv [MODE [MU [REPEATS [TIMES]]]]
  *
  * IN.csv: a header line, then one row per tick: t, q0 .. q{NQ-1}, v0 .. v{NQ-1}, fx, fy (SI units; the contact force
  * on the robot in the paper plane; "nan" is read as a lost sample).  OUT.csv: a header line, then one row per tick:
@@ -8,7 +8,8 @@
  * MODE is the initial mode (sliding, stopping, standing; default sliding), MU the initial friction estimate
  * (default nan: mu_0).  The replay runs REPEATS times (default 1), each after a reset; the first is written.
  * Standard output gets one JSON line with the time of bs_tick_step per tick over all repeats (clock_gettime,
- * CLOCK_MONOTONIC): {"ticks": ..., "median_us": ..., "p99_us": ..., "max_us": ...}.
+ * CLOCK_MONOTONIC): {"ticks": ..., "median_us": ..., "p99_us": ..., "max_us": ...}; with TIMES, every tick's time
+ * (us, one a line, in order) is written there too.
  * Hand-written (biped_slide/controller/tick_main.c), written by biped-slide codegen --controller as main.c.
  */
 #define _POSIX_C_SOURCE 199309L
@@ -56,7 +57,7 @@ int main(int argc, char **argv)
     bs_tick *s;
     bs_tick_record rec;
     if (argc < 3) {
-        fprintf(stderr, "usage: %s IN.csv OUT.csv [MODE [MU [REPEATS]]]\n", argv[0]);
+        fprintf(stderr, "usage: %s IN.csv OUT.csv [MODE [MU [REPEATS [TIMES]]]]\n", argv[0]);
         return 2;
     }
     if (argc > 3) {
@@ -124,6 +125,15 @@ int main(int argc, char **argv)
     }
     fclose(out);
     bs_tick_destroy(s);
+    if (argc > 6) {
+        FILE *tf = fopen(argv[6], "w");
+        if (!tf) {
+            fprintf(stderr, "%s: cannot write %s\n", argv[0], argv[6]);
+            return 2;
+        }
+        for (r = 0; r < total; ++r) fprintf(tf, "%.4f\n", times[r]);
+        fclose(tf);
+    }
     qsort(times, (size_t)total, sizeof(double), compare);
     if (total > 0)
         printf("{\"ticks\": %ld, \"median_us\": %.4f, \"p99_us\": %.4f, \"max_us\": %.4f}\n", total,
