@@ -23,7 +23,7 @@ from biped_slide.bench.tick import replay_steps
 from biped_slide.bench.timing import stats
 from biped_slide.config import load_config
 from biped_slide.controller import BalanceController
-from biped_slide.controller.ctick import EXAMPLE, generate_tick, input_columns
+from biped_slide.controller.ctick import EXAMPLE, input_columns, load_tick
 from biped_slide.model import BipedModel
 from biped_slide.scenario import load_scenario, make_engine, release
 from biped_slide.terms import TermProvider
@@ -40,19 +40,21 @@ def bench_c_tick(model: BipedModel, recordings: list[Recording], repeats: int) -
     """The example's per-tick times (``TIMES`` file of ``main.c``) over every recording, ``repeats`` passes each."""
     if shutil.which("make") is None:
         return {"error": "make not found"}
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        generate_tick(work, model, load_config(), compile=False)
-        proc = subprocess.run(["make"], cwd=work, capture_output=True, text=True, check=False)
+    library, _ = load_tick(model, load_config())  # the cached folder of the sources; the example is built beside
+    example = library.parent / EXAMPLE
+    if not example.is_file():
+        proc = subprocess.run(["make", EXAMPLE], cwd=library.parent, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             return {"error": f"make failed: {proc.stderr.strip()[:200]}"}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
         times: list[float] = []
         per: dict[str, dict] = {}
         for rec in recordings:
             src, out, tfile = work / f"{rec.name}.csv", work / f"{rec.name}.out.csv", work / f"{rec.name}.times"
             write_recording_csv(rec, src)
             subprocess.run(
-                [str(work / EXAMPLE), str(src), str(out), rec.mode.value, repr(float(rec.mu)), str(repeats),
+                [str(example), str(src), str(out), rec.mode.value, repr(float(rec.mu)), str(repeats),
                  str(tfile)],
                 capture_output=True, text=True, check=True,
             )  # fmt: skip

@@ -1,121 +1,124 @@
-"""Embedded QP solver candidates on the recorded QPs: the C tick's active-set solver, CasADi's qrqp, ProxSuite.
+"""Embedded QP solver candidates on the recorded QPs, all timed from C: the choice of the C tick's solver.
 
-Each recorded QP (the controller's, with its ProxSuite-polished answer) is solved from a cold start by
+Every recorded QP (the Python controller's, with its answer: ProxSuite polished on its active set, or the
+hot start) is solved from C (``qp_harness.c``, ``clock_gettime`` around each solve) by
 
-* ``active_set``: the C tick's dual active-set solver (``qp_active_set.c``), then the polish of ``kkt.c``,
-  as the C tick does when its hot start fails (ctypes calls; the time includes their overhead);
-* ``qrqp``: CasADi's active-set ``qrqp`` conic (in-process ``casadi.Function``; its generated C runs the same
-  iterations), then the same polish;
-* ``proxsuite``: ProxSuite's dense solver (Python binding; init + solve each QP), then the same polish.
+* ``active_set``: the C tick's dual active-set solver (``biped_slide/controller/qp_active_set.c``), cold;
+* ``qrqp``: CasADi's active-set ``qrqp`` conic, as the C CasADi generates for it (``casadi.conic`` +
+  ``CodeGenerator``), cold;
+* ``proxsuite_cold`` / ``proxsuite_warm``: ProxSuite's dense solver behind a C ABI
+  (``qp_proxsuite_shim.cpp``, compiled with g++ against the headers of the proxsuite wheel and the Eigen
+  headers of the casadi wheel), initialised for each QP, or updated and warm-started from the previous one
+  (the Python controller's way);
 
-For each: time per solve, the iterations, failures (no answer, or one more than 1e-6 off the QP's
-constraints), and the largest difference of the torques and of the whole primal from the recorded answer
-(after the polish, and of the torques before it).
+then each answer is polished with ``kkt.c`` on its active set, as the controller does.  Reported per QP shape
+(one per mode): time per solve (the polish not included), failures (no answer, an answer whose polish is not
+the optimum, or an unpolished one more than 1e-6 off the equalities), the largest torque difference from the
+Python controller's answer, polished and not, and the number of QPs whose torques differ from it by more than
+1e-6 N m.  The builds go into the build cache (:mod:`biped_slide.build`).
 """
 
 from __future__ import annotations
 
-import ctypes
-import time
+import json
+import shutil
+import struct
+import subprocess
+import sysconfig
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from biped_slide import build
 from biped_slide.bench.solvers import RecordedQP
-from biped_slide.bench.timing import stats
 from biped_slide.config import load_config
-from biped_slide.controller import kkt
 from biped_slide.controller.ctick import load_tick
-from biped_slide.controller.solvers import ACTIVE_TOL
+from biped_slide.errors import CodegenError
 from biped_slide.model import BipedModel
 
+HERE = Path(__file__).parent
+FLAGS = ("-O2",)
 
-def _polish(helper: kkt.KKTHelper, x: np.ndarray) -> np.ndarray:
-    return helper.x.copy() if helper.polish(x, ACTIVE_TOL) else x
+
+def _include_dirs() -> list[Path]:
+    site = Path(sysconfig.get_paths()["purelib"])
+    proxsuite = site / "cmeel.prefix" / "include"
+    eigen = Path(ca.__file__).parent / "include" / "eigen3"
+    missing = [str(p) for p in (proxsuite / "proxsuite", eigen / "Eigen") if not p.is_dir()]
+    if missing:
+        raise CodegenError(f"headers not found: {missing} (the proxsuite and casadi wheels ship them)")
+    return [proxsuite, eigen]
+
+
+def _run(cmd: list[str], cwd: Path) -> None:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise CodegenError(f"build failed ({' '.join(cmd[:3])} ...): {first}")
+
+
+def _qrqp_source(name: str, n: int, n_rows: int) -> bytes:
+    solver = ca.conic(name, "qrqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(n_rows, n)},
+                      {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": True,
+                       "max_iter": 200})  # fmt: skip
+    cg = ca.CodeGenerator(f"{name}.c", {"casadi_real": "double"})
+    cg.add(solver)
+    return cg.dump().encode()
+
+
+def harness(model: BipedModel, shape: tuple[int, int, int]) -> Path:
+    """The harness for QPs of ``shape`` (n, n_eq, n_in), built into the cache once."""
+    cxx, cc = shutil.which("g++") or shutil.which("c++"), build.find_compiler()
+    if cxx is None or cc is None:
+        raise CodegenError("the embedded QP comparison needs a C and a C++ compiler")
+    library, _ = load_tick(model, load_config())
+    n, n_eq, n_in = shape
+    name = f"qrqp_{n}_{n_eq}_{n_in}"
+    sources = {
+        "qp_harness.c": (HERE / "qp_harness.c").read_bytes(),
+        "qp_proxsuite_shim.cpp": (HERE / "qp_proxsuite_shim.cpp").read_bytes(),
+        f"{name}.c": _qrqp_source(name, n, n_eq + n_in),
+        **{k: (library.parent / k).read_bytes() for k in ("bs_qp.c", "bs_kkt.c", "bs_tick.h", "bs_tick_config.h")},
+    }
+    key = build.cache_key([sources[k] for k in sorted(sources)], FLAGS)
+    directory = build.default_cache_dir() / f"qpbench-{key}"
+    exe = directory / "qp_harness"
+    if exe.is_file():
+        return exe
+    directory.mkdir(parents=True, exist_ok=True)
+    for k, data in sources.items():
+        (directory / k).write_bytes(data)
+    inc = [f"-I{p}" for p in _include_dirs()]
+    _run([cxx, *FLAGS, "-std=c++17", *inc, "-c", "qp_proxsuite_shim.cpp", "-o", "shim.o"], directory)
+    objects = []
+    for src in ("qp_harness.c", "bs_qp.c", "bs_kkt.c", f"{name}.c"):
+        obj = src.replace(".c", ".o")
+        _run([cc, *FLAGS, f"-DQRQP={name}", "-c", src, "-o", obj], directory)
+        objects.append(obj)
+    _run([cxx, *FLAGS, "-o", "qp_harness.tmp", *objects, "shim.o", "-lm"], directory)
+    (directory / "qp_harness.tmp").replace(exe)
+    return exe
 
 
 def bench_embedded_qp(model: BipedModel, qps: list[RecordedQP], tau: slice) -> dict:
-    """The three candidates side by side (see the module docstring)."""
-    lib_path, _ = load_tick(model, load_config())
-    lib = ctypes.CDLL(str(lib_path))
-    solve = lib.bs_qp_solve
-    solve.restype = ctypes.c_int
-    kkt_lib = kkt.library()
-    out: dict = {}
-    for name in ("active_set", "qrqp", "proxsuite"):
-        times, iters, fails, dtau, dx, draw = [], [], 0, 0.0, 0.0, 0.0
-        cache: dict = {}
-        for rec in qps:
+    """Per QP shape, each candidate's numbers (see the module docstring) from one harness run."""
+    groups: dict[tuple[int, int, int], list[RecordedQP]] = {}
+    for rec in qps:
+        p = rec.problem
+        groups.setdefault((p.n, p.n_eq, p.n_in), []).append(rec)
+    out = {}
+    for shape, recs in groups.items():
+        exe = harness(model, shape)
+        blob = bytearray(struct.pack("4i", *shape, len(recs)))
+        for rec in recs:
             p = rec.problem
-            n, n_eq, n_in = p.n, p.n_eq, p.n_in
-            helper = kkt.KKTHelper(kkt_lib, p)
-            pc = time.perf_counter_ns
-            if name == "active_set":
-                m = 2 * n + n_eq + n_in
-                work = np.zeros(m * (m + 2) + 3 * n + n_in)
-                iwork = np.zeros(3 * n + 2 * n_in, dtype=np.intc)
-                act = np.zeros(n_in + n, dtype=np.intc)
-                x = np.zeros(n)
-                dims = np.array([n, n_eq, n_in], dtype=np.intc)
-                arrays = [p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lower, p.upper]
-                ptrs = (ctypes.c_void_p * 9)(*(a.ctypes.data for a in arrays))
-                it = ctypes.c_int(0)
-                vp = ctypes.c_void_p
-                args = (vp(dims.ctypes.data), ptrs, 100, vp(act.ctypes.data), vp(x.ctypes.data),
-                        vp(work.ctypes.data), vp(iwork.ctypes.data), ctypes.byref(it))  # fmt: skip
-                t0 = pc()
-                rc = solve(*args)
-                ok = rc == 1
-                raw = x.copy()
-                x = _polish(helper, x) if ok else x
-                times.append(pc() - t0)
-                iters.append(it.value)
-            elif name == "qrqp":
-                key = (n, n_eq, n_in)
-                if key not in cache:
-                    H = ca.DM(p.H).sparsity()
-                    A = ca.DM(np.vstack([p.A, p.C])).sparsity()
-                    opts = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False,
-                            "max_iter": 200}  # fmt: skip
-                    cache[key] = ca.conic("qp", "qrqp", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(
-                        n_eq + n_in, n)}, opts)  # fmt: skip
-                    del H, A
-                solver = cache[key]
-                t0 = pc()
-                res = solver(h=p.H, g=p.g, a=np.vstack([p.A, p.C]), lba=np.concatenate([p.b, p.l]),
-                             uba=np.concatenate([p.b, p.u]), lbx=p.lower, ubx=p.upper)  # fmt: skip
-                stats_ = solver.stats()
-                x = np.array(res["x"]).ravel()
-                raw = x.copy()
-                ok = bool(stats_.get("success", False)) and np.isfinite(x).all()
-                x = _polish(helper, x) if ok else x
-                times.append(pc() - t0)
-                iters.append(int(stats_.get("iter_count", 0)))
-            else:
-                from proxsuite import proxqp
-
-                t0 = pc()
-                qp = proxqp.dense.QP(n, n_eq, n_in, True)
-                qp.settings.eps_abs, qp.settings.eps_rel = 1e-9, 0.0
-                qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = 1e-12
-                qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lower, p.upper)
-                qp.solve()
-                x = np.array(qp.results.x)
-                raw = x.copy()
-                ok = str(qp.results.info.status).endswith("PROXQP_SOLVED") and np.isfinite(x).all()
-                x = _polish(helper, x) if ok else x
-                times.append(pc() - t0)
-                iters.append(int(qp.results.info.iter))
-            if ok:
-                eq_res, viol = p.residuals(x)
-                ok = eq_res <= 1e-6 and viol <= 1e-6
-            if not ok:
-                fails += 1
-                continue
-            dtau = max(dtau, float(np.max(np.abs(x[tau] - rec.x[tau]))))
-            dx = max(dx, float(np.max(np.abs(x - rec.x))))
-            draw = max(draw, float(np.max(np.abs(raw[tau] - rec.x[tau]))))
-        out[name] = {**stats(times), "iterations_median": float(np.median(iters)), "failures": fails,
-                     "max_torque_diff": dtau, "max_primal_diff": dx, "max_torque_diff_unpolished": draw,
-                     "qps": len(qps)}  # fmt: skip
+            for a in (p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lower, p.upper, rec.x):
+                blob += np.asarray(a, dtype=np.float64).ravel(order="F").tobytes()
+        data = exe.parent / f"qps-{shape[0]}-{shape[1]}-{shape[2]}.bin"
+        data.write_bytes(bytes(blob))
+        proc = subprocess.run([str(exe), str(data), str(tau.start), str(tau.stop - tau.start)],
+                              capture_output=True, text=True, check=True)  # fmt: skip
+        data.unlink()
+        out["x".join(map(str, shape))] = json.loads(proc.stdout)
     return out

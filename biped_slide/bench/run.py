@@ -123,7 +123,7 @@ def run_bench(
     result["c_tick_p99_us"] = result["c_tick"].get("step", {}).get("p99_us")
     result["python_c_tick"] = bench_python_c_tick(model, recordings, provider, repeats=1 if quick else 3)
     result["python_c_tick_median_us"] = result["python_c_tick"]["step"]["median_us"]
-    result["pybullet_loop"] = bench_pybullet_loop(model, "trapezoid", duration=2.0 if quick else 10.0)
+    result["pybullet_loop"] = bench_pybullet_loop(model, "trapezoid", duration=1.0 if quick else 10.0)
     result["pybullet_c_realtime_factor"] = result["pybullet_loop"]["realtime_factor"]
     result["agreement_ok"] = bool(
         all(e["agrees"] for e in result["code_paths"].values())
