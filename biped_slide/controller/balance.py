@@ -143,6 +143,7 @@ class _QPInputs:
 
 
 _NAN = float("nan")
+_MODE_NAMES = tuple(mode_.value for mode_ in C_MODES)
 _ns = time.perf_counter_ns
 
 #: What lies between consecutive ``marks`` of :meth:`BalanceController.step`.
@@ -328,14 +329,13 @@ class BalanceController:
             own = f.problem
             problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
             self._c_problems[mode_] = (problem, arrays[9:])
-        n_p = len(self.posture_joints)
-        k = 14
-        self._c_slices = (slice(k, k + n_p), slice(k + n_p, k + 2 * n_p), slice(k + 2 * n_p, k + 3 * n_p))
-        k += 3 * n_p
-        self._c_slack = (k, slice(k + 1, k + 1 + n_p))
-        k += 1 + n_p
-        self._c_force = (k, k + 1)
-        self._c_tau = slice(k + 2, k + 2 + len(self.tau_max))
+        n_p, k = len(self.posture_joints), 14  # bs_tick_record's doubles: 14 scalars, then the arrays
+        i_U = k + 3 * n_p
+        i_fx = i_U + 1 + n_p
+        self._c_slices = (
+            slice(k, k + n_p), slice(k + n_p, k + 2 * n_p), slice(k + 2 * n_p, i_U),  # posture refs
+            i_U, slice(i_U + 1, i_fx), i_fx, slice(i_fx + 2, i_fx + 2 + len(self.tau_max)),
+        )  # fmt: skip
 
     @property
     def last_solution(self) -> QPSolution | None:
@@ -364,24 +364,23 @@ class BalanceController:
     def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
         """:meth:`step` in C (bs_tick_step): one foreign call, the record read from its struct."""
         ct = self._ctick
-        inputs = ct.inputs
-        nq = self.model.nq
+        shape = ct.shape
         try:
-            if type(q) is np.ndarray and q.shape == ct.shape:  # the common case, without conversions
-                inputs[:nq] = q
+            if type(q) is np.ndarray and q.shape == shape:  # the common case, without conversions
+                ct.q[...] = q
             else:
-                inputs[:nq] = np.asarray(q, dtype=float).reshape(nq)
-            if type(v) is np.ndarray and v.shape == ct.shape:
-                inputs[nq : 2 * nq] = v
+                ct.q[...] = np.asarray(q, dtype=float).reshape(shape)
+            if type(v) is np.ndarray and v.shape == shape:
+                ct.v[...] = v
             else:
-                inputs[nq : 2 * nq] = np.asarray(v, dtype=float).reshape(nq)
+                ct.v[...] = np.asarray(v, dtype=float).reshape(shape)
             if type(contact_force) is np.ndarray and contact_force.shape == (2,):
-                inputs[2 * nq : 2 * nq + 2] = contact_force
+                ct.force[...] = contact_force
             else:
-                inputs[2 * nq : 2 * nq + 2] = np.asarray(contact_force, dtype=float).reshape(2)
-            inputs[ct.i_t] = t
+                ct.force[...] = np.asarray(contact_force, dtype=float).reshape(2)
+            ct.inputs[ct.i_t] = t
         except (TypeError, ValueError):
-            inputs[ct.i_t] = _NAN  # the C tick's fallback
+            ct.inputs[ct.i_t] = _NAN  # the C tick's fallback
         ct._step(*ct._args)
         d = ct.record_doubles.tolist()
         mode_i, switched, ok, status_i, iterations, fallback, flight, held = ct.record_ints.tolist()
@@ -390,17 +389,14 @@ class BalanceController:
         status = C_QP_STATUS[status_i]
         if status_i != 3:  # a QP was assembled (not an invalid input)
             self.last_problem = self._c_problems[mode][0]
-            self._c_pending = (mode, bool(ok), status, iterations)
-        s1, s2, s3 = self._c_slices
-        i_U, i_q = self._c_slack
-        fx, fy = self._c_force
-        tau = ct.tau.copy()
+            self._c_pending = (mode, ok == 1, status, iterations)
+        s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
         rec = TickRecord(
-            d[0], mode.value, bool(switched), d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
-            d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), bool(ok), status, iterations, bool(fallback),
-            d[i_U], tuple(d[i_q]), d[fx], d[fy], tuple(d[self._c_tau]), bool(flight), bool(held),
+            d[0], _MODE_NAMES[mode_i], switched == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10],
+            d[11], d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), ok == 1, status, iterations, fallback == 1,
+            d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), flight == 1, held == 1,
         )  # fmt: skip
-        return tau, rec
+        return ct.tau.copy(), rec
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
         """The parameters the mode's equation is evaluated with (the friction one is refreshed each tick)."""
