@@ -47,6 +47,21 @@ def test_codegen_no_compile(tmp_path: Path) -> None:
     assert not (tmp_path / codegen.library_name()).exists()
 
 
+def test_codegen_controller_honours_robot_and_set(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "tick"
+    args = ["codegen", "--controller", "--no-compile", "--robot", "biped_with_arm", "--out", str(out)]
+    assert main([*args, "--set", "sliding.epsilon=0.03"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["sizes"] == {"nq": 6, "n_act": 3, "n_posture": 2} and manifest["library"] is None
+    assert manifest["input_columns"][-2:] == ["fx", "fy"] and len(manifest["input_columns"]) == 1 + 12 + 2
+    assert "0.03," in (out / "bs_tick_model.c").read_text()
+    assert {"bs_tick.h", "bs_tick.c", "main.c", "Makefile"} <= {p.name for p in out.iterdir()}
+    assert main([*args, "--set", "sliding.epsilon=0.03", "--check"]) == 0
+    assert main([*args, "--check"]) == 1  # other parameters: stale
+    assert "stale" in capsys.readouterr().err
+    assert main(["codegen", "--controller", "--out", str(out), "--set", "controller.backend=fortran"]) == 2
+
+
 @pytest.mark.slow
 def test_verify_command() -> None:
     out = _run("verify", "--states", "20")

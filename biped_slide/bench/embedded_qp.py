@@ -13,7 +13,7 @@ hot start) is solved from C (``qp_harness.c``, ``clock_gettime`` around each sol
 
 then each answer is polished with ``kkt.c`` on its active set, as the controller does.  Reported per QP shape
 (one per mode): time per solve (the polish not included), failures (no answer, an answer whose polish is not
-the optimum, or an unpolished one more than 1e-6 off the equalities), the largest torque difference from the
+the optimum, or an unpolished one more than 1e-6 off its constraints), the largest torque difference from the
 Python controller's answer, polished and not, and the number of QPs whose torques differ from it by more than
 1e-6 N m.  The builds go into the build cache (:mod:`biped_slide.build`).
 """
@@ -39,6 +39,8 @@ from biped_slide.model import BipedModel
 
 HERE = Path(__file__).parent
 FLAGS = ("-O2",)
+#: The candidates, in the harness's order.
+SOLVER_NAMES = ("active_set", "qrqp", "proxsuite_cold", "proxsuite_warm")
 
 
 def _include_dirs() -> list[Path]:
@@ -116,9 +118,21 @@ def bench_embedded_qp(model: BipedModel, qps: list[RecordedQP], tau: slice) -> d
             for a in (p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lower, p.upper, rec.x):
                 blob += np.asarray(a, dtype=np.float64).ravel(order="F").tobytes()
         data = exe.parent / f"qps-{shape[0]}-{shape[1]}-{shape[2]}.bin"
+        per = data.with_suffix(".txt")
         data.write_bytes(bytes(blob))
-        proc = subprocess.run([str(exe), str(data), str(tau.start), str(tau.stop - tau.start)],
+        proc = subprocess.run([str(exe), str(data), str(tau.start), str(tau.stop - tau.start), str(per)],
                               capture_output=True, text=True, check=True)  # fmt: skip
+        result = json.loads(proc.stdout)
+        flights = np.array([rec.flight for rec in recs])
+        rows = np.loadtxt(per, ndmin=2)
+        for k, name in enumerate(SOLVER_NAMES):  # where the failures and the differing torques are
+            mine = rows[rows[:, 0] == k]
+            index = mine[:, 1].astype(int)
+            off = (mine[:, 2] == 1) | (np.nan_to_num(mine[:, 3], nan=0.0) > 1e-6)
+            result[name]["failed_or_off_in_flight"] = int(np.sum(off & flights[index]))
+            result[name]["failed_or_off_in_contact"] = int(np.sum(off & ~flights[index]))
+        result["flight_qps"] = int(flights.sum())
         data.unlink()
-        out["x".join(map(str, shape))] = json.loads(proc.stdout)
+        per.unlink()
+        out["x".join(map(str, shape))] = result
     return out

@@ -2,9 +2,12 @@
  * the C tick's dual active-set solver (bs_qp.c), CasADi's qrqp (its generated C, function QRQP) and ProxSuite
  * (qp_proxsuite_shim.cpp, cold and warm-started), each answer then polished by kkt.c; clock_gettime around each
  * solve.  A failure is no answer, an answer whose polish is not the optimum (a multiplier of the wrong sign, or
- * stationarity off by more than 1e-6), or an unpolished answer more than 1e-6 off the equalities.  Hand-written.
+ * stationarity off by more than 1e-6), or an unpolished answer more than 1e-6 off its constraints (the rule of
+ * ProxSuiteSolver for an answer the polish refuses).  Hand-written.
  *
- *     qp_harness QPS.bin TAU_START N_ACT > result.json
+ *     qp_harness QPS.bin TAU_START N_ACT [PER_QP.txt] > result.json
+ * PER_QP.txt, if given, gets one line per solver and QP: solver index, QP index, status (0 solved, 1 failed),
+ * largest torque difference from x_ref after the polish.
  *
  * QPS.bin: int32 n, n_eq, n_in, count, then count records of doubles H (n x n), g, A (n_eq x n), b, C (n_in x n),
  * l, u, lower, upper, x_ref (the Python controller's answer), matrices column-major. */
@@ -44,7 +47,7 @@ static int compare(const void *a, const void *b)
 
 int main(int argc, char **argv)
 {
-    FILE *f;
+    FILE *f, *per = NULL;
     int hdr[4], n, n_eq, n_in, count, rec_len, k, s, tau0, n_act;
     double *data;
     const char *names[4] = {"active_set", "qrqp", "proxsuite_cold", "proxsuite_warm"};
@@ -59,6 +62,7 @@ int main(int argc, char **argv)
     if (!data || fread(data, sizeof(double), (size_t)rec_len * (size_t)count, f) != (size_t)rec_len * (size_t)count)
         return 2;
     fclose(f);
+    if (argc > 4) per = fopen(argv[4], "w");
     {
         const int m = BS_QP_M(n, n_eq, n_in), dims[3] = {n, n_eq, n_in};
         double *work = malloc(sizeof(double) * (size_t)BS_QP_WORK(n, n_eq, n_in));
@@ -118,6 +122,7 @@ int main(int argc, char **argv)
                     if (!isfinite(x[i])) rc = 1;
                 if (rc != 0) {
                     ++failures;
+                    if (per) fprintf(per, "%d %d 1 nan\n", s, k);
                     continue;
                 }
                 for (i = 0; i < n_act; ++i) {
@@ -133,12 +138,14 @@ int main(int argc, char **argv)
                     }
                     if (!optimal) {
                         ++failures;
+                        if (per) fprintf(per, "%d %d 1 nan\n", s, k);
                         continue;
                     }
                     for (d = 0.0, i = 0; i < n_act; ++i)
                         if (fabs(xp[tau0 + i] - x_ref[tau0 + i]) > d) d = fabs(xp[tau0 + i] - x_ref[tau0 + i]);
                     if (d > dtau) dtau = d;
                     if (d > 1e-6) ++far;
+                    if (per) fprintf(per, "%d %d 0 %.3e\n", s, k, d);
                 } else { /* not polished: the solver's own point must be accurate (ProxSuiteSolver's rule) */
                     double viol = 0.0;
                     for (i = 0; i < n_eq; ++i) {
@@ -146,14 +153,26 @@ int main(int argc, char **argv)
                         for (j = 0; j < n; ++j) t += A[i + j * n_eq] * x[j];
                         if (fabs(t) > viol) viol = fabs(t);
                     }
+                    for (i = 0; i < n_in; ++i) {
+                        double t = 0.0;
+                        for (j = 0; j < n; ++j) t += C[i + j * n_in] * x[j];
+                        if (l[i] - t > viol) viol = l[i] - t;
+                        if (t - u[i] > viol) viol = t - u[i];
+                    }
+                    for (j = 0; j < n; ++j) {
+                        if (lower[j] - x[j] > viol) viol = lower[j] - x[j];
+                        if (x[j] - upper[j] > viol) viol = x[j] - upper[j];
+                    }
                     if (viol > 1e-6) {
                         ++failures;
+                        if (per) fprintf(per, "%d %d 1 nan\n", s, k);
                         continue;
                     }
                     for (d = 0.0, i = 0; i < n_act; ++i)
                         if (fabs(x[tau0 + i] - x_ref[tau0 + i]) > d) d = fabs(x[tau0 + i] - x_ref[tau0 + i]);
                     if (d > dtau) dtau = d;
                     if (d > 1e-6) ++far;
+                    if (per) fprintf(per, "%d %d 0 %.3e\n", s, k, d);
                 }
             }
             qsort(times, (size_t)count, sizeof(double), compare);
@@ -166,6 +185,7 @@ int main(int argc, char **argv)
         }
         printf("}\n");
         bs_prox_free(prox);
+        if (per) fclose(per);
     }
     return 0;
 }

@@ -32,6 +32,7 @@ class RecordedQP:
     mode: str
     problem: QPProblem
     x: np.ndarray
+    flight: bool = False  # the tick was a flight (its torque was not applied)
 
 
 def recorded_qps(
@@ -45,7 +46,7 @@ def recorded_qps(
         for q, v, f, t in rec.states()[:limit]:
             _, r = ctrl.step(q, v, f, t)
             if r.qp_ok and ctrl.last_problem is not None:
-                out.append(RecordedQP(r.mode, ctrl.last_problem.copy(), ctrl.last_solution.x.copy()))
+                out.append(RecordedQP(r.mode, ctrl.last_problem.copy(), ctrl.last_solution.x.copy(), r.flight))
     return out
 
 
