@@ -366,6 +366,7 @@ def test_c_backend_gives_the_python_records_on_the_recorded_log(model) -> None:
     assert np.isfinite(bad).all()
 
 
+@pytest.mark.slow  # builds the C tick of other parameters (about 10 s the first time)
 def test_c_backend_takes_new_parameters_keeping_its_history(model) -> None:
     inputs, mode, mu = _recorded()
     nq = model.nq

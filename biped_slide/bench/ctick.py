@@ -84,7 +84,8 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> di
     """A closed-loop PyBullet run with the C controller, the controller's and PyBullet's time per tick apart.
 
     ``floor_realtime_factor`` is what the loop would reach with a controller that took no time
-    (PyBullet's step alone); ``realtime_factor`` what it reaches with the C controller.
+    (PyBullet's step and the reading of its state alone); ``realtime_factor`` what it reaches with the
+    C controller.
     """
     sc = load_scenario(scenario)
     config = sc.controller_config()
@@ -97,24 +98,27 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> di
         q0, v0 = release(sc, model)
         sim.reset(q0, v0)
         n = round(duration / sc["scenario.dt"])
-        ctrl_ns, sim_ns = [], []
+        ctrl_ns, sim_ns, read_ns = [], [], []
         pc = time.perf_counter_ns
         force = np.array(sim.force, dtype=float)
         start = pc()
         for _ in range(n):
             t0 = pc()
-            tau, _ = ctrl.step(sim.q.copy(), sim.v.copy(), force, sim.t)
+            q, v, t = sim.q.copy(), sim.v.copy(), sim.t  # the engine's state (PyBullet's joint states)
             t1 = pc()
+            tau, _ = ctrl.step(q, v, force, t)
+            t2 = pc()
             force = sim.step(tau)
-            sim_ns.append(pc() - t1)
-            ctrl_ns.append(t1 - t0)
+            sim_ns.append(pc() - t2)
+            ctrl_ns.append(t2 - t1)
+            read_ns.append(t1 - t0)
             if sim.fall_reason() is not None:
                 break
         wall = (pc() - start) * 1e-9
     finally:
         sim.close()
     simulated = len(sim_ns) * sc["scenario.dt"]
-    sim_s = sum(sim_ns) * 1e-9
+    sim_s = (sum(sim_ns) + sum(read_ns)) * 1e-9
     return {
         "scenario": scenario,
         "simulated_s": simulated,
@@ -122,4 +126,5 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> di
         "floor_realtime_factor": simulated / sim_s,
         "controller": stats(ctrl_ns),
         "pybullet_step": stats(sim_ns),
+        "pybullet_state_read": stats(read_ns),
     }

@@ -346,7 +346,8 @@ def markdown(r: dict) -> str:
         for label, e in (("bs_tick_step timed from C (generated example, clock_gettime)", ct.get("step")),
                          ("BalanceController(backend='c').step", pc.get("step")),
                          ("closed loop: the C controller's step", loop.get("controller")),
-                         ("closed loop: PyBullet's step", loop.get("pybullet_step"))):  # fmt: skip
+                         ("closed loop: PyBullet's step", loop.get("pybullet_step")),
+                         ("closed loop: reading PyBullet's q, v", loop.get("pybullet_state_read"))):  # fmt: skip
             if e:
                 lines.append(f"| {label} | {_fmt(e['median_us'], 2)} | {_fmt(e['p99_us'], 2)} "
                              f"| {_fmt(e['max_us'], 0)} | {e['n']} |")  # fmt: skip
@@ -354,8 +355,8 @@ def markdown(r: dict) -> str:
             lines.append(f"| bs_tick_step timed from C | failed: {ct['error']} | | | |")
         if loop:
             lines += ["", f"PyBullet closed loop ({loop['scenario']}, {loop['simulated_s']:.1f} s): "
-                      f"{loop['realtime_factor']:.1f}x real time with the C controller; PyBullet's step alone "
-                      f"{loop['floor_realtime_factor']:.1f}x (the floor). Torques of the C backend against the "
+                      f"{loop['realtime_factor']:.1f}x real time with the C controller; PyBullet's step and state "
+                      f"alone {loop['floor_realtime_factor']:.1f}x (the floor). Torques of the C backend against the "
                       f"Python backend: largest difference {pc.get('max_torque_diff_vs_python', math.nan):.1e} N m.",
                       ""]  # fmt: skip
     return "\n".join(lines)

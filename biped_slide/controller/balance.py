@@ -236,6 +236,7 @@ class BalanceController:
         backend: str | None = None,
     ) -> None:
         self._ctick: CompiledTick | None = None
+        self._c_ints: list[int] | None = None  # the C tick's last record's ints (mode, qp_ok, qp_status ...)
         self.model = model or BipedModel()
         self.config = config or load_config()
         if not (math.isfinite(dt) and dt > 0.0):
@@ -338,11 +339,23 @@ class BalanceController:
         )  # fmt: skip
 
     @property
+    def last_problem(self) -> QPProblem | None:
+        """The QP of the last tick that reached the solver (its arrays are reused by the next tick)."""
+        if self._c_ints is not None:
+            return self._c_problems[C_MODES[self._c_ints[0]]][0]
+        return self._last_problem
+
+    @last_problem.setter
+    def last_problem(self, value: QPProblem | None) -> None:
+        self._c_ints = None
+        self._last_problem = value
+
+    @property
     def last_solution(self) -> QPSolution | None:
         """The solution of the last tick's QP (with the C backend, read from its buffers when asked)."""
-        pending = self._c_pending
-        if pending is not None:
-            mode_, ok, status, iterations = pending
+        ints = self._c_ints
+        if ints is not None:
+            mode_, ok, status, iterations = C_MODES[ints[0]], ints[2] == 1, C_QP_STATUS[ints[3]], ints[4]
             problem, (x, duals, stats) = self._c_problems[mode_]
             if ok:
                 n_eq, n_in = problem.n_eq, problem.n_in
@@ -353,12 +366,11 @@ class BalanceController:
                 )  # fmt: skip
             else:
                 self._last_solution = failed_solution(problem, status, iterations)
-            self._c_pending = None
+            return self._last_solution
         return self._last_solution
 
     @last_solution.setter
     def last_solution(self, value: QPSolution | None) -> None:
-        self._c_pending = None
         self._last_solution = value
 
     def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
@@ -383,18 +395,14 @@ class BalanceController:
             ct.inputs[ct.i_t] = _NAN  # the C tick's fallback
         ct._step(*ct._args)
         d = ct.record_doubles.tolist()
-        mode_i, switched, ok, status_i, iterations, fallback, flight, held = ct.record_ints.tolist()
-        mode = C_MODES[mode_i]
-        self.switch.mode = mode
-        status = C_QP_STATUS[status_i]
-        if status_i != 3:  # a QP was assembled (not an invalid input)
-            self.last_problem = self._c_problems[mode][0]
-            self._c_pending = (mode, ok == 1, status, iterations)
+        i = ct.record_ints.tolist()  # mode, switched, qp_ok, qp_status, qp_iterations, fallback, flight, force_held
+        if i[3] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
+            self._c_ints = i
         s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
         rec = TickRecord(
-            d[0], _MODE_NAMES[mode_i], switched == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10],
-            d[11], d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), ok == 1, status, iterations, fallback == 1,
-            d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), flight == 1, held == 1,
+            d[0], _MODE_NAMES[i[0]], i[1] == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
+            d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), i[2] == 1, C_QP_STATUS[i[3]], i[4], i[5] == 1,
+            d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), i[6] == 1, i[7] == 1,
         )  # fmt: skip
         return ct.tau.copy(), rec
 
@@ -502,6 +510,8 @@ class BalanceController:
     @property
     def mode(self) -> Mode:
         """The current mode."""
+        if self._ctick is not None:
+            return C_MODES[self._ctick.lib.bs_tick_mode(self._ctick.state)]
         return self.switch.mode
 
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
@@ -513,7 +523,7 @@ class BalanceController:
         self._contact_seen = False
         self._force_last = np.zeros(2)
         self._U_prev: float | None = None
-        self.last_problem: QPProblem | None = None
+        self.last_problem = None
         self.last_solution = None
         if self._ctick is not None:
             self._ctick.reset(mode, mu)
