@@ -80,8 +80,8 @@ def bench_python_c_tick(model: BipedModel, recordings: list[Recording], provider
     return {"step": stats(step_ns), "max_torque_diff_vs_python": max_diff}
 
 
-def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> dict:
-    """A closed-loop PyBullet run with the C controller, the controller's and PyBullet's time per tick apart.
+def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backend: str = "c") -> dict:
+    """A closed-loop PyBullet run with the C controller (or ``backend``'s), its and PyBullet's time per tick apart.
 
     ``floor_realtime_factor`` is what the loop would reach with a controller that took no time
     (PyBullet's step and the reading of its state alone); ``realtime_factor`` what it reaches with the
@@ -89,7 +89,7 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> di
     """
     sc = load_scenario(scenario)
     config = sc.controller_config()
-    ctrl = BalanceController(model, config, dt=sc["scenario.dt"], backend="c")
+    ctrl = BalanceController(model, config, dt=sc["scenario.dt"], backend=backend)
     mode = ctrl.mode
     friction = sc.friction()
     ctrl.reset(mode, mu=friction(0.0) if mode.value == "sliding" else None)
@@ -121,6 +121,7 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float) -> di
     sim_s = (sum(sim_ns) + sum(read_ns)) * 1e-9
     return {
         "scenario": scenario,
+        "backend": backend,
         "simulated_s": simulated,
         "realtime_factor": simulated / wall,
         "floor_realtime_factor": simulated / sim_s,
