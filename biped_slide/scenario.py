@@ -363,9 +363,20 @@ def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarr
     task's joints at the robot's references, ``release.joints`` (name =
     value) over them.  A nonzero ``release.perturbation`` adds seeded normal
     noise to every posture coordinate.
+
+    A slide that would end within the controller's stopping phase (speed
+    v, v / (mu g) < ``controller.stopping.duration`` D) starts where that
+    phase would have brought it: the balance line's friction scaled by
+    s = v / (mu g D) (the paced target of
+    :func:`~biped_slide.controller.stopping.paced_target`), so a release at
+    0.1 m/s is not a robot leaning back as for a long slide and stopped at
+    once.  Longer slides (the paper's) are released in sliding balance.
     """
     s = scenario
     mu = s.friction()(0.0) if s["scenario.initial_mode"] == "sliding" else 0.0
+    stopping = s.controller_config().stopping
+    if mu > 0.0 and stopping.enabled and stopping.pace_shift:
+        mu *= min(s["release.speed"] / (mu * model.gravity * stopping.duration), 1.0)
     posture = balanced_posture(model, s["release.theta"], s["release.com_offset"], mu=mu, joints=s["release.joints"])
     if s["release.perturbation"] > 0.0:
         rng = np.random.default_rng(s["scenario.seed"])

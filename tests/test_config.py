@@ -11,7 +11,7 @@ from biped_slide.config import ConfigError, default_path, load_config
 
 
 def test_shipped_values_are_tables_2_and_3() -> None:
-    cfg = load_config()
+    cfg = load_config(departures=False)
     sl, st = cfg.sliding, cfg.standing
     assert sl.epsilon == 0.025 and st.epsilon == 0.01
     assert (sl.torso.rho_E, sl.torso.delta_rho_E, sl.torso.rho_U, sl.torso.delta_rho_U) == (0.5, 0.25, 0.04, 0.02)
@@ -72,3 +72,24 @@ def test_bad_files(tmp_path: Path) -> None:
     missing.write_text(default_path("sliding").read_text().replace("rho_q = 1.0", ""))
     with pytest.raises(ConfigError, match=r"missing key\(s\) \['rho_q'\] in sliding.qp"):
         load_config(sliding=missing)
+
+
+def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -> None:
+    from biped_slide.config import read_departures
+
+    named = read_departures()
+    assert named and all(k.split(".")[0] in ("sliding", "standing", "controller") for k in named)
+    paper, default = load_config(departures=False), load_config()
+    for key, value in named.items():  # each departure is in force by default, and differs from the tables
+        root, table, name = key.split(".")
+        assert getattr(getattr(getattr(default, root), table), name) == value
+        assert getattr(getattr(getattr(paper, root), table), name) != value
+    assert default.sliding == paper.sliding  # only standing departs today
+    own = tmp_path / "standing.toml"
+    own.write_text(default_path("standing").read_text())
+    assert load_config(standing=own).standing == paper.standing  # a user's own table file is taken as written
+    assert load_config(overrides={"standing.torso.beta_theta": 0.003}).standing.torso.beta_theta == 0.003
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[departures]\n"knee.kp1" = 1.0\n')
+    with pytest.raises(ConfigError, match=r"knee\.kp1"):
+        load_config(departures=bad)

@@ -31,6 +31,7 @@ _RECORD_COLUMNS = {
     "foot_speed": "foot_speed_m_s",
     "mu_est": "mu_est",
     "mu_used": "mu_used",
+    "mu_equation": "mu_equation",
     "E": "E_kg_m2_s",
     "U": "U_m",
     "U_dot": "U_dot_m_s",

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -33,8 +33,15 @@ _NONNEGATIVE = "nonnegative"
 _ANY = "any"
 
 
-def _field(check: str = _POSITIVE, doc: str = "", choices: tuple[str, ...] = ()) -> Any:
-    return field(metadata={"check": check, "doc": doc, "choices": choices})
+_REQUIRED = object()
+
+
+def _field(check: str = _POSITIVE, doc: str = "", choices: tuple[str, ...] = (), default: Any = _REQUIRED) -> Any:
+    """A parameter; one with a ``default`` may be left out of a file (files written before it existed)."""
+    metadata = {"check": check, "doc": doc, "choices": choices}
+    if default is _REQUIRED:
+        return field(metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,8 @@ class TorsoParams:
     beta_theta: float = _field(_NONNEGATIVE, "m")
     beta_thetadot: float = _field(_NONNEGATIVE, "m")
     theta_ref: float = _field(_ANY, "rad")
+    integral_rate: float = _field(_NONNEGATIVE, "m/s", default=0.0)
+    integral_max: float = _field(_NONNEGATIVE, "m", default=0.0)
 
 
 @dataclass(frozen=True)
@@ -142,6 +151,16 @@ class StoppingParams:
     pace_shift: bool
     exit_duration: float = _field(doc="s")
     pace_speed: float = _field(_NONNEGATIVE, "m/s")
+    reversal_duration: float = _field(doc="s: a slide that turns blends its balance line over this on each side")
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """The ground's slope from the foot's motion and the stick test (biped_slide's, not the paper's)."""
+
+    slope_speed: float = _field(doc="m/s: the slope is read from the foot's velocity only above this speed")
+    time_constant: float = _field(_NONNEGATIVE, "s: low-pass filter of the slope and friction estimates")
+    stick_margin: float = _field(doc="a stopped foot stays when mu >= stick_margin tan|slope|")
 
 
 @dataclass(frozen=True)
@@ -172,12 +191,13 @@ class ControllerConfig:
     friction: FrictionParams
     switch: SwitchParams
     stopping: StoppingParams
+    ground: GroundParams
     flight: FlightParams
     solver: SolverParams
 
 
 def default_path(name: str) -> Path:
-    """Path of a shipped parameter file (``sliding``, ``standing`` or ``controller``)."""
+    """Path of a shipped parameter file (``sliding``, ``standing``, ``controller`` or ``departures``)."""
     return Path(str(resources.files("biped_slide.config") / f"{name}.toml"))
 
 
@@ -207,23 +227,26 @@ def _check(where: str, check: str, value: float) -> None:
         raise ConfigError(f"{where} must be >= 0, got {value!r}")
 
 
-def _check_keys(data: Any, names: list[str], where: str) -> None:
-    """Raise :class:`ConfigError` unless ``data`` is a table with exactly ``names``."""
+def _check_keys(data: Any, names: list[str], where: str, optional: tuple[str, ...] = ()) -> None:
+    """Raise :class:`ConfigError` unless ``data`` is a table with ``names`` (those in ``optional`` may be absent)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be a table, got {data!r}")
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; expected {names}")
-    missing = [n for n in names if n not in data]
+    missing = [n for n in names if n not in data and n not in optional]
     if missing:
         raise ConfigError(f"missing key(s) {missing} in {where}")
 
 
 def _build(cls: type, data: Any, where: str) -> Any:
-    _check_keys(data, [f.name for f in fields(cls)], where)
+    defaulted = tuple(f.name for f in fields(cls) if f.default is not MISSING)
+    _check_keys(data, [f.name for f in fields(cls)], where, defaulted)
     values = {}
     for f in fields(cls):
         key = f"{where}.{f.name}"
+        if f.name not in data:
+            continue  # its default
         raw = data[f.name]
         if f.type == "bool":
             if not isinstance(raw, bool):
@@ -339,11 +362,33 @@ def apply_overrides(tree: dict[str, dict], overrides: dict[str, Any]) -> None:
                 node = node[part]
 
 
+def read_departures(departures: bool | str | Path = True) -> dict[str, Any]:
+    """The departures from Tables 2-3 as dotted keys: the shipped ``departures.toml`` (True), none (False) or a file's.
+
+    Raises
+    ------
+    ConfigError
+        For a file that is not a ``[departures]`` table of dotted keys to values.
+    """
+    if departures is False:
+        return {}
+    path = default_path("departures") if departures is True else Path(departures)
+    data = _read(path)
+    table = data.get("departures")
+    if set(data) != {"departures"} or not isinstance(table, dict):
+        raise ConfigError(f"{path} must hold one [departures] table of dotted keys, got tables {sorted(data)}")
+    for key, value in table.items():
+        if key.split(".")[0] not in ("sliding", "standing", "controller") or isinstance(value, dict):
+            raise ConfigError(f"{path}: departure {key!r} must be a dotted key under sliding, standing or controller")
+    return dict(table)
+
+
 def load_config(
     sliding: str | Path | None = None,
     standing: str | Path | None = None,
     controller: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
+    departures: bool | str | Path = True,
 ) -> ControllerConfig:
     """Read and validate the three parameter files.
 
@@ -354,6 +399,10 @@ def load_config(
     overrides : dict, optional
         Dotted keys rooted at ``sliding``, ``standing`` or ``controller``,
         for example ``{"controller.limits.tau_scale": 0.5}``.
+    departures : bool or str or Path
+        biped_slide's departures from Tables 2-3 (``departures.toml``: dotted
+        keys, applied before ``overrides``, to the shipped files only); False
+        runs the tables as the paper prints them; a path reads another such file.
     """
     paths = {
         "sliding": Path(sliding) if sliding else default_path("sliding"),
@@ -361,11 +410,15 @@ def load_config(
         "controller": Path(controller) if controller else default_path("controller"),
     }
     tree = {name: _read(path) for name, path in paths.items()}
+    shipped = {name for name, given in (("sliding", sliding), ("standing", standing), ("controller", controller))
+               if not given}  # fmt: skip
+    changes = {k: v for k, v in read_departures(departures).items() if k.split(".")[0] in shipped}
+    apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
     _check_keys(
         ctrl,
-        ["limits", "friction", "switch", "stopping", "flight", "solver"],
+        ["limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
         f"controller ({paths['controller']})",
     )
     config = ControllerConfig(
@@ -375,6 +428,7 @@ def load_config(
         friction=_build(FrictionParams, ctrl["friction"], "controller.friction"),
         switch=_build(SwitchParams, ctrl["switch"], "controller.switch"),
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
+        ground=_build(GroundParams, ctrl["ground"], "controller.ground"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
     )

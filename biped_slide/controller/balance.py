@@ -53,6 +53,7 @@ from biped_slide.controller.compiled_qp import (
 )
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.modes import (
     Mode,
     mode_constraints,
@@ -64,8 +65,8 @@ from biped_slide.controller.modes import (
 )
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
-from biped_slide.controller.stopping import paced_target, should_prepare_stop
-from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
+from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop
+from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -79,6 +80,8 @@ class TickRecord:
     """Everything one tick computed, as the paper plots it (SI units).
 
     ``mu_est`` is mu* of Eq. (15); ``mu_used`` the coefficient the QP used;
+    ``mu_equation`` the one the equation used (``mu_used`` but while a slide
+    turns, :class:`~biped_slide.controller.stopping.ReversalBlend`);
     ``E``, ``U``, ``U_ref`` the mode's criterion, equilibrium variable and
     target; ``delta_U`` the torso offset of Eq. (25); ``beta_E``, ``beta_U``
     Eqs. (21)-(22) (``torso_coefficient`` their product); ``*_ref`` the PD
@@ -96,6 +99,7 @@ class TickRecord:
     foot_speed: float
     mu_est: float
     mu_used: float
+    mu_equation: float
     E: float
     U: float
     U_dot: float
@@ -261,6 +265,8 @@ class BalanceController:
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
+        self.ground = GroundEstimate(self.config.ground, dt)
+        self.reversal = ReversalBlend(self.config.stopping)
         self.reset(mode)
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
@@ -356,11 +362,14 @@ class BalanceController:
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
         """Forget the history (filter, switch, last torque, previous U error)."""
         self.friction.reset(mu)
+        self.ground.reset()
+        self.reversal.reset()
         self.switch.reset(mode)
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
         self._contact_seen = False
         self._force_last = np.zeros(2)
+        self._torso_integral = 0.0
         self._U_prev: float | None = None
         self.last_problem: QPProblem | None = None
         self.last_solution: QPSolution | None = None
@@ -375,6 +384,7 @@ class BalanceController:
             mode=self.mode.value,
             switched=False,
             mu_est=self.friction.mu,
+            mu_equation=_NAN,
             posture_ref=tuple(self.posture_references.tolist()),
             posture_dot_ref=(_NAN,) * len(self.posture_joints),
             posture_ddot_ref=(_NAN,) * len(self.posture_joints),
@@ -451,14 +461,19 @@ class BalanceController:
         in_contact = force[1] > cfg.flight.fy_max
         flight = self._contact_seen and not in_contact
         self._contact_seen = self._contact_seen or in_contact
-        # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
-        # slide; the measured F_y carries the controller's own transients (tens of percent
-        # over ~10 ms), which made the prediction, and the mode, flip every tick.
-        decel = abs(mu_est) * m.gravity
-        prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed)
-        switched = self.switch.update(foot_speed, t, prepare)
+        # The contact force decelerates the robot by mu* F_y / m against its motion (slope
+        # included: F_x is the whole horizontal force), and F_y averages m g over a slide; the
+        # measured F_y carries the controller's own transients (tens of percent over ~10 ms),
+        # which made the prediction, and the mode, flip every tick.  Negative: it speeds up.
+        decel = mu_est * m.gravity if foot_speed >= 0.0 else -mu_est * m.gravity
+        self.ground.update(foot_speed, float(terms.J_pc[1] @ v), mu_est, in_contact)
+        can_stick = self.ground.can_stick
+        stopping = self.switch.mode is Mode.STOPPING
+        prepare = can_stick and should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed)
+        switched = self.switch.update(foot_speed, t, prepare, can_stick)
         if switched:
             self._u_error_prev = math.inf
+            self._torso_integral = 0.0
         mode = self.switch.mode
         p = self._mode_params[mode]
         fr = cfg.friction
@@ -470,8 +485,17 @@ class BalanceController:
         qp_, dqp = q[N_BASE:], v[N_BASE:]
         eq_params = self._eq_params[mode]
         friction_parameter = self._friction_parameter[mode]
+        mu_equation = mu_used
+        if mode is Mode.SLIDING and friction_parameter is not None:
+            accel = -mu_est * m.gravity  # the CoM's, F_x / m with F_y ~ m g
+            mu_after = self.ground.mu_star_after(com_speed)
+            blended = self.reversal.update(t, com_speed, foot_speed, accel, mu_est, mu_after, can_stick)
+            if blended is not None:  # a slide about to turn, or just turned: the balance line turns smoothly
+                mu_equation = blended
+        elif self.reversal.active:
+            self.reversal.reset()
         if friction_parameter is not None:
-            eq_params[friction_parameter] = mu_used
+            eq_params[friction_parameter] = mu_equation
         eq = self._eq_terms[mode](qp_, dqp, eq_params)
         E, U = eq.E, eq.U
         first_order = self._first_order[mode]
@@ -486,7 +510,8 @@ class BalanceController:
         beta_E, beta_U = torso_recovery_coefficient(E, self._u_error_prev, p.torso)
         coefficient = beta_E * beta_U
         theta, thetadot = q[N_BASE], v[N_BASE]
-        delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso)
+        delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso, self._torso_integral)
+        self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt)
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
             U_ref = paced_target(cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel)
@@ -524,6 +549,9 @@ class BalanceController:
             problem = formulation.problem
         else:
             ctx = self.ctx
+            if mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
+                eq_params[friction_parameter] = mu_used
+                eq = self._eq_terms[mode](qp_, dqp, eq_params)
             ctx.set_terms(terms, eq)
             ctx.q, ctx.v = q, v
             ctx.U_ddot_ref = task_ref
@@ -564,6 +592,7 @@ class BalanceController:
             foot_speed=foot_speed,
             mu_est=mu_est,
             mu_used=mu_used,
+            mu_equation=mu_equation,
             E=E,
             U=U,
             U_dot=U_dot,

@@ -70,10 +70,13 @@ class ModeSwitch:
         self.mode = mode
         self._slow_since: float | None = None
 
-    def update(self, foot_speed: float, t: float, prepare: bool = False) -> bool:
+    def update(self, foot_speed: float, t: float, prepare: bool = False, can_stick: bool = True) -> bool:
         """Feed the foot's horizontal speed (m/s) at time t (s); True when the mode changed.
 
         ``prepare`` asks for the stopping phase (the slide is about to end).
+        ``can_stick`` False (the ground too steep for its friction,
+        :class:`~biped_slide.controller.ground.GroundEstimate`) keeps the
+        controller sliding through a stop: the foot will slide back.
         """
         p = self.params
         speed = abs(foot_speed) if math.isfinite(foot_speed) else math.inf
@@ -81,11 +84,11 @@ class ModeSwitch:
             self.mode = Mode.STOPPING
             self._slow_since = None
             return True
-        if self.mode is Mode.STOPPING and not prepare and speed > p.slip_speed:
+        if self.mode is Mode.STOPPING and not prepare and (speed > p.slip_speed or not can_stick):
             self.mode = Mode.SLIDING
             return True
         if self.mode is not Mode.STANDING:
-            if speed < p.stop_speed:
+            if speed < p.stop_speed and can_stick:
                 if self._slow_since is None:
                     self._slow_since = t
                 if t - self._slow_since >= p.stop_time:

@@ -28,6 +28,8 @@ import math
 
 from biped_slide.config import StoppingParams
 
+__all__ = ["ReversalBlend", "paced_target", "should_prepare_stop", "time_to_stop"]
+
 
 def time_to_stop(foot_speed: float, decel: float) -> float:
     """Predicted time until the foot stops, |v| / a_c (inf without deceleration)."""
@@ -88,3 +90,99 @@ def paced_target(
     s = min(time_to_stop(com_speed, decel) / params.duration, 1.0)
     floor = s * mu * y_com
     return max(U_ref, floor) if mu > 0.0 else min(U_ref, floor)
+
+
+class ReversalBlend:
+    """A slide that reverses: the balance line turns at the reversal, so the target turns around it.
+
+    On a slope steeper than its friction (the foot cannot stay stopped,
+    :attr:`GroundEstimate.can_stick <biped_slide.controller.ground.GroundEstimate.can_stick>`
+    False) a slide up the slope slows down, stops for an instant and slides
+    back.  Friction turns with the motion, and mu* of Eq. (15) jumps from
+    tan(gamma + s atan mu) to tan(gamma - s atan mu) (gamma the slope, s the
+    direction before): the sliding balance U_sl = x + mu* y = 0 (Eq. 11)
+    moves by (mu*_before - mu*_after) y_com at once, 0.1 m for mu = 0.1 on
+    10 degrees.  Tracking that jump throws the torso (the hip is the
+    fastest way to move the CoM).
+
+    The blend spreads it over ``reversal_duration`` D on both sides of the reversal:
+    the sliding equation is evaluated with the friction parameter
+
+        mu_eq = (1 - w) mu*_before + w mu*_after,   w = clamp(1/2 + tau / (2 D), 0, 1),
+
+    tau = -T (the predicted time to the reversal, |v| / a) before it and the
+    time since it after; before, mu*_after is predicted from the slope and
+    the kinetic friction, after, mu*_before is the last estimate before the
+    reversal.  The contact model of the QP keeps the measured mu* throughout.
+    """
+
+    def __init__(self, params: StoppingParams) -> None:
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        """No reversal under way."""
+        self.direction = 0.0  # the slide's direction before the reversal; 0: none expected
+        self.t_reversal: float | None = None
+        self.mu_before = 0.0
+        self._mu_before_last = 0.0
+
+    @property
+    def active(self) -> bool:
+        return self.direction != 0.0
+
+    def update(
+        self,
+        t: float,
+        com_speed: float,
+        foot_speed: float,
+        accel: float,
+        mu_est: float,
+        mu_after: float,
+        can_stick: bool,
+    ) -> float | None:
+        """The friction parameter for the equation this tick, or None (no reversal: use mu*).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        com_speed, foot_speed : float
+            The CoM's and the foot's horizontal velocities, m/s.  The time to
+            the reversal is the CoM's, |v_com| / a: it slows down at a whatever
+            the joints do, unlike the foot, whose speed the blend itself changes.
+        accel : float
+            The CoM's horizontal acceleration, F_x / m = -mu* F_y / m, m/s^2.
+        mu_est : float
+            mu* of Eq. (15) now.
+        mu_after : float
+            mu* predicted after the reversal
+            (:meth:`GroundEstimate.mu_star_after <biped_slide.controller.ground.GroundEstimate.mu_star_after>`).
+        can_stick : bool
+            Whether a stopped foot could stay stopped (then the slide ends, it does not reverse).
+        """
+        D = self.params.reversal_duration
+        if not self.active:
+            if can_stick or com_speed == 0.0 or foot_speed * com_speed <= 0.0:
+                return None
+            if time_to_stop(com_speed, -accel if com_speed > 0.0 else accel) >= D:
+                return None
+            self.direction = 1.0 if com_speed > 0.0 else -1.0
+            self._mu_before_last = mu_est
+        if self.t_reversal is None:
+            if foot_speed * self.direction <= 0.0 or com_speed * self.direction <= 0.0:  # it has turned
+                self.t_reversal = t
+                self.mu_before = self._mu_before_last
+            else:
+                T = time_to_stop(com_speed, -accel * self.direction)
+                if can_stick or T > 1.5 * D:  # it will not reverse after all
+                    self.reset()
+                    return None
+                self._mu_before_last = mu_est
+                w = 0.5 * (1.0 - min(T / D, 1.0))
+                return (1.0 - w) * mu_est + w * mu_after
+        w = 0.5 + (t - self.t_reversal) / (2.0 * D)
+        if w >= 1.0:
+            self.reset()
+            return None
+        return (1.0 - w) * self.mu_before + w * mu_est

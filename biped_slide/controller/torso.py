@@ -33,17 +33,42 @@ def torso_recovery_coefficient(E: float, u_error_prev: float, params: TorsoParam
 TORSO_SIGN = -1.0
 
 
-def equilibrium_offset(theta: float, thetadot: float, coefficient: float, params: TorsoParams) -> float:
-    """Delta U_n of Eqs. (23)-(25).
+def torso_angle_error(theta: float, params: TorsoParams) -> float:
+    """Delta U_theta of Eq. (23): clamp((theta_ref - theta) / Delta_theta, -1, 1), in the paper's sign."""
+    return clamp(TORSO_SIGN * (params.theta_ref - theta) / params.delta_theta, -1.0, 1.0)
 
-    Delta U = beta_E beta_U (beta_theta Delta U_theta + beta_thetadot Delta U_thetadot) with
+
+def equilibrium_offset(
+    theta: float, thetadot: float, coefficient: float, params: TorsoParams, integral: float = 0.0
+) -> float:
+    """Delta U_n of Eqs. (23)-(25), with biped_slide's integral term.
+
+    Delta U = beta_E beta_U (beta_theta Delta U_theta + beta_thetadot Delta U_thetadot + I) with
     Delta U_theta = clamp((theta_ref - theta) / Delta_theta, -1, 1) and
     Delta U_thetadot = clamp(thetadot / Delta_thetadot, -1, 1), the angles
-    in the paper's sign (``TORSO_SIGN``).
+    in the paper's sign (``TORSO_SIGN``).  ``integral`` is I of
+    :func:`torso_integral` (zero in the paper).
     """
-    th = TORSO_SIGN * theta
-    th_ref = TORSO_SIGN * params.theta_ref
-    thd = TORSO_SIGN * thetadot
-    du_theta = clamp((th_ref - th) / params.delta_theta, -1.0, 1.0)
-    du_thetadot = clamp(thd / params.delta_thetadot, -1.0, 1.0)
-    return coefficient * (params.beta_theta * du_theta + params.beta_thetadot * du_thetadot)
+    du_theta = torso_angle_error(theta, params)
+    du_thetadot = clamp(TORSO_SIGN * thetadot / params.delta_thetadot, -1.0, 1.0)
+    return coefficient * (params.beta_theta * du_theta + params.beta_thetadot * du_thetadot + integral)
+
+
+def torso_integral(integral: float, theta: float, coefficient: float, params: TorsoParams, dt: float) -> float:
+    """The integral term I of the equilibrium offset after one period dt (s), m.
+
+    I' = beta_E beta_U r_I Delta U_theta, |I| <= I_max (``integral_rate`` r_I,
+    ``integral_max`` I_max).  The proportional term beta_theta Delta U_theta
+    of Eq. (23) saturates at beta_theta (2 mm in standing, Table 3); a
+    constant disturbance of the equilibrium larger than that (on a slope the
+    contact point of a round foot sits r sin(slope) from below its centre,
+    4.5 mm for r = 2 cm and 13 degrees; a biased force sensor; a CoM the
+    model places wrong) leaves a steady E, and with it a torso that never
+    stops drifting.  The integral grows while the torso is off its reference
+    and beta_E beta_U lets the torso feedback act, so the offset ends where
+    the torso is upright and still.  r_I = 0 keeps the paper's law.
+    """
+    if params.integral_rate == 0.0:
+        return 0.0
+    integral += dt * coefficient * params.integral_rate * torso_angle_error(theta, params)
+    return clamp(integral, -params.integral_max, params.integral_max)
