@@ -9,7 +9,7 @@ Overrides rooted at ``sliding``, ``standing`` or ``controller`` go to the
 controller's parameter files (:func:`biped_slide.config.load_config`).
 
 :func:`run_scenario` builds the robot, the terrain and the engine
-(``pybullet`` or ``reference``), releases the robot (Sections 4.1-4.3) and
+(``pybullet``, ``reference`` or ``mujoco``), releases the robot (Sections 4.1-4.3) and
 runs :func:`biped_slide.sim.runner.run_closed_loop`.
 """
 
@@ -40,7 +40,7 @@ from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import TermProvider
 
-ENGINES = ("pybullet", "reference")
+ENGINES = ("pybullet", "reference", "mujoco")
 _CONTROLLER_ROOTS = ("sliding", "standing", "controller")
 _CHOICES = {
     "terrain.kind": ("flat", "trapezoid"),
@@ -281,7 +281,7 @@ class ScenarioRun:
     scenario : Scenario
         The resolved scenario (a copy).
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES`.
     model : BipedModel
         The robot that ran.
     terrain : Terrain
@@ -335,7 +335,10 @@ def make_engine(
     gui: bool = False,
     provider: TermProvider | None = None,
 ) -> Engine:
-    """The simulator for ``engine`` ('pybullet' or 'reference'); ``provider`` gives the reference its model terms."""
+    """The simulator for ``engine`` (one of :data:`ENGINES`); ``provider`` gives the reference its model terms.
+
+    The engines' modules are imported here, so that importing this module needs neither PyBullet nor MuJoCo.
+    """
     friction = scenario.friction()
     mu = friction.mean if friction.amplitude == 0.0 else friction.on(terrain)
     if engine == "pybullet":
@@ -360,6 +363,19 @@ def make_engine(
             max_airborne=scenario["fall.max_airborne"],
             provider=provider,
         )
+    if engine == "mujoco":
+        try:
+            from biped_slide.sim.mujoco_world import MuJoCoWorld
+        except ImportError as exc:
+            raise ScenarioError(f"engine 'mujoco' needs MuJoCo (pip install 'biped_slide[mujoco]'): {exc}") from None
+
+        return MuJoCoWorld(
+            model,
+            mu,
+            dt=scenario["scenario.dt"],
+            terrain=terrain,
+            max_airborne=scenario["fall.max_airborne"],
+        )
     raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
 
 
@@ -377,7 +393,7 @@ def run_scenario(
     ----------
     scenario : Scenario
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES` (``pybullet``, ``reference``, ``mujoco``).
     duration : float, optional
         Simulated time, s (default: the scenario's ``scenario.duration``).
     progress : callable, optional

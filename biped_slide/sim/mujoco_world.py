@@ -1,0 +1,689 @@
+"""The MuJoCo world: the robot Pinocchio parsed, written as MJCF, under torque control with Coulomb sliding.
+
+Model.  :func:`build_mjcf` writes the MJCF from :class:`~biped_slide.model.BipedModel`
+(``joints``: kinds, axes, placements, masses, CoMs, inertias; ``foot_frame``,
+``foot_radius``), not from a copy of the Table 1 robot, so any robot the
+model accepts runs unchanged.  Each Pinocchio joint becomes a MuJoCo joint of
+the same name (prismatic -> ``slide``, revolute -> ``hinge``, axis and
+anchor as Pinocchio has them).  MuJoCo refuses moving bodies without mass,
+so a massless link with a single child and nothing attached (the planar
+base's ``base_x`` and ``base_z`` links) is folded into its child's body: the
+child's body then carries the chain of joints, each expressed in the child's
+frame, which MuJoCo applies one after the other exactly as Pinocchio
+composes the chain.  The base of the shipped robot is thus one torso body
+with ``slide`` along +x, ``slide`` along +z and a ``hinge`` about URDF -y
+(the plane normal, :mod:`biped_slide.conventions`).  MuJoCo's qpos and qvel
+are mapped to the model's q and v through the joints' addresses (looked up
+by name), so order and sign are the model's.
+
+Dynamics settings (each chosen so that nothing but the rigid-body dynamics
+of Eq. (38) and the contact acts):
+
+* ``inertiafromgeom="false"``: the masses and inertias are the URDF's, the
+  geoms carry none;
+* every joint unlimited, with MuJoCo's defaults of zero ``damping``,
+  ``armature``, ``stiffness`` and ``frictionloss`` written out;
+* torque control: one ``motor`` (gear 1, no control or force limit) per
+  actuated joint (``BipedModel.actuated``), nothing on the base;
+* gravity from Pinocchio's model; no air density or viscosity (MuJoCo's
+  defaults).
+
+Contact.  The foot is a sphere of ``foot_radius`` centred on the foot frame;
+``condim=3`` (normal and two tangential directions: no torsional or rolling
+friction, so the sphere rolls freely, as in PyBullet).  Other links collide
+only through the URDF's own ``<collision>`` primitives (the shipped robot
+has none), and only with the ground (``contype``/``conaffinity``: no
+self-collision).  MuJoCo takes the larger friction of the two geoms, so the
+ground has 0 and the foot mu at its ground x, set before each step when it
+changes.  The solver settings (:class:`ContactSettings`) make the
+soft-contact model Coulomb's while sliding; ``docs/experiments.md`` gives
+the measured deceleration error of each candidate.
+
+The sensed force is MuJoCo's own: for each contact between the foot and a
+ground geom, :func:`mujoco.mj_contactForce` gives the force in the contact
+frame (normal, tangent 1, tangent 2), the frame's rows rotate it to the
+world, and its sign is that of the force on the foot (the contact frame's
+normal points from ``geom1`` to ``geom2``, the force in that frame acts on
+``geom2``).  The sum over contacts, in the paper's plane, is [F_x, F_y].
+
+Terrain (:mod:`biped_slide.sim.terrain`), as in the PyBullet world: flat
+ground is a plane; any other profile one box per straight piece, its top
+face on the piece; at a concave kink the two boxes run on past the kink,
+each under the other's face, at a convex kink they end at the kink line.
+No mesh, so no internal edges.
+
+A fall ends the run: the torso beyond 90 degrees, any link but the foot
+touching the ground (a contact of another geom, or a joint below the ground
+for links without collision geometry), or the foot off the ground for
+longer than ``max_airborne``.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from biped_slide.conventions import N_BASE, PLANE
+from biped_slide.errors import BipedSlideError, ModelError
+from biped_slide.model import BipedModel
+from biped_slide.sim.terrain import Terrain
+
+#: Depth of the terrain boxes, their half width across the plane and their extension past a concave kink, m.
+BOX_DEPTH = 1.0
+BOX_HALF_WIDTH = 1.0
+CONCAVE_OVERLAP = 0.25
+
+_INTEGRATORS = {"euler": "Euler", "implicitfast": "implicitfast"}  # the two mj_step1/mj_step2 supports
+_CONES = ("elliptic", "pyramidal")
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """MuJoCo's solver and contact settings (``docs/experiments.md`` has the measurements behind the defaults).
+
+    Attributes
+    ----------
+    cone : str
+        ``"elliptic"`` (the friction cone itself) or ``"pyramidal"`` (four
+        edges mixing normal and friction forces).
+    impratio : float
+        Ratio of the frictional to the normal constraint impedance (MuJoCo
+        divides the friction rows' regulariser by it); large values make
+        friction hard: no creep while sticking, and Coulomb's mu F_n exactly
+        while sliding.
+    solref : tuple of float
+        (time constant s, damping ratio) of the normal direction's reference
+        acceleration, critically damped.
+    solimp : tuple of float
+        (d0, d_width, width m, midpoint, power) impedance of the contact.
+    friction_passes : int
+        Constraint solves per step (elliptic cone).  MuJoCo's friction rows
+        ask for the reference acceleration -B v_t of the slip velocity v_t;
+        in its convex contact model any part of that demand the friction cone
+        cannot meet turns into a normal force that lifts a sliding foot off
+        the ground.  The first solve asks for the slip to stop within the
+        step (B = ``stick_damping``), which sticks a contact that can stick
+        and saturates the friction of a sliding one; each further solve of a
+        sliding contact asks for the slip deceleration the previous solve
+        gave plus ``slip_excess``, so the friction stays at the cone (Coulomb)
+        while the lift it adds is about mu ``slip_excess``.  1 is MuJoCo's
+        single solve (with ``stick_damping`` as the reference).
+    slip_excess : float
+        Deceleration asked for beyond the one Coulomb friction gives, m/s^2.
+    stick_damping : float
+        B of the first solve, 1/s (1/dt: the slip stopped within one step).
+    noslip_iterations : int
+        Iterations of MuJoCo's post-solve that suppresses slip (0: off).
+    integrator : str
+        ``"euler"`` (semi-implicit) or ``"implicitfast"``.
+    iterations : int
+        Main solver iterations.
+    tolerance : float
+        Main solver tolerance.
+    """
+
+    cone: str = "elliptic"
+    impratio: float = 100.0
+    solref: tuple[float, float] = (0.01, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.3, 0.95, 0.0003, 0.5, 2.0)
+    friction_passes: int = 4
+    slip_excess: float = 0.5
+    carry_margin: float = 2.0
+    stick_damping: float = 1000.0
+    noslip_iterations: int = 0
+    integrator: str = "euler"
+    iterations: int = 100
+    tolerance: float = 1e-10
+
+    def __post_init__(self) -> None:
+        if self.cone not in _CONES:
+            raise BipedSlideError(f"cone must be one of {list(_CONES)}, got {self.cone!r}")
+        if self.integrator not in _INTEGRATORS:
+            raise BipedSlideError(f"integrator must be one of {list(_INTEGRATORS)}, got {self.integrator!r}")
+        if not (math.isfinite(self.impratio) and self.impratio > 0.0):
+            raise BipedSlideError(f"impratio must be positive, got {self.impratio!r}")
+        if len(self.solref) != 2 or not all(math.isfinite(x) and x > 0.0 for x in self.solref):
+            raise BipedSlideError(f"solref must be (time constant, damping ratio) > 0, got {self.solref!r}")
+        if len(self.solimp) != 5 or not all(math.isfinite(x) for x in self.solimp):
+            raise BipedSlideError(f"solimp must be five finite numbers, got {self.solimp!r}")
+        if self.friction_passes < 1 or self.iterations < 1 or self.noslip_iterations < 0:
+            raise BipedSlideError(
+                "friction_passes and iterations must be >= 1 and noslip_iterations >= 0, got "
+                f"{self.friction_passes!r}, {self.iterations!r}, {self.noslip_iterations!r}"
+            )
+        for name in ("slip_excess", "carry_margin", "stick_damping"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise BipedSlideError(f"{name} must be positive, got {value!r}")
+        if not (math.isfinite(self.tolerance) and self.tolerance >= 0.0):
+            raise BipedSlideError(f"tolerance must be >= 0, got {self.tolerance!r}")
+
+
+# ----------------------------------------------------------------------------- MJCF
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def _vec(v: np.ndarray) -> str:
+    return " ".join(_f(x) for x in np.asarray(v, dtype=float).ravel())
+
+
+def _quat(R: np.ndarray) -> str:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
+    return _vec(q)
+
+
+def _se3(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def _inverse(T: np.ndarray) -> np.ndarray:
+    R, p = T[:3, :3], T[:3, 3]
+    return _se3(R.T, -R.T @ p)
+
+
+def _rpy(text: str | None) -> np.ndarray:
+    """URDF roll-pitch-yaw (fixed x, y, z axes) as a rotation matrix."""
+    r, p, y = (float(x) for x in (text or "0 0 0").split())
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@dataclass(frozen=True)
+class _Collision:
+    """A URDF collision primitive of a link other than the foot, in its Pinocchio joint's frame."""
+
+    joint: int
+    name: str
+    kind: str
+    size: np.ndarray
+    pose: np.ndarray
+
+
+def _link_collisions(model: BipedModel) -> list[_Collision]:
+    """The URDF's ``<collision>`` boxes, spheres and cylinders of every link but the foot (meshes are skipped)."""
+    root = ET.parse(model.urdf_path).getroot()
+    pin_model = model.model
+    out: list[_Collision] = []
+    for link in root.iter("link"):
+        name = link.get("name", "")
+        if name == model.foot_frame or not pin_model.existFrame(name):
+            continue
+        frame = pin_model.frames[pin_model.getFrameId(name)]
+        link_pose = _se3(np.array(frame.placement.rotation), np.array(frame.placement.translation))
+        for k, col in enumerate(link.findall("collision")):
+            origin = col.find("origin")
+            xyz = np.array([float(x) for x in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
+            pose = link_pose @ _se3(_rpy(origin.get("rpy") if origin is not None else None), xyz)
+            geo = col.find("geometry")
+            shape = None if geo is None else next(iter(geo), None)
+            if shape is None:
+                continue
+            if shape.tag == "box":
+                kind, size = "box", np.array([float(x) for x in shape.get("size", "0 0 0").split()]) / 2.0
+            elif shape.tag == "sphere":
+                kind, size = "sphere", np.array([float(shape.get("radius", "0"))])
+            elif shape.tag == "cylinder":
+                kind = "cylinder"
+                size = np.array([float(shape.get("radius", "0")), float(shape.get("length", "0")) / 2.0])
+            else:  # meshes: the joint-below-ground rule still catches such a link
+                continue
+            if not np.all(size > 0.0):
+                raise ModelError(f"URDF {model.urdf_path}: collision {shape.tag} of link {name!r} has size {size}")
+            out.append(_Collision(int(frame.parentJoint), f"{name}_collision_{k}", kind, size, pose))
+    return out
+
+
+def _terrain_geoms(terrain: Terrain) -> list[str]:
+    """Ground geoms: a plane for flat ground, else one box per straight piece (no internal edges)."""
+    common = 'contype="0" conaffinity="1" condim="3" friction="0 0 0" class="contact"'
+    if terrain.is_flat:
+        return [f'<geom name="ground" type="plane" size="0 0 1" {common}/>']
+    geoms = []
+    slopes = terrain.slopes
+    n = len(slopes)
+    for k, (a, b) in enumerate(terrain.segments()):
+        length = float(np.linalg.norm(b - a))
+        d = (b - a) / length
+        start = 0.0 if k == 0 or slopes[k] < slopes[k - 1] else -CONCAVE_OVERLAP
+        end = length + (CONCAVE_OVERLAP if k < n - 1 and slopes[k + 1] > slopes[k] else 0.0)
+        normal = np.array([-d[1], d[0]])
+        mid = a + d * (start + end) / 2.0 - normal * BOX_DEPTH / 2.0
+        angle = -math.atan2(d[1], d[0])  # the box's x axis onto the piece: about +y by -angle of the piece
+        quat = [math.cos(angle / 2.0), 0.0, math.sin(angle / 2.0), 0.0]
+        half = [(end - start) / 2.0, BOX_HALF_WIDTH, BOX_DEPTH / 2.0]
+        geoms.append(
+            f'<geom name="ground_{k}" type="box" pos="{_vec([mid[0], 0.0, mid[1]])}" quat="{_vec(quat)}" '
+            f'size="{_vec(half)}" {common}/>'
+        )
+    return geoms
+
+
+def _ground_names(terrain: Terrain) -> list[str]:
+    return ["ground"] if terrain.is_flat else [f"ground_{k}" for k in range(len(terrain.slopes))]
+
+
+def _bodies(model: BipedModel) -> tuple[dict[int, list[int]], list[list[int]]]:
+    """Pinocchio joints grouped into MuJoCo bodies: a massless link with one child and nothing attached joins it."""
+    joints = model.joints
+    children: dict[int, list[int]] = {i: [] for i in range(len(joints) + 1)}
+    for i, info in enumerate(joints, start=1):
+        children[info.parent].append(i)
+    attached = {model.foot_joint} | {c.joint for c in _link_collisions(model)}
+
+    def massless(i: int) -> bool:
+        info = joints[i - 1]
+        return info.mass == 0.0 and not np.any(info.inertia)
+
+    groups: list[list[int]] = []
+    starts = list(children[0])
+    while starts:
+        chain = [starts.pop(0)]
+        while massless(chain[-1]) and len(children[chain[-1]]) == 1 and chain[-1] not in attached:
+            chain.append(children[chain[-1]][0])
+        last = chain[-1]
+        if massless(last):
+            raise ModelError(
+                f"URDF {model.urdf_path}: link of joint {joints[last - 1].name!r} has no mass and "
+                f"{len(children[last])} child joints; MuJoCo needs mass on every moving body"
+            )
+        groups.append(chain)
+        starts = children[last] + starts
+    return children, groups
+
+
+def build_mjcf(model: BipedModel, terrain: Terrain, dt: float, settings: ContactSettings) -> str:
+    """The MJCF of ``model`` on ``terrain`` (see the module docstring for each setting)."""
+    if model.foot_radius <= 0.0:
+        raise ModelError(f"the MuJoCo world needs a foot sphere of positive radius, got {model.foot_radius!r} m")
+    joints = model.joints
+    children, groups = _bodies(model)
+    collisions = _link_collisions(model)
+
+    def placement(i: int) -> np.ndarray:
+        info = joints[i - 1]
+        return _se3(info.placement_rotation, info.placement_translation)
+
+    def body(chain: list[int], indent: str) -> list[str]:
+        last = chain[-1]
+        pose = np.eye(4)
+        for i in chain:
+            pose = pose @ placement(i)
+        name = joints[last - 1].name
+        lines = [f'{indent}<body name="{name}_body" pos="{_vec(pose[:3, 3])}" quat="{_quat(pose[:3, :3])}">']
+        inner = indent + "  "
+        to_last = np.eye(4)  # pose of joint chain[k] in the last joint's frame, from the end of the chain
+        frames: list[np.ndarray] = []
+        for i in reversed(chain):
+            frames.append(to_last)
+            to_last = _inverse(placement(i)) @ to_last
+        frames.reverse()
+        for i, frame in zip(chain, frames, strict=True):
+            info = joints[i - 1]
+            kind = "slide" if info.kind == "prismatic" else "hinge"
+            axis = frame[:3, :3] @ info.axis
+            lines.append(
+                f'{inner}<joint name="{info.name}" type="{kind}" axis="{_vec(axis)}" pos="{_vec(frame[:3, 3])}" '
+                'limited="false" damping="0" armature="0" stiffness="0" frictionloss="0"/>'
+            )
+        info = joints[last - 1]
+        inertia = info.inertia
+        full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+        lines.append(f'{inner}<inertial pos="{_vec(info.lever)}" mass="{_f(info.mass)}" fullinertia="{_vec(full)}"/>')
+        if last == model.foot_joint:
+            lines.append(
+                f'{inner}<geom name="foot" type="sphere" size="{_f(model.foot_radius)}" '
+                f'pos="{_vec(model.foot_placement_translation)}" contype="0" conaffinity="0" condim="3" '
+                'friction="0 0 0" class="contact"/>'
+            )
+        for c in collisions:
+            if c.joint == last:
+                lines.append(
+                    f'{inner}<geom name="{c.name}" type="{c.kind}" size="{_vec(c.size)}" pos="{_vec(c.pose[:3, 3])}" '
+                    f'quat="{_quat(c.pose[:3, :3])}" contype="1" conaffinity="0" condim="3" friction="0 0 0" '
+                    'class="contact"/>'
+                )
+        for child in children[last]:
+            chain_child = next(g for g in groups if g[0] == child)
+            lines += body(chain_child, inner)
+        lines.append(f"{indent}</body>")
+        return lines
+
+    s = settings
+    gravity = np.asarray(model.model.gravity.linear, dtype=float)
+    xml = [
+        f'<mujoco model="{model.model.name or "biped"}">',
+        '  <compiler angle="radian" inertiafromgeom="false" autolimits="false" balanceinertia="false"/>',
+        f'  <option timestep="{_f(dt)}" gravity="{_vec(gravity)}" integrator="{_INTEGRATORS[s.integrator]}" '
+        f'cone="{s.cone}" impratio="{_f(s.impratio)}" noslip_iterations="{s.noslip_iterations}" '
+        f'iterations="{s.iterations}" tolerance="{_f(s.tolerance)}" density="0" viscosity="0" jacobian="dense"/>',
+        "  <default>",
+        f'    <default class="contact"><geom solref="{_vec(s.solref)}" solimp="{_vec(s.solimp)}" margin="0" '
+        'gap="0" priority="0"/></default>',
+        "  </default>",
+        "  <worldbody>",
+    ]
+    xml += ["    " + g for g in _terrain_geoms(terrain)]
+    for start in children[0]:
+        xml += body(next(g for g in groups if g[0] == start), "    ")
+    xml += ["  </worldbody>", "  <contact>"]
+    for name in _ground_names(terrain):
+        xml.append(
+            f'    <pair name="foot_{name}" geom1="{name}" geom2="foot" condim="3" friction="0 0 0 0 0" '
+            f'solref="{_vec(s.solref)}" solimp="{_vec(s.solimp)}" '
+            'margin="0" gap="0"/>'
+        )
+    xml += ["  </contact>", "  <actuator>"]
+    for idx in model.actuated:
+        name = joints[idx].name
+        xml.append(f'    <motor name="{name}" joint="{name}" gear="1" ctrllimited="false" forcelimited="false"/>')
+    xml += ["  </actuator>", "</mujoco>"]
+    return "\n".join(xml) + "\n"
+
+
+# ----------------------------------------------------------------------------- the world
+class MuJoCoWorld:
+    """A MuJoCo simulation of the biped on a terrain (the :class:`~biped_slide.sim.engine.Engine` protocol).
+
+    Parameters
+    ----------
+    model : BipedModel
+        The robot; its MJCF is written by :func:`build_mjcf`.
+    mu : float or callable
+        Ground friction, constant or a function of the ground coordinate x (m).
+    dt : float
+        Physics step and control period, s (one MuJoCo step per control tick).
+    terrain : Terrain, optional
+        Ground profile (default flat).
+    max_airborne : float
+        Longest time the foot may be off the ground before the run counts as a fall, s.
+    settings : ContactSettings, optional
+        Solver and contact settings (default: :class:`ContactSettings`'s).
+    """
+
+    def __init__(
+        self,
+        model: BipedModel,
+        mu: float | Callable[[float], float],
+        dt: float = 1e-3,
+        terrain: Terrain | None = None,
+        max_airborne: float = 0.3,
+        settings: ContactSettings | None = None,
+    ) -> None:
+        if not (math.isfinite(dt) and dt > 0):
+            raise BipedSlideError(f"dt must be positive, got {dt!r}")
+        if not (math.isfinite(max_airborne) and max_airborne > 0):
+            raise BipedSlideError(f"max_airborne must be positive, got {max_airborne!r}")
+        self.model = model
+        self.terrain = terrain or Terrain.flat()
+        self.max_airborne = max_airborne
+        self.mu_fn: Callable[[float], float] = mu if callable(mu) else (lambda _x, _m=float(mu): _m)
+        self._mu_const = None if callable(mu) else float(mu)
+        self.dt = dt
+        self.settings = settings or ContactSettings()
+        self.xml = build_mjcf(model, self.terrain, dt, self.settings)
+        try:
+            self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
+        except ValueError as exc:
+            raise ModelError(f"MuJoCo cannot compile the model of {model.urdf_path}: {exc}") from None
+        self.mj_data = mujoco.MjData(self.mj_model)
+        m = self.mj_model
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in model.joints]
+        self.qpos_adr = np.array([m.jnt_qposadr[i] for i in ids])
+        self.dof_adr = np.array([m.jnt_dofadr[i] for i in ids])
+        self._identity = bool(
+            np.array_equal(self.qpos_adr, np.arange(model.nq)) and np.array_equal(self.dof_adr, np.arange(model.nq))
+        )
+        self._above_ground_joints = ids[N_BASE:]  # joints that must stay above the ground (the hip and below)
+        self.foot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "foot")
+        self.ground_geoms = frozenset(g for g in range(m.ngeom) if m.geom_bodyid[g] == 0)
+        self._geom_names = {g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(m.ngeom)}
+        self.actuator_ids = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, model.joints[i].name) for i in model.actuated]
+        )
+        s = self.settings
+        self._passes = s.friction_passes if s.cone == "elliptic" else 1
+        self._elliptic = s.cone == "elliptic"
+        self._implicit = s.integrator == "implicitfast"
+        self._wrench = np.zeros(6)
+        self._mu_set: float | None = None
+        self.t = 0.0
+        self._ticks = 0
+        self.force = np.zeros(2)
+        self.airborne_time = 0.0
+        self._others: list[int] = []
+        self._foot_contact = False
+        self.reset(np.zeros(model.nq), np.zeros(model.nq))
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Set the state (q, v) of the model's coordinates at t = 0 (MuJoCo's warm start cleared)."""
+        q = self.model.check_q(q)
+        v = self.model.check_v(v)
+        m, d = self.mj_model, self.mj_data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.qpos_adr] = q
+        d.qvel[self.dof_adr] = v
+        self.t = 0.0
+        self._ticks = 0
+        self.force = np.zeros(2)
+        self.airborne_time = 0.0
+        self._others = []
+        self._foot_contact = False
+        self._decel: dict[int, float] = {}
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """The position and velocity half of a MuJoCo step at the current state (``mj_step1``)."""
+        m, d = self.mj_model, self.mj_data
+        mujoco.mj_kinematics(m, d)  # the foot's x for mu, before the collision copies the pair's friction
+        if self._identity:
+            self._q, self._v = d.qpos.copy(), d.qvel.copy()
+        else:
+            self._q, self._v = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
+        if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
+            self._mu = float(self.mu_fn(float(d.geom_xpos[self.foot_geom, 0])))
+        else:
+            self._mu = self._mu_const
+        if self._mu != self._mu_set:  # only when it changes
+            m.pair_friction[:, :2] = self._mu
+            self._mu_set = self._mu
+        mujoco.mj_step1(m, d)  # collisions, constraint rows, their velocities and references
+        ncon = d.ncon
+        foot = self.foot_geom
+        if ncon:
+            con = d.contact
+            self._con = (con.geom1.tolist(), con.geom2.tolist(), con.efc_address.tolist(), con.dim.tolist())
+            g1s, g2s, adrs, dims = self._con
+            # only the foot-ground pairs of build_mjcf involve the foot
+            self._foot_rows = [
+                (adrs[i], dims[i], g1s[i] if g2s[i] == foot else g2s[i])
+                for i in range(ncon)
+                if adrs[i] >= 0 and (g1s[i] == foot or g2s[i] == foot)
+            ]
+        else:
+            self._con = ([], [], [], [])
+            self._foot_rows = []
+        if self._elliptic and self._foot_rows:
+            # views of this step's constraint arrays (valid until the next mj_step1)
+            self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, d.efc_J, d.qacc)
+            self._friction_reference(first=True)
+
+    def _slip(self, adr: int, dim: int) -> tuple[bool, float, float]:
+        """(friction on the cone, slip speed m/s, slip deceleration m/s^2) of a foot contact in the last solve."""
+        force, vel, _, J, qacc = self._efc
+        f = force[adr : adr + dim].tolist()
+        ft2 = sum(x * x for x in f[1:])
+        saturated = f[0] > 0.0 and ft2 >= (self._mu * f[0] * (1.0 - 1e-9)) ** 2
+        vt = vel[adr + 1 : adr + dim].tolist()
+        speed = math.sqrt(sum(x * x for x in vt))
+        if not saturated or speed == 0.0:
+            return saturated, speed, 0.0
+        nv = self.mj_model.nv
+        at = (J[(adr + 1) * nv : (adr + dim) * nv].reshape(dim - 1, nv) @ qacc).tolist()
+        return True, speed, -sum(a * v for a, v in zip(at, vt, strict=True)) / speed
+
+    def _friction_reference(self, first: bool) -> bool:
+        """Set B of the foot contacts' friction rows for the next solve (see :class:`ContactSettings`).
+
+        First solve of a step: the slip deceleration of the last step plus
+        ``carry_margin`` for a contact that was sliding on that ground, else
+        ``stick_damping``.  Later solves: a sliding contact (friction on the
+        cone) gets the deceleration just solved for plus ``slip_excess``; a
+        contact inside the cone with a smaller B gets ``stick_damping`` (it
+        may stick).  Returns whether a reference changed.
+        """
+        _, vel, kbip, _, _ = self._efc
+        st = self.settings
+        stick = st.stick_damping
+        changed = False
+        for adr, dim, ground in self._foot_rows:
+            b_now = float(kbip[adr + 1, 1])
+            if first:
+                decel = self._decel.get(ground)
+                speed = math.sqrt(sum(x * x for x in vel[adr + 1 : adr + dim].tolist()))
+                b = stick if decel is None or speed == 0.0 else min(stick, (decel + st.carry_margin) / speed)
+            else:
+                saturated, speed, decel = self._slip(adr, dim)
+                if saturated and speed > 0.0:
+                    if 0.0 <= b_now * speed - decel <= 2.0 * st.slip_excess:
+                        continue  # the friction on the cone, the demand beyond it within 2 slip_excess: done
+                    b = min(stick, (decel + st.slip_excess) / speed)
+                elif b_now >= stick:
+                    continue
+                else:
+                    b = stick
+            if b != b_now:
+                kbip[adr + 1 : adr + dim, 1] = b
+                changed = True
+        if changed:
+            mujoco.mj_referenceConstraint(self.mj_model, self.mj_data)
+        return changed
+
+    def _record_slip(self) -> None:
+        """The slip deceleration of each sliding foot contact after the last solve, for the next step's first."""
+        decel: dict[int, float] = {}
+        for adr, dim, ground in self._foot_rows:
+            saturated, speed, value = self._slip(adr, dim)
+            if saturated and speed > 0.0:
+                decel[ground] = value
+        self._decel = decel
+
+    @property
+    def q(self) -> np.ndarray:
+        """Configuration in the model's coordinates."""
+        return self._q.copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocity in the model's coordinates."""
+        return self._v.copy()
+
+    def mu_at_foot(self) -> float:
+        """Friction coefficient at the foot now."""
+        return self._mu
+
+    def foot_centre(self) -> np.ndarray:
+        """MuJoCo's position of the foot sphere's centre now, [x, y] in the paper's plane, m."""
+        return PLANE @ self.mj_data.geom_xpos[self.foot_geom]
+
+    # ---------------------------------------------------------------- contact
+    def _contacts(self) -> None:
+        """The foot's force over the step just taken and the other geoms touching the ground."""
+        m, d = self.mj_model, self.mj_data
+        fx = fz = 0.0
+        foot = self.foot_geom
+        grounds = self.ground_geoms
+        others: list[int] = []
+        touching = False
+        g1s, g2s, _, _ = self._con
+        frames = d.contact.frame if g1s else None
+        wrench = self._wrench
+        for i, (g1, g2) in enumerate(zip(g1s, g2s, strict=True)):
+            if g1 in grounds:
+                robot, sign = g2, 1.0  # the contact frame's force acts on geom2
+            elif g2 in grounds:
+                robot, sign = g1, -1.0
+            else:
+                continue
+            if robot != foot:
+                others.append(robot)
+                continue
+            touching = True
+            mujoco.mj_contactForce(m, d, i, wrench)
+            world = frames[i].reshape(3, 3).T @ wrench[:3]  # frame rows: normal, tangent 1, tangent 2
+            fx += sign * float(world[0])
+            fz += sign * float(world[2])
+        self.force = np.array([fx, fz])  # the paper's plane: x forward, y up = world x, z
+        self._foot_contact = touching
+        self._others = others
+
+    def contact_force(self) -> np.ndarray:
+        """Force of the ground on the foot over the last step, [F_x, F_y] in the paper's plane, N."""
+        return self.force.copy()
+
+    # ------------------------------------------------------------------- step
+    def step(self, tau: np.ndarray) -> np.ndarray:
+        """Apply the actuated joints' torques for one period and return the sensed contact force."""
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (len(self.actuator_ids),) or not np.all(np.isfinite(tau)):
+            raise BipedSlideError(f"torque must be {len(self.actuator_ids)} finite numbers, got {tau.tolist()}")
+        m, d = self.mj_model, self.mj_data
+        d.ctrl[self.actuator_ids] = tau
+        # mj_step2, with the constraint solve repeated for the friction reference
+        mujoco.mj_fwdActuation(m, d)
+        mujoco.mj_fwdAcceleration(m, d)
+        mujoco.mj_fwdConstraint(m, d)
+        for _ in range(self._passes - 1):
+            if not self._friction_reference(first=False):
+                break
+            mujoco.mj_fwdConstraint(m, d)
+        if self._elliptic:
+            self._record_slip()
+        mujoco.mj_checkAcc(m, d)
+        self._contacts()  # forces of this step, at the state of its start
+        if self._implicit:
+            mujoco.mj_implicit(m, d)
+        else:
+            mujoco.mj_Euler(m, d)
+        self._ticks += 1
+        self.t = self._ticks * self.dt
+        self.airborne_time = 0.0 if self._foot_contact else self.airborne_time + self.dt
+        self._prepare()
+        return self.force.copy()
+
+    def fall_reason(self) -> str | None:
+        """Why the robot has fallen, or None.
+
+        Torso beyond 90 degrees, another link on the ground (a contact of its
+        collision geometry, or a joint below the ground), or the foot off the
+        ground for longer than ``max_airborne``.
+        """
+        if abs(self._q[N_BASE]) > math.pi / 2:
+            return "torso beyond 90 degrees"
+        if self._others:
+            names = sorted({self._geom_names[g] for g in self._others})
+            return f"geom(s) {names} touching the ground"
+        anchors = self.mj_data.xanchor
+        flat = self.terrain.is_flat
+        for jid in self._above_ground_joints:
+            x, _, z = anchors[jid].tolist()
+            if z < (0.0 if flat else self.terrain.height(x)):
+                return f"joint {mujoco.mj_id2name(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, jid)} below the ground"
+        if self.airborne_time > self.max_airborne + 1e-12:
+            return f"foot off the ground for more than {self.max_airborne} s"
+        return None
+
+    def close(self) -> None:
+        """Nothing to release: the MuJoCo model and data are freed with the object (idempotent)."""
