@@ -11,7 +11,7 @@ simulate
     Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
     and, with --video, an animation.
 reproduce
-    Run the three scenarios in both engines and write report.md.
+    Run the three scenarios in every engine and write report.md.
 bench
     Time the 1 kHz loop stage by stage, its code paths and QP solvers.
 
@@ -62,6 +62,8 @@ def _positive_float(text: str) -> float:
 
 
 def _build_parser() -> _Parser:
+    from biped_slide.scenario import ENGINES
+
     parser = _Parser(
         prog="biped-slide",
         description="Sliding and standing balance control of a point-foot biped (Lu et al. 2021).",
@@ -143,9 +145,7 @@ def _build_parser() -> _Parser:
     )
     sm.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name or a scenario .toml file")
     sm.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML file of overrides (same tables)")
-    sm.add_argument(
-        "--engine", choices=["pybullet", "reference"], default="pybullet", help="simulator (default: pybullet)"
-    )
+    sm.add_argument("--engine", choices=list(ENGINES), default="pybullet", help="simulator (default: pybullet)")
     sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
     sm.add_argument("--video", action="store_true", help="also write video.gif (PyBullet's software renderer)")
     sm.add_argument("--gui", action="store_true", help="show PyBullet's GUI while running (needs a display)")
@@ -156,17 +156,18 @@ def _build_parser() -> _Parser:
         help="run the paper's three experiments and write report.md",
         description=(
             "Run trapezoid, sine-friction and stand-recovery in each engine into DIR/<scenario>/<engine>/ and "
-            "write DIR/report.md: every number the paper reports, ours beside it, and the figures."
+            "write DIR/report.md: every number the paper reports, ours beside it, the figures, and the engines' "
+            "agreement per scenario."
         ),
     )
     rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     rp.add_argument(
         "--engine",
         action="append",
-        choices=["pybullet", "reference"],
+        choices=list(ENGINES),
         default=None,
         dest="engines",
-        help="engine to run (repeatable; default: both)",
+        help="engine to run (repeatable; default: every installed one, mujoco with the mujoco extra)",
     )
 
     bn = sub.add_parser(
@@ -264,9 +265,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from biped_slide.analysis.report import reproduce
 
-    path = reproduce(
-        args.out, engines=args.engines or ("pybullet", "reference"), duration=args.duration, overrides=_overrides(args)
-    )
+    path = reproduce(args.out, engines=args.engines, duration=args.duration, overrides=_overrides(args))
     print(f"wrote {path}")
     return 0
 

@@ -16,6 +16,7 @@ runs :func:`biped_slide.sim.runner.run_closed_loop`.
 from __future__ import annotations
 
 import copy
+import importlib.util
 import math
 import re
 import tempfile
@@ -40,6 +41,7 @@ from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import TermProvider
 
+#: The simulators :func:`make_engine` builds; ``mujoco`` needs the ``mujoco`` extra.
 ENGINES = ("pybullet", "reference", "mujoco")
 _CONTROLLER_ROOTS = ("sliding", "standing", "controller")
 _CHOICES = {
@@ -50,6 +52,11 @@ _CHOICES = {
 
 class ScenarioError(ConfigError):
     """A scenario name, file, key or value that cannot be used."""
+
+
+def available_engines() -> tuple[str, ...]:
+    """The engines of :data:`ENGINES` whose simulator is installed (MuJoCo is an optional extra)."""
+    return tuple(e for e in ENGINES if e != "mujoco" or importlib.util.find_spec("mujoco") is not None)
 
 
 def scenario_names() -> list[str]:

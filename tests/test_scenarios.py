@@ -131,9 +131,10 @@ def test_cli_errors_are_one_line_with_status_2(capsys, tmp_path) -> None:
 
 def test_cli_engine_choice_is_checked(capsys) -> None:
     with pytest.raises(SystemExit) as exc:
-        main(["simulate", "trapezoid", "--engine", "mujoco"])
+        main(["simulate", "trapezoid", "--engine", "bullet"])
     assert exc.value.code == 2
-    assert "mujoco" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "bullet" in err and all(engine in err for engine in ("pybullet", "reference", "mujoco"))
 
 
 def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> None:
@@ -168,7 +169,7 @@ def test_cli_simulate_writes_log_metrics_figures_and_video(tmp_path, capsys) -> 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+@pytest.mark.parametrize("engine", ["reference", "pybullet", "mujoco"])
 def test_coulomb_friction_along_the_slope(tmp_path, engine: str) -> None:
     """On the uphill, the force is Coulomb in the slope's frame (F_t = -mu F_n) and the foot moves along the slope."""
     from biped_slide.analysis.log import log_columns

@@ -6,7 +6,8 @@ per tick, units in the column names), ``metrics.json``, ``scenario.json``
 :mod:`biped_slide.analysis.plots` and, on request, ``video.gif``.
 ``reproduce`` runs the three scenarios in each engine and writes
 ``report.md``: for each number the paper reports, the paper's value, ours
-and the difference, with the figures inline.
+and the difference, with the figures inline, and for each scenario a table
+of the engines' agreement (:func:`agreement_table`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from biped_slide.analysis.log import log_columns, write_log
 from biped_slide.analysis.metrics import compute_metrics
 from biped_slide.analysis.plots import FIGURES, paper_figure, write_figures
 from biped_slide.files import prepare_output_dir
-from biped_slide.scenario import ENGINES, Scenario, load_scenario, run_scenario, scenario_names
+from biped_slide.scenario import ENGINES, Scenario, available_engines, load_scenario, run_scenario, scenario_names
 
 
 class ProgressBar:
@@ -135,6 +136,45 @@ def _diff(paper: Any, ours: Any, kind: str) -> str:
     return f"{ours - paper:+.3g}"
 
 
+#: The agreement table's columns: (metrics.json key, heading); a column appears where some engine has a value.
+AGREEMENT_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("stop_time_s", "stop time [s]"),
+    ("max_abs_torso_deg", "torso peak [deg]"),
+    ("max_abs_torso_sliding_deg", "torso peak while sliding [deg]"),
+    ("mu_est_uphill", "mu* uphill"),
+    ("mu_est_downhill", "mu* downhill"),
+    ("max_u_error_m", "max U error [m]"),
+)
+
+
+def agreement_table(per_engine: dict[str, dict]) -> list[str]:
+    """Markdown rows comparing the engines on one scenario: one row per engine, then the spread (max - min).
+
+    Columns (:data:`AGREEMENT_COLUMNS`): the stop time, the torso peak (over
+    the run and while sliding), mu* settled on the slopes, the largest U
+    tracking error; a column none of the engines has a number for is left
+    out (mu* on the slopes exists on the trapezoid only, the stop in the
+    sliding scenarios only).
+    """
+
+    def number(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool)
+
+    columns = [(key, head) for key, head in AGREEMENT_COLUMNS if any(number(m.get(key)) for m in per_engine.values())]
+    if not columns:
+        return []
+    lines = ["| engine | fell | " + " | ".join(head for _, head in columns) + " |", "|---|---|" + "---|" * len(columns)]
+    for engine, m in per_engine.items():
+        cells = " | ".join(_fmt(m.get(key)) for key, _ in columns)
+        lines.append(f"| {engine} | {_fmt(m.get('fell'))} | {cells} |")
+    spread = []
+    for key, _ in columns:
+        values = [float(m[key]) for m in per_engine.values() if number(m.get(key))]
+        spread.append(_fmt(max(values) - min(values)) if len(values) > 1 else "n/a")
+    lines.append("| spread (max - min) | | " + " | ".join(spread) + " |")
+    return lines
+
+
 def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence[str] = ()) -> Path:
     """``report.md`` from ``results[scenario][engine]`` metrics; figures are linked from the run folders."""
     paper = paper_results()
@@ -152,9 +192,9 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence
         "",
         "## Set-up",
         "",
-        "- Both engines run the same scenario files (`biped_slide/config/scenarios/`) and the same controller",
+        "- Every engine runs the same scenario files (`biped_slide/config/scenarios/`) and the same controller",
         "  parameters: Table 2 (`sliding.toml`), Table 3 (`standing.toml`) as printed. **No parameter was changed",
-        "  for PyBullet.**",
+        "  for PyBullet or MuJoCo.** The engines' own settings: `docs/experiments.md`.",
         "- Choices the paper leaves open (`controller.toml`, `docs/controller.md`): the knee reference (-90 deg),",
         "  torque, acceleration and slack limits, the mu* filter and F_y guard, the sliding/standing switch,",
         "  the stopping phase (the last 0.3 s of a predicted slide runs the standing equation, its target paced",
@@ -192,6 +232,9 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence
             + "; ".join(f"{e}: " + ", ".join(f"{k} = {_fmt(m.get(k))}" for k in extra) for e, m in per_engine.items())
             + ".",
         ]
+        agreement = agreement_table(per_engine)
+        if len(per_engine) > 1 and agreement:
+            lines += ["", f"### Agreement across engines, {name}", "", *agreement]
         for engine in per_engine:
             lines += ["", f"### Figures, {engine}", ""]
             for fig, (what, _) in FIGURES.items():
@@ -207,13 +250,17 @@ def write_report(out: Path, results: dict[str, dict[str, dict]], notes: Sequence
 
 def reproduce(
     out: Path,
-    engines: Sequence[str] = ENGINES,
+    engines: Sequence[str] | None = None,
     scenarios: Sequence[str] | None = None,
     duration: float | None = None,
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> Path:
-    """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``."""
+    """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``.
+
+    ``engines`` defaults to every installed one (:func:`biped_slide.scenario.available_engines`).
+    """
+    engines = available_engines() if engines is None else tuple(engines)
     out = prepare_output_dir(out)
     results: dict[str, dict[str, dict]] = {}
     for name in scenarios or scenario_names():

@@ -15,7 +15,7 @@ import subprocess
 import sys
 from collections.abc import Sequence
 
-from biped_slide.scenario import ENGINES, scenario_names
+from biped_slide.scenario import available_engines, scenario_names
 
 _CHILD = """
 import json, resource, sys
@@ -36,14 +36,15 @@ print(json.dumps({"simulated_s": sim, "wall_s": run.wall_time_s, "realtime_facto
 def realtime_factors(
     quick: bool = False,
     scenarios: Sequence[str] | None = None,
-    engines: Sequence[str] = ENGINES,
+    engines: Sequence[str] | None = None,
     duration: float | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:
     """``{scenario: {engine: {realtime_factor, simulated_s, wall_s, peak_memory_MiB, fell}}}``.
 
     ``quick`` runs 1 s of each scenario instead of its full duration (10 s);
-    ``duration`` (s) sets another length.
+    ``duration`` (s) sets another length; ``engines`` defaults to every installed one.
     """
+    engines = available_engines() if engines is None else engines
     out: dict[str, dict[str, dict[str, float]]] = {}
     for name in scenarios or scenario_names():
         for engine in engines:

@@ -77,6 +77,8 @@ from biped_slide.sim.terrain import Terrain
 BOX_DEPTH = 1.0
 BOX_HALF_WIDTH = 1.0
 CONCAVE_OVERLAP = 0.25
+#: Distance at which the foot's contact starts, m: a foot released exactly on the ground is in contact at once.
+CONTACT_MARGIN = 1e-6
 
 _INTEGRATORS = {"euler": "Euler", "implicitfast": "implicitfast"}  # the two mj_step1/mj_step2 supports
 _CONES = ("elliptic", "pyramidal")
@@ -381,8 +383,7 @@ def build_mjcf(model: BipedModel, terrain: Terrain, dt: float, settings: Contact
     for name in _ground_names(terrain):
         xml.append(
             f'    <pair name="foot_{name}" geom1="{name}" geom2="foot" condim="3" friction="0 0 0 0 0" '
-            f'solref="{_vec(s.solref)}" solimp="{_vec(s.solimp)}" '
-            'margin="0" gap="0"/>'
+            f'solref="{_vec(s.solref)}" solimp="{_vec(s.solimp)}" margin="{_f(CONTACT_MARGIN)}" gap="0"/>'
         )
     xml += ["  </contact>", "  <actuator>"]
     for idx in model.actuated:
