@@ -428,6 +428,7 @@ class MuJoCoWorld:
             raise BipedSlideError(f"max_airborne must be positive, got {max_airborne!r}")
         self.model = model
         self.terrain = terrain or Terrain.flat()
+        self._flat = self.terrain.is_flat
         self.max_airborne = max_airborne
         self.mu_fn: Callable[[float], float] = mu if callable(mu) else (lambda _x, _m=float(mu): _m)
         self._mu_const = None if callable(mu) else float(mu)
@@ -453,6 +454,7 @@ class MuJoCoWorld:
         self.actuator_ids = np.array(
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, model.joints[i].name) for i in model.actuated]
         )
+        self._tau_shape = (len(self.actuator_ids),)
         s = self.settings
         self._passes = s.friction_passes if s.cone == "elliptic" else 1
         self._elliptic = s.cone == "elliptic"
@@ -482,104 +484,113 @@ class MuJoCoWorld:
         self.airborne_time = 0.0
         self._others = []
         self._foot_contact = False
-        self._decel: dict[int, float] = {}
+        self._decel: dict[int, float] = {}  # ground geom -> the foot's slip deceleration there, last step
         self._prepare()
 
     def _prepare(self) -> None:
         """The position and velocity half of a MuJoCo step at the current state (``mj_step1``)."""
         m, d = self.mj_model, self.mj_data
-        mujoco.mj_kinematics(m, d)  # the foot's x for mu, before the collision copies the pair's friction
-        if self._identity:
-            self._q, self._v = d.qpos.copy(), d.qvel.copy()
-        else:
-            self._q, self._v = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
         if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
+            mujoco.mj_kinematics(m, d)  # before the collision copies the pair's friction into the contact
             self._mu = float(self.mu_fn(float(d.geom_xpos[self.foot_geom, 0])))
         else:
             self._mu = self._mu_const
         if self._mu != self._mu_set:  # only when it changes
             m.pair_friction[:, :2] = self._mu
             self._mu_set = self._mu
-        mujoco.mj_step1(m, d)  # collisions, constraint rows, their velocities and references
-        ncon = d.ncon
+        mujoco.mj_step1(m, d)  # kinematics, collisions, constraint rows, their velocities and references
+        if self._identity:
+            self._q, self._v = d.qpos.copy(), d.qvel.copy()
+        else:
+            self._q, self._v = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
         foot = self.foot_geom
-        if ncon:
+        if d.ncon:
             con = d.contact
-            self._con = (con.geom1.tolist(), con.geom2.tolist(), con.efc_address.tolist(), con.dim.tolist())
-            g1s, g2s, adrs, dims = self._con
-            # only the foot-ground pairs of build_mjcf involve the foot
+            self._geoms = con.geom.tolist()
+            adrs = con.efc_address.tolist()
+            # only the foot-ground pairs of build_mjcf involve the foot; their condim is 3
             self._foot_rows = [
-                (adrs[i], dims[i], g1s[i] if g2s[i] == foot else g2s[i])
-                for i in range(ncon)
-                if adrs[i] >= 0 and (g1s[i] == foot or g2s[i] == foot)
+                (adr, g1 if g2 == foot else g2)
+                for (g1, g2), adr in zip(self._geoms, adrs, strict=True)
+                if adr >= 0 and (g1 == foot or g2 == foot)
             ]
         else:
-            self._con = ([], [], [], [])
-            self._foot_rows = []
+            self._geoms, self._foot_rows = [], []
         if self._elliptic and self._foot_rows:
-            # views of this step's constraint arrays (valid until the next mj_step1)
-            self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, d.efc_J, d.qacc)
-            self._friction_reference(first=True)
+            self._first_friction_reference()
 
-    def _slip(self, adr: int, dim: int) -> tuple[bool, float, float]:
-        """(friction on the cone, slip speed m/s, slip deceleration m/s^2) of a foot contact in the last solve."""
-        force, vel, _, J, qacc = self._efc
-        f = force[adr : adr + dim].tolist()
-        ft2 = sum(x * x for x in f[1:])
-        saturated = f[0] > 0.0 and ft2 >= (self._mu * f[0] * (1.0 - 1e-9)) ** 2
-        vt = vel[adr + 1 : adr + dim].tolist()
-        speed = math.sqrt(sum(x * x for x in vt))
-        if not saturated or speed == 0.0:
-            return saturated, speed, 0.0
-        nv = self.mj_model.nv
-        at = (J[(adr + 1) * nv : (adr + dim) * nv].reshape(dim - 1, nv) @ qacc).tolist()
-        return True, speed, -sum(a * v for a, v in zip(at, vt, strict=True)) / speed
+    def _first_friction_reference(self) -> None:
+        """B of the foot contacts' friction rows for a step's first solve (see :class:`ContactSettings`).
 
-    def _friction_reference(self, first: bool) -> bool:
-        """Set B of the foot contacts' friction rows for the next solve (see :class:`ContactSettings`).
-
-        First solve of a step: the slip deceleration of the last step plus
-        ``carry_margin`` for a contact that was sliding on that ground, else
-        ``stick_damping``.  Later solves: a sliding contact (friction on the
-        cone) gets the deceleration just solved for plus ``slip_excess``; a
-        contact inside the cone with a smaller B gets ``stick_damping`` (it
-        may stick).  Returns whether a reference changed.
+        The slip deceleration of the last step plus ``carry_margin`` for a
+        contact that was sliding on that ground, else ``stick_damping``.
         """
-        _, vel, kbip, _, _ = self._efc
+        d = self.mj_data
+        # views of this step's constraint arrays (valid until the next mj_step1)
+        self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, d.efc_J, d.qacc)
+        vel, kbip = self._efc[1], self._efc[2]
+        stick, margin = self.settings.stick_damping, self.settings.carry_margin
+        for adr, ground in self._foot_rows:
+            decel = self._decel.get(ground)
+            b = stick
+            if decel is not None:
+                v1, v2 = vel[adr + 1 : adr + 3].tolist()
+                speed = math.hypot(v1, v2)
+                if speed > 0.0:
+                    b = min(stick, (decel + margin) / speed)
+            kbip[adr + 1 : adr + 3, 1] = b
+        mujoco.mj_referenceConstraint(self.mj_model, d)
+
+    def _solve(self) -> None:
+        """The constraint solve, repeated for the foot contacts' friction reference (see :class:`ContactSettings`).
+
+        After each solve: a contact whose friction is on the cone slides; it
+        is done if the deceleration asked for exceeds the one it got by 0 to
+        2 ``slip_excess``, else it asks for that deceleration plus
+        ``slip_excess``.  A contact inside the cone with a B below
+        ``stick_damping`` gets ``stick_damping`` (it may stick).  The solve
+        is repeated while a reference changed, ``friction_passes`` solves at
+        most.
+        """
+        m, d = self.mj_model, self.mj_data
+        mujoco.mj_fwdConstraint(m, d)
+        rows = self._foot_rows
+        if not (self._elliptic and rows):
+            self._decel = {}
+            return
+        force, vel, kbip, J, qacc = self._efc
+        nv = m.nv
+        mu = self._mu * (1.0 - 1e-9)
         st = self.settings
-        stick = st.stick_damping
-        changed = False
-        for adr, dim, ground in self._foot_rows:
-            b_now = float(kbip[adr + 1, 1])
-            if first:
-                decel = self._decel.get(ground)
-                speed = math.sqrt(sum(x * x for x in vel[adr + 1 : adr + dim].tolist()))
-                b = stick if decel is None or speed == 0.0 else min(stick, (decel + st.carry_margin) / speed)
-            else:
-                saturated, speed, decel = self._slip(adr, dim)
-                if saturated and speed > 0.0:
-                    if 0.0 <= b_now * speed - decel <= 2.0 * st.slip_excess:
-                        continue  # the friction on the cone, the demand beyond it within 2 slip_excess: done
-                    b = min(stick, (decel + st.slip_excess) / speed)
+        excess, stick = st.slip_excess, st.stick_damping
+        for solve in range(1, self._passes + 1):
+            changed = False
+            decels: dict[int, float] = {}
+            for adr, ground in rows:
+                fn, f1, f2 = force[adr : adr + 3].tolist()
+                b_now = float(kbip[adr + 1, 1])
+                if fn > 0.0 and f1 * f1 + f2 * f2 >= (mu * fn) ** 2:  # on the cone: sliding
+                    v1, v2 = vel[adr + 1 : adr + 3].tolist()
+                    speed = math.hypot(v1, v2)
+                    if speed == 0.0:
+                        continue
+                    a1, a2 = (J[(adr + 1) * nv : (adr + 3) * nv].reshape(2, nv) @ qacc).tolist()
+                    decel = -(a1 * v1 + a2 * v2) / speed  # the contact point's slip deceleration in this solve
+                    decels[ground] = decel
+                    if 0.0 <= b_now * speed - decel <= 2.0 * excess:
+                        continue
+                    b = min(stick, (decel + excess) / speed)
                 elif b_now >= stick:
                     continue
                 else:
                     b = stick
-            if b != b_now:
-                kbip[adr + 1 : adr + dim, 1] = b
+                kbip[adr + 1 : adr + 3, 1] = b
                 changed = True
-        if changed:
-            mujoco.mj_referenceConstraint(self.mj_model, self.mj_data)
-        return changed
-
-    def _record_slip(self) -> None:
-        """The slip deceleration of each sliding foot contact after the last solve, for the next step's first."""
-        decel: dict[int, float] = {}
-        for adr, dim, ground in self._foot_rows:
-            saturated, speed, value = self._slip(adr, dim)
-            if saturated and speed > 0.0:
-                decel[ground] = value
-        self._decel = decel
+            self._decel = decels
+            if not changed or solve == self._passes:
+                return
+            mujoco.mj_referenceConstraint(m, d)
+            mujoco.mj_fwdConstraint(m, d)
 
     @property
     def q(self) -> np.ndarray:
@@ -608,10 +619,9 @@ class MuJoCoWorld:
         grounds = self.ground_geoms
         others: list[int] = []
         touching = False
-        g1s, g2s, _, _ = self._con
-        frames = d.contact.frame if g1s else None
         wrench = self._wrench
-        for i, (g1, g2) in enumerate(zip(g1s, g2s, strict=True)):
+        frames = d.contact.frame if self._geoms else None
+        for i, (g1, g2) in enumerate(self._geoms):
             if g1 in grounds:
                 robot, sign = g2, 1.0  # the contact frame's force acts on geom2
             elif g2 in grounds:
@@ -623,9 +633,10 @@ class MuJoCoWorld:
                 continue
             touching = True
             mujoco.mj_contactForce(m, d, i, wrench)
-            world = frames[i].reshape(3, 3).T @ wrench[:3]  # frame rows: normal, tangent 1, tangent 2
-            fx += sign * float(world[0])
-            fz += sign * float(world[2])
+            fn, f1, f2 = wrench[:3].tolist()
+            r = frames[i].tolist()  # rows: the normal, tangent 1, tangent 2 (world frame)
+            fx += sign * (fn * r[0] + f1 * r[3] + f2 * r[6])
+            fz += sign * (fn * r[2] + f1 * r[5] + f2 * r[8])
         self.force = np.array([fx, fz])  # the paper's plane: x forward, y up = world x, z
         self._foot_contact = touching
         self._others = others
@@ -638,20 +649,14 @@ class MuJoCoWorld:
     def step(self, tau: np.ndarray) -> np.ndarray:
         """Apply the actuated joints' torques for one period and return the sensed contact force."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (len(self.actuator_ids),) or not np.all(np.isfinite(tau)):
+        if tau.shape != self._tau_shape or not all(map(math.isfinite, tau.tolist())):
             raise BipedSlideError(f"torque must be {len(self.actuator_ids)} finite numbers, got {tau.tolist()}")
         m, d = self.mj_model, self.mj_data
         d.ctrl[self.actuator_ids] = tau
-        # mj_step2, with the constraint solve repeated for the friction reference
+        # mj_step2, its constraint solve repeated for the friction reference
         mujoco.mj_fwdActuation(m, d)
         mujoco.mj_fwdAcceleration(m, d)
-        mujoco.mj_fwdConstraint(m, d)
-        for _ in range(self._passes - 1):
-            if not self._friction_reference(first=False):
-                break
-            mujoco.mj_fwdConstraint(m, d)
-        if self._elliptic:
-            self._record_slip()
+        self._solve()
         mujoco.mj_checkAcc(m, d)
         self._contacts()  # forces of this step, at the state of its start
         if self._implicit:
@@ -677,7 +682,7 @@ class MuJoCoWorld:
             names = sorted({self._geom_names[g] for g in self._others})
             return f"geom(s) {names} touching the ground"
         anchors = self.mj_data.xanchor
-        flat = self.terrain.is_flat
+        flat = self._flat
         for jid in self._above_ground_joints:
             x, _, z = anchors[jid].tolist()
             if z < (0.0 if flat else self.terrain.height(x)):
