@@ -256,7 +256,7 @@ def test_sliding_friction_is_minus_mu_times_the_normal_force(model: BipedModel, 
     np.testing.assert_allclose(F[:, 0] / F[:, 1], -MU, atol=1e-9)
     np.testing.assert_allclose(np.mean(F[:, 1]), model.total_mass * model.gravity, rtol=0.01)
     depth = -np.array([model.contact_point(q)[1] for q in slide.q])
-    assert np.max(np.abs(depth)) < 5e-4  # a stiff contact: less than 0.5 mm in or out of the ground
+    assert np.max(np.abs(depth)) < 1e-4  # a stiff contact: less than 0.1 mm in or out of the ground
 
 
 @pytest.mark.parametrize("ground", ["plane", "boxes"])
@@ -292,7 +292,7 @@ def test_friction_follows_mu_along_the_ground(model: BipedModel) -> None:
 
 
 def test_the_foot_sticks_without_creep(model: BipedModel) -> None:
-    """Standing: once the contact has settled (10 ms time constant), the force is inside the cone and the foot still."""
+    """Standing: once the contact has settled (5 ms time constant), the force is inside the cone and the foot still."""
     world = MuJoCoWorld(model, MU)
     q, v = release_state(model, balanced_posture(model, 0.0, -np.pi / 2, 0.0), 0.0)
     world.reset(q, v)
@@ -324,6 +324,30 @@ def test_trapezoid_boxes_have_the_profile_and_no_internal_edges(model: BipedMode
         dist = mujoco.mj_ray(m, d, np.array([x, 0.0, 5.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)
         assert geomid[0] in world.ground_geoms
         assert 5.0 - dist == pytest.approx(terrain.height(x), abs=1e-9), x
+
+
+def test_at_a_kink_the_face_nearest_the_foot_carries_the_contact(model: BipedModel) -> None:
+    """Up the trapezoid: the impact at the concave kink is Coulomb in the new slope's frame (taken by the uphill face,
+    not the flat box under it), and the foot leaves the convex kink at the top without an impact on the next box."""
+    terrain = Terrain.trapezoid(1.1, 2.0, 2.0, 2.0, 3.0, 10.0)
+    world = MuJoCoWorld(model, MU, terrain=terrain)
+    world.reset(*release_state(model, balanced_posture(model, 0.0, -np.pi / 2, 0.0, mu=MU), 5.0))
+    ctrl = BalanceController(model)
+    ctrl.reset(mu=MU)
+    log = run_closed_loop(ctrl, world, 0.8)
+    assert log.fall_reason is None
+    t, F = log.t, np.array(log.force)
+    x = np.array([model.foot_centre(q)[0] for q in log.q])
+    up = np.flatnonzero((x > terrain.kinks_x[0] + 0.01) & (x < terrain.kinks_x[1] - 0.01) & (F[:, 1] > 0.0))
+    a = math.radians(10.0)
+    f_n = -math.sin(a) * F[up, 0] + math.cos(a) * F[up, 1]
+    f_t = math.cos(a) * F[up, 0] + math.sin(a) * F[up, 1]
+    assert t[up[0]] < 0.24  # the foot on the uphill from the kink on
+    np.testing.assert_allclose(f_t / f_n, -MU, atol=1e-9)
+    top = (t > 0.7) & (t < 0.8)
+    mg = model.total_mass * model.gravity
+    assert np.max(F[top, 1]) < 1.2 * mg  # no impact at the top
+    assert np.any(top & (F[:, 1] == 0.0))  # the foot flies off the convex kink
 
 
 # ------------------------------------------------------------------------------------------- falls

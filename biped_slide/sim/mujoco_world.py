@@ -79,6 +79,8 @@ BOX_HALF_WIDTH = 1.0
 CONCAVE_OVERLAP = 0.25
 #: Distance at which the foot's contact starts, m: a foot released exactly on the ground is in contact at once.
 CONTACT_MARGIN = 1e-6
+#: A pair's margin that turns it off (no contact is that deep), m.
+_OFF_MARGIN = -1.0
 
 _INTEGRATORS = {"euler": "Euler", "implicitfast": "implicitfast"}  # the two mj_step1/mj_step2 supports
 _CONES = ("elliptic", "pyramidal")
@@ -131,8 +133,8 @@ class ContactSettings:
 
     cone: str = "elliptic"
     impratio: float = 100.0
-    solref: tuple[float, float] = (0.01, 1.0)
-    solimp: tuple[float, float, float, float, float] = (0.3, 0.95, 0.0003, 0.5, 2.0)
+    solref: tuple[float, float] = (0.005, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.3, 0.95, 0.00005, 0.5, 2.0)
     friction_passes: int = 4
     slip_excess: float = 0.5
     carry_margin: float = 2.0
@@ -274,6 +276,23 @@ def _terrain_geoms(terrain: Terrain) -> list[str]:
 
 def _ground_names(terrain: Terrain) -> list[str]:
     return ["ground"] if terrain.is_flat else [f"ground_{k}" for k in range(len(terrain.slopes))]
+
+
+def _kinks(terrain: Terrain) -> list[tuple[float, float, float, float, int, int]]:
+    """Each kink (a slope change) as (x, z, direction x, z of its bisector's normal, piece before, piece after).
+
+    Piece k is pair k of :func:`build_mjcf`.
+    """
+    out = []
+    slopes = terrain.slopes
+    for k in range(len(slopes) - 1):
+        if abs(slopes[k + 1] - slopes[k]) > 1e-12:
+            d1 = np.array([1.0, slopes[k]]) / math.hypot(1.0, slopes[k])
+            d2 = np.array([1.0, slopes[k + 1]]) / math.hypot(1.0, slopes[k + 1])
+            u = (d1 + d2) / np.linalg.norm(d1 + d2)
+            px, pz = terrain.vertices[k + 1]
+            out.append((float(px), float(pz), float(u[0]), float(u[1]), k, k + 1))
+    return out
 
 
 def _bodies(model: BipedModel) -> tuple[dict[int, list[int]], list[list[int]]]:
@@ -450,6 +469,9 @@ class MuJoCoWorld:
         self._above_ground_joints = ids[N_BASE:]  # joints that must stay above the ground (the hip and below)
         self.foot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "foot")
         self.ground_geoms = frozenset(g for g in range(m.ngeom) if m.geom_bodyid[g] == 0)
+        self._kinks = _kinks(self.terrain)
+        self._near_kink = 2.0 * model.foot_radius + 0.01  # the foot can reach the other face from this close
+        self._pairs_off: tuple[int, ...] = ()
         self._geom_names = {g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(m.ngeom)}
         self.actuator_ids = np.array(
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, model.joints[i].name) for i in model.actuated]
@@ -490,14 +512,17 @@ class MuJoCoWorld:
     def _prepare(self) -> None:
         """The position and velocity half of a MuJoCo step at the current state (``mj_step1``)."""
         m, d = self.mj_model, self.mj_data
+        if self._mu_const is None or self._kinks:
+            mujoco.mj_kinematics(m, d)  # the foot's position, before the collision
         if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
-            mujoco.mj_kinematics(m, d)  # before the collision copies the pair's friction into the contact
             self._mu = float(self.mu_fn(float(d.geom_xpos[self.foot_geom, 0])))
         else:
             self._mu = self._mu_const
-        if self._mu != self._mu_set:  # only when it changes
+        if self._mu != self._mu_set:  # only when it changes (the collision copies it into the contact)
             m.pair_friction[:, :2] = self._mu
             self._mu_set = self._mu
+        if self._kinks:
+            self._one_face_at_kinks()
         mujoco.mj_step1(m, d)  # kinematics, collisions, constraint rows, their velocities and references
         if self._identity:
             self._q, self._v = d.qpos.copy(), d.qvel.copy()
@@ -519,19 +544,48 @@ class MuJoCoWorld:
         if self._elliptic and self._foot_rows:
             self._first_friction_reference()
 
+    def _one_face_at_kinks(self) -> None:
+        """Near a kink, the foot meets one of the two faces: the one on its side of the kink's bisector.
+
+        The sphere sinks a fraction of a millimetre into the face it slides
+        on (the soft contact).  At a convex kink the next box's corner would
+        then be an obstacle in its path, met with an impact the rigid profile
+        does not have; at a concave kink the face it leaves, sunk into
+        deepest and so the stiffest, would take the impact of the face it
+        meets.  The face beyond the bisector is switched off (its pair's
+        margin made negative) until the foot's centre crosses the bisector:
+        the face nearest to the centre carries the contact, as in the
+        reference simulator (:meth:`Terrain.closest`).
+        """
+        cx, _, cz = self.mj_data.geom_xpos[self.foot_geom].tolist()
+        off = []
+        for px, pz, ux, uz, before, after in self._kinks:
+            if math.hypot(cx - px, cz - pz) < self._near_kink:
+                off.append(after if (cx - px) * ux + (cz - pz) * uz < 0.0 else before)
+        off_t = tuple(off)
+        if off_t != self._pairs_off:
+            margin = self.mj_model.pair_margin
+            margin[:] = CONTACT_MARGIN
+            margin[list(off_t)] = _OFF_MARGIN
+            self._pairs_off = off_t
+
     def _first_friction_reference(self) -> None:
         """B of the foot contacts' friction rows for a step's first solve (see :class:`ContactSettings`).
 
         The slip deceleration of the last step plus ``carry_margin`` for a
-        contact that was sliding on that ground, else ``stick_damping``.
+        contact that was sliding on that ground (on a new ground, the largest
+        of the foot's last step: the foot meets the next face at a kink),
+        else ``stick_damping``.
         """
         d = self.mj_data
         # views of this step's constraint arrays (valid until the next mj_step1)
         self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, d.efc_J, d.qacc)
         vel, kbip = self._efc[1], self._efc[2]
         stick, margin = self.settings.stick_damping, self.settings.carry_margin
+        carried = self._decel
+        other = max(carried.values()) if carried else None  # a new contact of a foot that slides (at a kink)
         for adr, ground in self._foot_rows:
-            decel = self._decel.get(ground)
+            decel = carried.get(ground, other)
             b = stick
             if decel is not None:
                 v1, v2 = vel[adr + 1 : adr + 3].tolist()
