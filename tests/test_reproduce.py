@@ -1,11 +1,14 @@
-"""`biped-slide reproduce` end to end (both engines, full 10 s runs) and the paper's Section 4 properties.
+"""`biped-slide reproduce` end to end (every engine, full 10 s runs) and the paper's Section 4 properties.
 
-The fixture runs the command once (about three minutes on two cores); the
-tests read its ``results.json``, ``report.md`` and run folders.
+The fixture runs the command once (about five minutes on two cores); the
+tests read its ``results.json``, ``report.md`` and run folders.  The
+properties below are checked for PyBullet and the reference simulator;
+MuJoCo's are in ``tests/test_mujoco.py``.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import re
@@ -23,6 +26,8 @@ pytestmark = pytest.mark.slow  # closed-loop runs of seconds each
 
 ENGINES = ("pybullet", "reference")
 MG = 26.9 * 9.81
+#: Engines whose logs must repeat bit for bit (MuJoCo when installed).
+DETERMINISTIC = (*ENGINES, *(("mujoco",) if importlib.util.find_spec("mujoco") else ()))
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +49,11 @@ def test_report_lists_the_papers_numbers_with_figures(reproduced) -> None:
     for link in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / link).is_file(), link
     assert "| torso angle stays within (Fig. 10) [deg] | 60 |" in report
+    engines = json.loads((out / "results.json").read_text())["trapezoid"]
+    if "mujoco" in engines:  # a column per engine, and their agreement per scenario
+        assert "ours, mujoco | diff, mujoco" in report and (out / "trapezoid" / "mujoco" / "log.npz").is_file()
+        for name in ("trapezoid", "sine-friction", "stand-recovery"):
+            assert f"### Agreement across engines, {name}" in report
     csv_header = (out / "sine-friction" / "pybullet" / "log.csv").read_text().splitlines()[0]
     for col in ("t_s", "mu_est", "mu_true", "U_m", "U_ref_m", "E_kg_m2_s", "torso_deg", "fy_N", "fx_N"):
         assert col in csv_header.split(",")
@@ -115,7 +125,7 @@ def test_trapezoid_crossed_without_a_fall_then_stands(reproduced, engine: str) -
     assert np.all(cols["in_contact"][i:])  # standing, balanced, to the end
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", DETERMINISTIC)
 def test_same_scenario_and_seed_give_the_same_log(tmp_path, engine: str) -> None:
     scenario = load_scenario("trapezoid", overrides={"release.perturbation": 0.01, "scenario.seed": 3})
     a = simulate(scenario, engine, tmp_path / "a", duration=0.6)
@@ -130,7 +140,7 @@ def test_same_scenario_and_seed_give_the_same_log(tmp_path, engine: str) -> None
         np.testing.assert_array_equal(ca[k], cb[k])
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", DETERMINISTIC)
 def test_same_log_in_separate_processes(tmp_path, engine: str) -> None:
     """Two processes (fresh solver workspaces, fresh memory layout) write the same log, bit for bit."""
     import subprocess

@@ -115,8 +115,8 @@ class ContactSettings:
         and saturates the friction of a sliding one; each further solve of a
         sliding contact asks for the slip deceleration the previous solve
         gave plus ``slip_excess``, so the friction stays at the cone (Coulomb)
-        while the lift it adds is about mu ``slip_excess``.  1 is MuJoCo's
-        single solve (with ``stick_damping`` as the reference).
+        while the lift it adds is about mu ``slip_excess``.  1: one solve
+        with ``stick_damping``; 0: MuJoCo's own reference (B from ``solref``).
     slip_excess : float
         Deceleration asked for beyond the one Coulomb friction gives, m/s^2.
     stick_damping : float
@@ -155,9 +155,9 @@ class ContactSettings:
             raise BipedSlideError(f"solref must be (time constant, damping ratio) > 0, got {self.solref!r}")
         if len(self.solimp) != 5 or not all(math.isfinite(x) for x in self.solimp):
             raise BipedSlideError(f"solimp must be five finite numbers, got {self.solimp!r}")
-        if self.friction_passes < 1 or self.iterations < 1 or self.noslip_iterations < 0:
+        if self.friction_passes < 0 or self.iterations < 1 or self.noslip_iterations < 0:
             raise BipedSlideError(
-                "friction_passes and iterations must be >= 1 and noslip_iterations >= 0, got "
+                "friction_passes and noslip_iterations must be >= 0 and iterations >= 1, got "
                 f"{self.friction_passes!r}, {self.iterations!r}, {self.noslip_iterations!r}"
             )
         for name in ("slip_excess", "carry_margin", "stick_damping"):
@@ -479,7 +479,7 @@ class MuJoCoWorld:
         self._tau_shape = (len(self.actuator_ids),)
         s = self.settings
         self._passes = s.friction_passes if s.cone == "elliptic" else 1
-        self._elliptic = s.cone == "elliptic"
+        self._elliptic = s.cone == "elliptic" and s.friction_passes > 0  # the friction reference is ours
         self._implicit = s.integrator == "implicitfast"
         self._wrench = np.zeros(6)
         self._mu_set: float | None = None
