@@ -388,7 +388,7 @@ def build_mjcf(model: BipedModel, terrain: Terrain, dt: float, settings: Contact
         '  <compiler angle="radian" inertiafromgeom="false" autolimits="false" balanceinertia="false"/>',
         f'  <option timestep="{_f(dt)}" gravity="{_vec(gravity)}" integrator="{_INTEGRATORS[s.integrator]}" '
         f'cone="{s.cone}" impratio="{_f(s.impratio)}" noslip_iterations="{s.noslip_iterations}" '
-        f'iterations="{s.iterations}" tolerance="{_f(s.tolerance)}" density="0" viscosity="0" jacobian="dense"/>',
+        f'iterations="{s.iterations}" tolerance="{_f(s.tolerance)}" density="0" viscosity="0"/>',
         "  <default>",
         f'    <default class="contact"><geom solref="{_vec(s.solref)}" solimp="{_vec(s.solimp)}" margin="0" '
         'gap="0" priority="0"/></default>',
@@ -578,8 +578,8 @@ class MuJoCoWorld:
         else ``stick_damping``.
         """
         d = self.mj_data
-        # views of this step's constraint arrays (valid until the next mj_step1)
-        self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, d.efc_J, d.qacc)
+        # views of this step's constraint arrays (valid until the next mj_step1), and room for J qacc
+        self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, np.empty(d.nefc), d.qacc)
         vel, kbip = self._efc[1], self._efc[2]
         stick, margin = self.settings.stick_damping, self.settings.carry_margin
         carried = self._decel
@@ -612,14 +612,14 @@ class MuJoCoWorld:
         if not (self._elliptic and rows):
             self._decel = {}
             return
-        force, vel, kbip, J, qacc = self._efc
-        nv = m.nv
+        force, vel, kbip, acc, qacc = self._efc
         mu = self._mu * (1.0 - 1e-9)
         st = self.settings
         excess, stick = st.slip_excess, st.stick_damping
         for solve in range(1, self._passes + 1):
             changed = False
             decels: dict[int, float] = {}
+            jacobian_done = False
             for adr, ground in rows:
                 fn, f1, f2 = force[adr : adr + 3].tolist()
                 b_now = float(kbip[adr + 1, 1])
@@ -628,7 +628,10 @@ class MuJoCoWorld:
                     speed = math.hypot(v1, v2)
                     if speed == 0.0:
                         continue
-                    a1, a2 = (J[(adr + 1) * nv : (adr + 3) * nv].reshape(2, nv) @ qacc).tolist()
+                    if not jacobian_done:  # every row's acceleration J qacc in this solve
+                        mujoco.mj_mulJacVec(m, d, acc, qacc)
+                        jacobian_done = True
+                    a1, a2 = acc[adr + 1 : adr + 3].tolist()
                     decel = -(a1 * v1 + a2 * v2) / speed  # the contact point's slip deceleration in this solve
                     decels[ground] = decel
                     if 0.0 <= b_now * speed - decel <= 2.0 * excess:
