@@ -459,7 +459,11 @@ class MuJoCoWorld:
         except ValueError as exc:
             raise ModelError(f"MuJoCo cannot compile the model of {model.urdf_path}: {exc}") from None
         self.mj_data = mujoco.MjData(self.mj_model)
-        m = self.mj_model
+        m, d = self.mj_model, self.mj_data
+        # views of fixed-size arrays, taken once (MjData's constraint arrays change size and are read per step)
+        self._qpos, self._qvel, self._ctrl, self._qacc = d.qpos, d.qvel, d.ctrl, d.qacc
+        self._geom_xpos, self._xanchor = d.geom_xpos, d.xanchor
+        self._pair_friction, self._pair_margin = m.pair_friction, m.pair_margin
         ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in model.joints]
         self.qpos_adr = np.array([m.jnt_qposadr[i] for i in ids])
         self.dof_adr = np.array([m.jnt_dofadr[i] for i in ids])
@@ -506,7 +510,7 @@ class MuJoCoWorld:
         self.airborne_time = 0.0
         self._others = []
         self._foot_contact = False
-        self._decel: dict[int, float] = {}  # ground geom -> the foot's slip deceleration there, last step
+        self._slid: dict[int, tuple[float, float]] = {}  # ground -> the foot's slip (deceleration, speed), last step
         self._prepare()
 
     def _prepare(self) -> None:
@@ -515,19 +519,19 @@ class MuJoCoWorld:
         if self._mu_const is None or self._kinks:
             mujoco.mj_kinematics(m, d)  # the foot's position, before the collision
         if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
-            self._mu = float(self.mu_fn(float(d.geom_xpos[self.foot_geom, 0])))
+            self._mu = float(self.mu_fn(float(self._geom_xpos[self.foot_geom, 0])))
         else:
             self._mu = self._mu_const
         if self._mu != self._mu_set:  # only when it changes (the collision copies it into the contact)
-            m.pair_friction[:, :2] = self._mu
+            self._pair_friction[:, :2] = self._mu
             self._mu_set = self._mu
         if self._kinks:
             self._one_face_at_kinks()
         mujoco.mj_step1(m, d)  # kinematics, collisions, constraint rows, their velocities and references
         if self._identity:
-            self._q, self._v = d.qpos.copy(), d.qvel.copy()
+            self._q, self._v = self._qpos.copy(), self._qvel.copy()
         else:
-            self._q, self._v = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
+            self._q, self._v = self._qpos[self.qpos_adr], self._qvel[self.dof_adr]
         foot = self.foot_geom
         if d.ncon:
             con = d.contact
@@ -541,8 +545,6 @@ class MuJoCoWorld:
             ]
         else:
             self._geoms, self._foot_rows = [], []
-        if self._elliptic and self._foot_rows:
-            self._first_friction_reference()
 
     def _one_face_at_kinks(self) -> None:
         """Near a kink, the foot meets one of the two faces: the one on its side of the kink's bisector.
@@ -557,68 +559,61 @@ class MuJoCoWorld:
         the face nearest to the centre carries the contact, as in the
         reference simulator (:meth:`Terrain.closest`).
         """
-        cx, _, cz = self.mj_data.geom_xpos[self.foot_geom].tolist()
+        cx, _, cz = self._geom_xpos[self.foot_geom].tolist()
         off = []
         for px, pz, ux, uz, before, after in self._kinks:
             if math.hypot(cx - px, cz - pz) < self._near_kink:
                 off.append(after if (cx - px) * ux + (cz - pz) * uz < 0.0 else before)
         off_t = tuple(off)
         if off_t != self._pairs_off:
-            margin = self.mj_model.pair_margin
+            margin = self._pair_margin
             margin[:] = CONTACT_MARGIN
             margin[list(off_t)] = _OFF_MARGIN
             self._pairs_off = off_t
 
-    def _first_friction_reference(self) -> None:
-        """B of the foot contacts' friction rows for a step's first solve (see :class:`ContactSettings`).
-
-        The slip deceleration of the last step plus ``carry_margin`` for a
-        contact that was sliding on that ground (on a new ground, the largest
-        of the foot's last step: the foot meets the next face at a kink),
-        else ``stick_damping``.
-        """
-        d = self.mj_data
-        # views of this step's constraint arrays (valid until the next mj_step1), and room for J qacc
-        self._efc = (d.efc_force, d.efc_vel, d.efc_KBIP, np.empty(d.nefc), d.qacc)
-        vel, kbip = self._efc[1], self._efc[2]
-        stick, margin = self.settings.stick_damping, self.settings.carry_margin
-        carried = self._decel
-        other = max(carried.values()) if carried else None  # a new contact of a foot that slides (at a kink)
-        for adr, ground in self._foot_rows:
-            decel = carried.get(ground, other)
-            b = stick
-            if decel is not None:
-                v1, v2 = vel[adr + 1 : adr + 3].tolist()
-                speed = math.hypot(v1, v2)
-                if speed > 0.0:
-                    b = min(stick, (decel + margin) / speed)
-            kbip[adr + 1 : adr + 3, 1] = b
-        mujoco.mj_referenceConstraint(self.mj_model, d)
-
     def _solve(self) -> None:
         """The constraint solve, repeated for the foot contacts' friction reference (see :class:`ContactSettings`).
 
-        After each solve: a contact whose friction is on the cone slides; it
-        is done if the deceleration asked for exceeds the one it got by 0 to
-        2 ``slip_excess``, else it asks for that deceleration plus
+        Before the first solve, B of each foot contact's friction rows: the
+        slip deceleration of the last step plus ``carry_margin`` over the
+        slip speed now, if the foot was sliding on that ground (on a new
+        ground, the largest deceleration of the foot's last contacts: the
+        foot meets the next face of a kink), else ``stick_damping``.  After
+        each solve: a contact whose friction is on the cone slides; it is
+        done if the deceleration asked for exceeds the one it got by 0 to 2
+        ``slip_excess``, else it asks for that deceleration plus
         ``slip_excess``.  A contact inside the cone with a B below
         ``stick_damping`` gets ``stick_damping`` (it may stick).  The solve
         is repeated while a reference changed, ``friction_passes`` solves at
-        most.
+        most.  B is set in MuJoCo's constraint rows (``efc_KBIP``) and the
+        references recomputed by ``mj_referenceConstraint``.
         """
         m, d = self.mj_model, self.mj_data
-        mujoco.mj_fwdConstraint(m, d)
         rows = self._foot_rows
         if not (self._elliptic and rows):
-            self._decel = {}
+            mujoco.mj_fwdConstraint(m, d)
+            self._slid = {}
             return
-        force, vel, kbip, acc, qacc = self._efc
-        mu = self._mu * (1.0 - 1e-9)
+        # this step's constraint arrays (valid until the next mj_step1), and room for J qacc
+        force, vel, kbip, acc, qacc = d.efc_force, d.efc_vel, d.efc_KBIP, np.empty(d.nefc), self._qacc
         st = self.settings
-        excess, stick = st.slip_excess, st.stick_damping
+        excess, stick, margin = st.slip_excess, st.stick_damping, st.carry_margin
+        carried = self._slid
+        other = max(carried.values())[0] if carried else None
+        for adr, ground in rows:
+            decel = carried[ground][0] if ground in carried else other
+            b = stick
+            if decel is not None:
+                speed = math.hypot(*vel[adr + 1 : adr + 3].tolist())
+                if speed > 0.0:
+                    b = min(stick, (decel + margin) / speed)
+            kbip[adr + 1 : adr + 3, 1] = b
+        mujoco.mj_referenceConstraint(m, d)
+        mujoco.mj_fwdConstraint(m, d)
+        mu = self._mu * (1.0 - 1e-9)
         for solve in range(1, self._passes + 1):
             changed = False
-            decels: dict[int, float] = {}
+            slid: dict[int, tuple[float, float]] = {}
             jacobian_done = False
             for adr, ground in rows:
                 fn, f1, f2 = force[adr : adr + 3].tolist()
@@ -633,7 +628,7 @@ class MuJoCoWorld:
                         jacobian_done = True
                     a1, a2 = acc[adr + 1 : adr + 3].tolist()
                     decel = -(a1 * v1 + a2 * v2) / speed  # the contact point's slip deceleration in this solve
-                    decels[ground] = decel
+                    slid[ground] = (decel, speed)
                     if 0.0 <= b_now * speed - decel <= 2.0 * excess:
                         continue
                     b = min(stick, (decel + excess) / speed)
@@ -643,7 +638,7 @@ class MuJoCoWorld:
                     b = stick
                 kbip[adr + 1 : adr + 3, 1] = b
                 changed = True
-            self._decel = decels
+            self._slid = slid
             if not changed or solve == self._passes:
                 return
             mujoco.mj_referenceConstraint(m, d)
@@ -665,7 +660,7 @@ class MuJoCoWorld:
 
     def foot_centre(self) -> np.ndarray:
         """MuJoCo's position of the foot sphere's centre now, [x, y] in the paper's plane, m."""
-        return PLANE @ self.mj_data.geom_xpos[self.foot_geom]
+        return PLANE @ self._geom_xpos[self.foot_geom]
 
     # ---------------------------------------------------------------- contact
     def _contacts(self) -> None:
@@ -709,7 +704,7 @@ class MuJoCoWorld:
         if tau.shape != self._tau_shape or not all(map(math.isfinite, tau.tolist())):
             raise BipedSlideError(f"torque must be {len(self.actuator_ids)} finite numbers, got {tau.tolist()}")
         m, d = self.mj_model, self.mj_data
-        d.ctrl[self.actuator_ids] = tau
+        self._ctrl[self.actuator_ids] = tau
         # mj_step2, its constraint solve repeated for the friction reference
         mujoco.mj_fwdActuation(m, d)
         mujoco.mj_fwdAcceleration(m, d)
@@ -738,7 +733,7 @@ class MuJoCoWorld:
         if self._others:
             names = sorted({self._geom_names[g] for g in self._others})
             return f"geom(s) {names} touching the ground"
-        anchors = self.mj_data.xanchor
+        anchors = self._xanchor
         flat = self._flat
         for jid in self._above_ground_joints:
             x, _, z = anchors[jid].tolist()
