@@ -28,16 +28,19 @@ of Eq. (38) and the contact acts):
 * gravity from Pinocchio's model; no air density or viscosity (MuJoCo's
   defaults).
 
-Contact.  The foot is a sphere of ``foot_radius`` centred on the foot frame;
+Contact.  The foot is a sphere of ``foot_radius`` centred on the foot frame,
+in contact with each ground geom through an explicit ``<pair>`` with
 ``condim=3`` (normal and two tangential directions: no torsional or rolling
-friction, so the sphere rolls freely, as in PyBullet).  Other links collide
-only through the URDF's own ``<collision>`` primitives (the shipped robot
-has none), and only with the ground (``contype``/``conaffinity``: no
-self-collision).  MuJoCo takes the larger friction of the two geoms, so the
-ground has 0 and the foot mu at its ground x, set before each step when it
-changes.  The solver settings (:class:`ContactSettings`) make the
-soft-contact model Coulomb's while sliding; ``docs/experiments.md`` gives
-the measured deceleration error of each candidate.
+friction, so the sphere rolls freely, as in PyBullet); the pairs' friction
+is mu at the foot's ground x, set before each step when it changes.  Other
+links collide only through the URDF's own ``<collision>`` primitives (the
+shipped robot has none), and only with the ground (``contype``/``conaffinity``:
+no self-collision).  :class:`ContactSettings` holds the solver settings that
+make the soft contact Coulomb's while sliding; its docstring says why the
+friction reference is solved each step (MuJoCo's convex contact lifts a
+sliding foot otherwise), and near a kink only the face nearest the foot's
+centre carries the contact (:meth:`MuJoCoWorld._one_face_at_kinks`).
+``docs/experiments.md`` gives the measurements behind each choice.
 
 The sensed force is MuJoCo's own: for each contact between the foot and a
 ground geom, :func:`mujoco.mj_contactForce` gives the force in the contact
@@ -51,6 +54,10 @@ ground is a plane; any other profile one box per straight piece, its top
 face on the piece; at a concave kink the two boxes run on past the kink,
 each under the other's face, at a convex kink they end at the kink line.
 No mesh, so no internal edges.
+
+Each step is MuJoCo's ``mj_step1``, then ``mj_step2``'s stages with the
+constraint solve repeated (:meth:`MuJoCoWorld._solve`); the sensed force is
+that of the step's solve, at the state of its start.
 
 A fall ends the run: the torso beyond 90 degrees, any link but the foot
 touching the ground (a contact of another geom, or a joint below the ground
@@ -106,21 +113,27 @@ class ContactSettings:
     solimp : tuple of float
         (d0, d_width, width m, midpoint, power) impedance of the contact.
     friction_passes : int
-        Constraint solves per step (elliptic cone).  MuJoCo's friction rows
-        ask for the reference acceleration -B v_t of the slip velocity v_t;
-        in its convex contact model any part of that demand the friction cone
-        cannot meet turns into a normal force that lifts a sliding foot off
-        the ground.  The first solve asks for the slip to stop within the
-        step (B = ``stick_damping``), which sticks a contact that can stick
-        and saturates the friction of a sliding one; each further solve of a
-        sliding contact asks for the slip deceleration the previous solve
-        gave plus ``slip_excess``, so the friction stays at the cone (Coulomb)
-        while the lift it adds is about mu ``slip_excess``.  1: one solve
-        with ``stick_damping``; 0: MuJoCo's own reference (B from ``solref``).
+        Constraint solves per step at most (elliptic cone).  MuJoCo's
+        friction rows ask for the slip acceleration -B v_t (v_t the slip
+        velocity); in its convex contact model the part of that demand the
+        friction cone cannot meet becomes normal force, which lifts a
+        sliding foot off the ground (with MuJoCo's B = 2 / (d_width
+        time constant), about 2000 m/s^2 at 5 m/s).  So the first solve asks
+        for the slip deceleration of the last step plus ``carry_margin``
+        (a foot that did not slide in the last step: the slip stopped within
+        the step, B = ``stick_damping``, which sticks a contact that can), and
+        each further solve of a contact whose friction is on the cone asks
+        for the deceleration the last solve gave plus ``slip_excess``, until
+        the demand exceeds it by 0 to 2 ``slip_excess``: the friction stays
+        on the cone (Coulomb) and the lift it adds is about mu
+        ``slip_excess``.  0: MuJoCo's own reference (B from ``solref``),
+        one solve.
     slip_excess : float
-        Deceleration asked for beyond the one Coulomb friction gives, m/s^2.
+        Deceleration asked for beyond the one Coulomb friction delivers, m/s^2.
+    carry_margin : float
+        The first solve's margin over the last step's deceleration, m/s^2.
     stick_damping : float
-        B of the first solve, 1/s (1/dt: the slip stopped within one step).
+        B of a foot that did not slide and of a contact inside the cone, 1/s (1/dt: the slip stopped in a step).
     noslip_iterations : int
         Iterations of MuJoCo's post-solve that suppresses slip (0: off).
     integrator : str
