@@ -12,7 +12,7 @@ simulate
     Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
     and, with --video, an animated GIF; with --html, a replay page.
 reproduce
-    Run the three scenarios in both engines, and the other robots', and write report.md.
+    Run the three scenarios in every engine, and the other robots', and write report.md.
 compare
     Two run folders side by side: metrics and overlaid figures.
 bench
@@ -65,6 +65,8 @@ def _positive_float(text: str) -> float:
 
 
 def _build_parser() -> _Parser:
+    from biped_slide.scenario import ENGINES
+
     parser = _Parser(
         prog="biped-slide",
         description="Sliding and standing balance control of a point-foot biped (Lu et al. 2021).",
@@ -163,9 +165,7 @@ def _build_parser() -> _Parser:
     )
     sm.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name or a scenario .toml file")
     sm.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML file of overrides (same tables)")
-    sm.add_argument(
-        "--engine", choices=["pybullet", "reference"], default="pybullet", help="simulator (default: pybullet)"
-    )
+    sm.add_argument("--engine", choices=list(ENGINES), default="pybullet", help="simulator (default: pybullet)")
     sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
     sm.add_argument(
         "--video", action="store_true", help="also write video.gif (640x360: links in colour, ground, time, mode, mu)"
@@ -181,8 +181,8 @@ def _build_parser() -> _Parser:
         help="run the paper's three experiments and write report.md",
         description=(
             "Run trapezoid, sine-friction and stand-recovery in each engine into DIR/<scenario>/<engine>/ and "
-            "write DIR/report.md: every number the paper reports, ours beside it, and the figures; then the "
-            "other shipped robots' experiments into DIR/robots/."
+            "write DIR/report.md: every number the paper reports, ours beside it, the figures, and the engines' "
+            "agreement per scenario; then the other shipped robots' experiments into DIR/robots/."
         ),
     )
     rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
@@ -197,10 +197,10 @@ def _build_parser() -> _Parser:
     rp.add_argument(
         "--engine",
         action="append",
-        choices=["pybullet", "reference"],
+        choices=list(ENGINES),
         default=None,
         dest="engines",
-        help="engine to run (repeatable; default: both)",
+        help="engine to run (repeatable; default: every installed one, mujoco with the mujoco extra)",
     )
 
     cp = sub.add_parser(
@@ -347,7 +347,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     robots = None if args.robots is None else [r for r in args.robots if r != "none"]
     path = reproduce(
         args.out,
-        engines=args.engines or ("pybullet", "reference"),
+        engines=args.engines,
         duration=args.duration,
         overrides=_overrides(args),
         robots=robots,

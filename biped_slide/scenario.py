@@ -9,13 +9,14 @@ Overrides rooted at ``sliding``, ``standing`` or ``controller`` go to the
 controller's parameter files (:func:`biped_slide.config.load_config`).
 
 :func:`run_scenario` builds the robot, the terrain and the engine
-(``pybullet`` or ``reference``), releases the robot (Sections 4.1-4.3) and
+(``pybullet``, ``reference`` or ``mujoco``), releases the robot (Sections 4.1-4.3) and
 runs :func:`biped_slide.sim.runner.run_closed_loop`.
 """
 
 from __future__ import annotations
 
 import copy
+import importlib.util
 import math
 import re
 import tomllib
@@ -41,7 +42,8 @@ from biped_slide.sim.runner import RunLog, run_closed_loop
 from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.terms import TermProvider
 
-ENGINES = ("pybullet", "reference")
+#: The simulators :func:`make_engine` builds; ``mujoco`` needs the ``mujoco`` extra.
+ENGINES = ("pybullet", "reference", "mujoco")
 _CONTROLLER_ROOTS = ("sliding", "standing", "controller")
 _CHOICES = {
     "terrain.kind": ("flat", "trapezoid"),
@@ -51,6 +53,11 @@ _CHOICES = {
 
 class ScenarioError(ConfigError):
     """A scenario name, file, key or value that cannot be used."""
+
+
+def available_engines() -> tuple[str, ...]:
+    """The engines of :data:`ENGINES` whose simulator is installed (MuJoCo is an optional extra)."""
+    return tuple(e for e in ENGINES if e != "mujoco" or importlib.util.find_spec("mujoco") is not None)
 
 
 def scenario_names() -> list[str]:
@@ -324,7 +331,7 @@ class ScenarioRun:
     scenario : Scenario
         The resolved scenario (a copy).
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES`.
     model : BipedModel
         The robot that ran.
     terrain : Terrain
@@ -392,7 +399,10 @@ def make_engine(
     gui: bool = False,
     provider: TermProvider | None = None,
 ) -> Engine:
-    """The simulator for ``engine`` ('pybullet' or 'reference'); ``provider`` gives the reference its model terms."""
+    """The simulator for ``engine`` (one of :data:`ENGINES`); ``provider`` gives the reference its model terms.
+
+    The engines' modules are imported here, so that importing this module needs neither PyBullet nor MuJoCo.
+    """
     friction = scenario.friction()
     mu = friction.mean if friction.amplitude == 0.0 else friction.on(terrain)
     if engine == "pybullet":
@@ -417,6 +427,19 @@ def make_engine(
             max_airborne=scenario["fall.max_airborne"],
             provider=provider,
         )
+    if engine == "mujoco":
+        try:
+            from biped_slide.sim.mujoco_world import MuJoCoWorld
+        except ImportError as exc:
+            raise ScenarioError(f"engine 'mujoco' needs MuJoCo (pip install 'biped_slide[mujoco]'): {exc}") from None
+
+        return MuJoCoWorld(
+            model,
+            mu,
+            dt=scenario["scenario.dt"],
+            terrain=terrain,
+            max_airborne=scenario["fall.max_airborne"],
+        )
     raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
 
 
@@ -434,7 +457,7 @@ def run_scenario(
     ----------
     scenario : Scenario
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES` (``pybullet``, ``reference``, ``mujoco``).
     duration : float, optional
         Simulated time, s (default: the scenario's ``scenario.duration``).
     progress : callable, optional

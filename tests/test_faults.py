@@ -158,7 +158,7 @@ def _vcom_x(model: BipedModel, q: np.ndarray, v: np.ndarray) -> float:
     return float(model.data.vcom[0][0])
 
 
-@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+@pytest.mark.parametrize("engine", ["reference", "pybullet", "mujoco"])
 def test_a_push_adds_its_impulse_to_the_momentum(model: BipedModel, engine: str) -> None:
     """Newton: m (v_com(T) - v_com(0)) = sum over ticks of (F_contact_x + F_push) dt, in both engines."""
     faults = FaultConfig(push_force=30.0, push_time=0.05, push_duration=0.1)
@@ -167,6 +167,10 @@ def test_a_push_adds_its_impulse_to_the_momentum(model: BipedModel, engine: str)
         from biped_slide.sim.pybullet_world import PyBulletWorld
 
         sim = PyBulletWorld(model, 0.6)
+    elif engine == "mujoco":
+        from biped_slide.sim.mujoco_world import MuJoCoWorld
+
+        sim = MuJoCoWorld(model, 0.6)
     log = _standing_run(model, faults, 0.25, sim=sim)
     assert log.fall_reason is None
     push = np.array(log.push)
