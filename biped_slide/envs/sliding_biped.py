@@ -85,7 +85,8 @@ def _weight(name: str, value: Any) -> float:
 
 
 def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.isfinite(a).all()) for a in arrays)
+    """All entries finite (a NaN or an infinity anywhere makes the sum non-finite; one call per array)."""
+    return math.isfinite(sum(float(a.sum()) for a in arrays))
 
 
 class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -285,9 +286,13 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         runs_controller = self.runs_controller
         rec: TickRecord | None = None
         w = self.weights
+        dt, tau_max, neg_tau_max = self.dt, self.tau_max, -self.tau_max
+        torque_cost = 0.0
+        if not residual and w["torque"] != 0.0:  # the same torque every tick
+            x = a / tau_max
+            torque_cost = float(x @ x) / len(x)
         terms = dict.fromkeys(REWARD_TERMS, 0.0)
         reason: str | None = None
-        tau = np.zeros_like(self.tau_max)
         truncated = False
         for _ in range(self.frame_skip):
             if runs_controller:
@@ -295,19 +300,22 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
                 self._record = rec
             else:  # the estimate the controller would make of this force (Eq. 15)
                 self.estimator.update(float(self._force[0]), float(self._force[1]))
-            tau = np.clip(tau_c + a, -self.tau_max, self.tau_max) if residual else a.copy()
+            tau = np.minimum(np.maximum(tau_c + a, neg_tau_max), tau_max) if residual else a.copy()
             self._force = np.array(engine.step(tau), dtype=np.float64)
             self._ticks += 1
             q, v = engine.q, engine.v
             reason = engine.fall_reason()
-            if reason is None and not (_finite(q, v, self._force)):
+            if reason is None and not _finite(q, v, self._force):
                 reason = "the engine's state is not finite"
             error = abs(rec.U - rec.U_ref) if rec is not None else 0.0
-            terms["alive"] += w["alive"] * (reason is None) * self.dt
             theta = float(q[N_BASE])
-            terms["upright"] += w["upright"] * math.cos(theta) * self.dt if math.isfinite(theta) else 0.0
-            terms["tracking"] -= w["tracking"] * error * self.dt if math.isfinite(error) else 0.0
-            terms["torque"] -= w["torque"] * float(np.mean((tau / self.tau_max) ** 2)) * self.dt
+            terms["alive"] += w["alive"] * dt if reason is None else 0.0
+            terms["upright"] += w["upright"] * math.cos(theta) * dt if math.isfinite(theta) else 0.0
+            terms["tracking"] -= w["tracking"] * error * dt if math.isfinite(error) else 0.0
+            if residual and w["torque"] != 0.0:
+                x = tau / tau_max
+                torque_cost = float(x @ x) / len(x)
+            terms["torque"] -= w["torque"] * torque_cost * dt
             if reason is not None:
                 break
             if self._ticks >= self.n_ticks:
@@ -390,9 +398,9 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
             raise EnvError(
                 f"an action must be {self.action_space.shape[0]} numbers ({self.action_names}), got {action!r}"
             ) from None
-        if not np.isfinite(a).all():
+        if not math.isfinite(float(a.sum())):
             raise EnvError(f"an action must be finite, got {a.tolist()}")
-        return np.clip(a, self.action_space.low, self.action_space.high)
+        return np.minimum(np.maximum(a, self.action_space.low), self.action_space.high)
 
     def _observation(self) -> np.ndarray:
         engine = self.engine
