@@ -333,6 +333,16 @@ def test_bad_keywords_name_themselves(kwargs: dict, error: type, names: str) -> 
     assert issubclass(error, BipedSlideError)
 
 
+def test_a_scenario_key_the_env_would_not_apply_is_refused(tmp_path: Path) -> None:
+    shipped = (ROOT / "biped_slide" / "config" / "scenarios" / "stand-recovery.toml").read_text()
+    mine = tmp_path / "pushed.toml"
+    mine.write_text(shipped + "\n[faults]\npush_force = 40.0\n")
+    with pytest.raises(EnvError, match=re.escape("['faults.push_force']")):
+        SlidingBipedEnv(mine, engine="reference")
+    with SlidingBipedEnv("stand-recovery", engine="reference", **{"robot.foot_radius": 0.03}) as env:
+        assert env.model.foot_radius == 0.03  # the one optional key, applied through the model
+
+
 def test_bad_actions_and_call_order() -> None:
     with _env("reference", **{"scenario.duration": 0.002}) as env:
         with pytest.raises(EnvError, match="reset"):

@@ -70,6 +70,8 @@ ENV_KEYWORDS = (
     "shadow_controller",
     "render_mode",
 )
+#: Scenario keys beyond the shipped scenarios' tables that the environment applies.
+APPLIED_OPTIONAL_KEYS = ("robot.foot_radius",)
 #: The reward's terms, in the order of ``info["reward_terms"]``.
 REWARD_TERMS = ("alive", "upright", "tracking", "torque")
 
@@ -193,6 +195,15 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         }
         self.scenario: Scenario = load_scenario(scenario, config, {**overrides, **keys})
         s = self.scenario
+        # A key the scenario holds beyond the shipped tables (a table of a user's scenario file, or one a
+        # later run_scenario reads) is refused: the env rebuilds run_scenario's pieces and would ignore it.
+        applied = {*load_scenario("trapezoid").values, *APPLIED_OPTIONAL_KEYS}
+        unapplied = sorted(set(s.values) - applied)
+        if unapplied:
+            raise EnvError(
+                f"the environment does not apply the scenario key(s) {unapplied}; it applies the shipped "
+                f"scenarios' keys and {list(APPLIED_OPTIONAL_KEYS)}"
+            )
         self.engine_name = engine
         self.action_mode = action
         self.frame_skip = frame_skip
