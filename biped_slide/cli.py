@@ -17,6 +17,10 @@ compare
     Two run folders side by side: metrics and overlaid figures.
 bench
     Time the 1 kHz loop stage by stage, its code paths and QP solvers.
+sweep
+    Run a grid and/or seeded Monte-Carlo samples of any scenario or
+    controller key in both engines, locally or on Ray; write the runs table,
+    the summary (success rate, causes, worst cases) and success maps.
 
 Bad input gives one line on standard error and exit status 2.
 """
@@ -226,6 +230,44 @@ def _build_parser() -> _Parser:
     bn.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR", help="output directory (default: bench)")
     bn.add_argument("--quick", action="store_true", help="few samples (seconds, for CI); numbers are rough")
 
+    sw = sub.add_parser(
+        "sweep",
+        help="the operating envelope: a grid and seeded samples of any key, in both engines",
+        description=(
+            "Expand SPEC (a shipped sweep, envelope or quick, or a sweep .toml: docs/sweeps.md) into runs, run them "
+            "on a local process pool or on Ray and write into DIR: runs.parquet and runs.csv (one row per run: "
+            "every parameter, every metric, the log digest, the command that repeats it), timings.csv, "
+            "summary.md and summary.json (the success rate with its 95 %% interval, the causes of failure, the "
+            "worst cases), and heat maps of the success rate. Each finished run goes to DIR/journal.jsonl at "
+            "once: the same command on the same DIR resumes an interrupted sweep."
+        ),
+    )
+    sw.add_argument("spec", metavar="SPEC", help="a shipped sweep name (envelope, quick) or a sweep .toml file")
+    sw.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (an existing one resumes)")
+    sw.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool (default) or Ray")
+    sw.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="processes, or a local Ray's CPUs (default: the machine's cores)",
+    )
+    sw.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="a Ray cluster to join (default: RAY_ADDRESS, else a Ray started here)",
+    )
+    sw.add_argument(
+        "--samples",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="Monte-Carlo samples per grid point instead "
+        "of the spec's (a smaller sweep: its runs are among the full one's)",
+    )
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+
     vf.add_argument("--states", type=_positive_int, default=200, metavar="N", help="random states (default: 200)")
     vf.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     vf.add_argument(
@@ -381,6 +423,35 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from biped_slide.files import prepare_output_dir
+    from biped_slide.sweep.backends import check_backend
+    from biped_slide.sweep.driver import run_sweep
+    from biped_slide.sweep.spec import load_spec
+
+    check_backend(args.backend, args.ray_address)  # Ray missing: the one-line message before anything runs
+    spec = load_spec(args.spec)
+    prepare_output_dir(args.out)
+    try:
+        result = run_sweep(
+            spec, args.out, backend=args.backend, workers=args.workers, samples=args.samples,
+            address=args.ray_address, progress=not args.quiet,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"biped-slide: interrupted; the finished runs are in {args.out / 'journal.jsonl'}: the same command "
+              f"resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    rate = result.summary["success"]["all"]
+    ci = rate["ci95"]
+    print(
+        f"wrote {result.out}: {result.total} runs ({result.resumed} resumed, {result.ran} run now), "
+        f"{rate['succeeded']} succeeded ({100 * rate['rate']:.1f} %, "
+        f"95 % interval {100 * ci[0]:.1f}-{100 * ci[1]:.1f} %); "
+        f"{result.out / 'summary.md'}"
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``biped-slide``; returns the exit status."""
     parser = _build_parser()
@@ -392,6 +463,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce": _cmd_reproduce,
         "compare": _cmd_compare,
         "bench": _cmd_bench,
+        "sweep": _cmd_sweep,
     }
     try:
         return commands[args.command](args)

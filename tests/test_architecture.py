@@ -4,7 +4,7 @@ Every import in ``biped_slide`` (module-level, inside functions, and under
 ``TYPE_CHECKING``) is read with the ``ast`` module.  The modules form an
 acyclic graph, and each import goes down the flow of the layout:
 foundations -> model -> symbolic -> convergence -> codegen -> controller ->
-sim -> scenario -> analysis -> bench -> cli (and the package's own
+sim -> scenario -> analysis -> sweep -> bench -> cli (and the package's own
 ``__init__`` above all).
 """
 
@@ -41,6 +41,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("biped_slide.sim",),
     ("biped_slide.scenario",),
     ("biped_slide.analysis",),
+    ("biped_slide.sweep",),
     ("biped_slide.bench",),
     ("biped_slide.cli",),
 ]

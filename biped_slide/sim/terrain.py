@@ -7,10 +7,11 @@ them it is straight, so the slope changes are its only kinks.
 * :meth:`Terrain.flat` is the plane z = 0;
 * :meth:`Terrain.trapezoid` is Section 4.1's hill: a flat run-in from the
   release point x = 0, an uphill, a flat top, a downhill and a flat
-  run-out.  The uphill and downhill lengths are measured **along the
-  slope** (the paper says "the lengths of the uphill, flat-top and downhill
-  sections are 2 m"; its slope-change times 0.23, 0.75, 1.73 and 2.97 s
-  fit a 1.1 m run-in and 2 m along each slope).
+  run-out (a negative slope turns it into a valley, descending first;
+  slope 0 is the plane).  The uphill and downhill lengths are measured
+  **along the slope** (the paper says "the lengths of the uphill, flat-top
+  and downhill sections are 2 m"; its slope-change times 0.23, 0.75, 1.73
+  and 2.97 s fit a 1.1 m run-in and 2 m along each slope).
 
 Friction is a function of the ground coordinate s, the distance along the
 ground from x = 0 (on flat ground s = x): :class:`Friction` is either a
@@ -112,14 +113,22 @@ class Terrain:
         slope_deg: float,
         behind: float = 20.0,
     ) -> Terrain:
-        """Section 4.1's hill; the slope lengths are along the slope, the flat lengths horizontal (m, degrees)."""
+        """Section 4.1's hill; the slope lengths are along the slope, the flat lengths horizontal (m, degrees).
+
+        A positive ``slope_deg`` climbs first (the paper's hill: uphill, top,
+        downhill); a negative one descends first (a valley: the "uphill" piece
+        goes down, the "downhill" piece climbs back).  ``slope_deg = 0`` is the
+        flat ground (:meth:`flat`).
+        """
         for name, value in (("run_in", run_in), ("top", top), ("run_out", run_out)):
             _check(name, value, positive=False)
         _check("uphill", uphill)
         _check("downhill", downhill)
         _check("behind", behind)
-        if not (math.isfinite(slope_deg) and 0.0 < abs(slope_deg) < 60.0):
-            raise TerrainError(f"slope_deg must be in (0, 60) degrees in magnitude, got {slope_deg!r}")
+        if not (math.isfinite(slope_deg) and abs(slope_deg) < 60.0):
+            raise TerrainError(f"slope_deg must be below 60 degrees in magnitude, got {slope_deg!r}")
+        if slope_deg == 0.0:
+            return cls.flat()
         a = math.radians(slope_deg)
         x = [-behind, 0.0, run_in]
         z = [0.0, 0.0, 0.0]
