@@ -184,8 +184,7 @@ def write_heatmap(path: Path, h: HeatMap, rows: list[dict[str, Any]], engines: S
         1, len(engines), figsize=(1.2 + 0.9 * max(len(xs), 3) * len(engines), 1.8 + 0.5 * len(ys)), squeeze=False
     )
     cells: dict[str, list[list[list[int]]]] = {}
-    cmap = matplotlib.colormaps["RdYlGn"].copy()
-    cmap.set_bad("#dddddd")
+    cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="#dddddd")
     image = None
     for ax, engine in zip(axes[0], engines, strict=True):
         ok = np.zeros((len(ys), len(xs)), dtype=int)

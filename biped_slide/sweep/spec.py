@@ -503,17 +503,20 @@ def load_spec(name_or_path: str | Path, validate: bool = True) -> SweepSpec:
     if not isinstance(name, str) or not name:
         raise SweepSpecError(f"{where}: [sweep] name must be a string")
 
-    def is_leaf(v: dict) -> bool:
-        return bool(set(v) & _LEAF_KEYS)
+    def is_range(v: dict) -> bool:
+        return bool(set(v) & set(RANGES))
+
+    def is_distribution(v: dict) -> bool:  # or a table of no tables: a misspelt distribution
+        return bool(set(v) & _LEAF_KEYS) or not any(isinstance(x, dict) for x in v.values())
 
     fixed = _flatten(f"{where} [set]", _table(where, data, "set"), lambda v: False)
     grid = {
         k: parse_grid_values(f"{where} [grid] {k}", v)
-        for k, v in _flatten(f"{where} [grid]", _table(where, data, "grid"), is_leaf).items()
+        for k, v in _flatten(f"{where} [grid]", _table(where, data, "grid"), is_range).items()
     }
     random = {
         k: parse_distribution(f"{where} [random] {k}", v)
-        for k, v in _flatten(f"{where} [random]", _table(where, data, "random"), is_leaf).items()
+        for k, v in _flatten(f"{where} [random]", _table(where, data, "random"), is_distribution).items()
     }
     if samples and not random:
         raise SweepSpecError(f"{where}: [sweep] samples = {samples} but [random] is empty")
