@@ -315,7 +315,7 @@ terrain.kind = { choice = ["flat", "trapezoid"], weights = [3, 1] }
 
 def test_axis_cells_bin_continuous_values_and_keep_categories() -> None:
     labels, cells = axis_cells([0.0, 0.5, 1.0, 0.26, None], 2)
-    assert labels == ["0-0.5", "0.5-1"] and cells == [0, 1, 1, 0, None]
+    assert labels == ["0 to 0.5", "0.5 to 1"] and cells == [0, 1, 1, 0, None]
     labels, cells = axis_cells(["flat", "trapezoid", "flat"], 6)
     assert labels == ["flat", "trapezoid"] and cells == [0, 1, 0]
     labels, cells = axis_cells([0.1, 0.2, 0.1], 6)
@@ -512,6 +512,31 @@ def test_a_worst_case_line_through_the_cli_reproduces_its_run(tiny, tmp_path: Pa
     assert main([*argv, "--out", "again"]) == 0
     metrics = json.loads((tmp_path / "again" / "metrics.json").read_text())
     assert metrics["log_sha256"] == row["log_sha256"]
+
+
+def fragile_runner(task: RunTask) -> dict:
+    """A stand-in for run_task (no simulation): speed 1 raises outside any try, speed 2 kills its process."""
+    import os
+
+    speed = task.overrides["release.speed"]
+    if speed == 1.0:
+        raise RuntimeError("the runner itself failed")
+    if speed == 2.0:
+        os._exit(3)
+    row = {"run_id": task.run_id, "scenario": task.scenario, "engine": task.engine, "fell": False,
+           "final_mode": "standing", "final_torso_deg": 0.0, "error": None, "release.speed": speed}  # fmt: skip
+    return {"run_id": task.run_id, "row": row, "timing": {"run_id": task.run_id, "engine": task.engine}}
+
+
+def test_a_runner_that_raises_or_a_worker_that_dies_does_not_stop_the_sweep(tmp_path: Path) -> None:
+    spec = load_spec(_write(tmp_path, '[sweep]\nscenarios=["stand-recovery"]\nengines=["reference"]\n'
+                                      "[grid]\nrelease.speed=[0.0, 1.0, 2.0, 3.0]\n"))  # fmt: skip
+    result = run_sweep(spec, tmp_path / "out", workers=2, runner=fragile_runner, progress=False)
+    assert result.total == result.ran == 4
+    rows = {float(r["release.speed"]): r for r in _csv_rows(tmp_path / "out" / "runs.csv")}
+    assert rows[0.0]["success"] == rows[3.0]["success"] == "true"
+    assert rows[1.0]["error"] == "RuntimeError: the runner itself failed" and "fragile_runner" in rows[1.0]["traceback"]
+    assert rows[2.0]["error"].startswith("WorkerDied") and rows[2.0]["cause"] == "exception: WorkerDied"
 
 
 # ---------------------------------------------------------------------------- local and Ray

@@ -84,7 +84,8 @@ def run_local(tasks: Sequence[RunTask], workers: int | None = None, runner: Runn
                     yield result
             completed = True
         finally:
-            # an interrupted sweep (Ctrl-C, the caller closing this generator) does not wait for the runs in flight
+            if not completed:  # an interrupted sweep (Ctrl-C, the caller closing this generator): stop the runs
+                _terminate(pool)
             pool.shutdown(wait=completed and not broken, cancel_futures=True)
         if broken and isolated and batch[0].run_id not in finished:
             finished.add(batch[0].run_id)
@@ -93,6 +94,14 @@ def run_local(tasks: Sequence[RunTask], workers: int | None = None, runner: Runn
             if t.run_id not in finished:
                 strikes[t.run_id] = strikes.get(t.run_id, 0) + 1
         pending = [t for t in pending if t.run_id not in finished]
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (their runs are pure: nothing of them is kept but the journal)."""
+    processes = getattr(pool, "_processes", None) or {}  # the executor's own table of its processes
+    for process in list(processes.values()):
+        if process.is_alive():
+            process.terminate()
 
 
 def _trace(exc: BaseException) -> str:

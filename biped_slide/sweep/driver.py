@@ -162,6 +162,7 @@ def run_sweep(
     (folder / "spec.json").write_text(json.dumps(spec_json, indent=2, sort_keys=True) + "\n")
     bar = SweepProgress(len(tasks), len(done), f"sweep {spec.name}", stream) if progress else None
     if bar is not None:
+        bar.failed = sum(not outcome(finished[i]["row"], spec.success)[0] for i in done)
         if done:
             bar.stream.write(f"resuming: {len(done)} of {len(tasks)} runs already in {journal.path}\n")
         bar.draw()

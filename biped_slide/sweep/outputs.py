@@ -153,7 +153,7 @@ def axis_cells(values: Sequence[Any], bins: int) -> tuple[list[str], list[int | 
         return [_label(v) for v in distinct], [None if v is None else index[v] for v in values]
     lo, hi = float(min(present)), float(max(present))
     edges = np.linspace(lo, hi, bins + 1)
-    labels = [f"{_label(edges[i])}-{_label(edges[i + 1])}" for i in range(bins)]
+    labels = [f"{_label(edges[i])} to {_label(edges[i + 1])}" for i in range(bins)]
     cells = [
         None if v is None else int(min(max(np.searchsorted(edges, v, side="right") - 1, 0), bins - 1)) for v in values
     ]
@@ -180,9 +180,8 @@ def write_heatmap(path: Path, h: HeatMap, rows: list[dict[str, Any]], engines: S
 
     xs, xcell = axis_cells([r.get(h.x) for r in rows], h.bins)
     ys, ycell = axis_cells([r.get(h.y) for r in rows], h.bins)
-    fig, axes = plt.subplots(
-        1, len(engines), figsize=(1.2 + 0.9 * max(len(xs), 3) * len(engines), 1.8 + 0.5 * len(ys)), squeeze=False
-    )
+    width = 1.5 + (0.8 * max(len(xs), 3) + 0.6) * len(engines)
+    fig, axes = plt.subplots(1, len(engines), figsize=(width, 2.0 + 0.45 * len(ys)), squeeze=False, sharey=True)
     cells: dict[str, list[list[list[int]]]] = {}
     cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="#dddddd")
     image = None
@@ -202,7 +201,8 @@ def write_heatmap(path: Path, h: HeatMap, rows: list[dict[str, Any]], engines: S
         ax.set_xticks(range(len(xs)), xs, rotation=45, ha="right", fontsize=7)
         ax.set_yticks(range(len(ys)), ys, fontsize=7)
         ax.set_xlabel(h.x)
-        ax.set_ylabel(h.y)
+        if ax is axes[0][0]:
+            ax.set_ylabel(h.y)
         ax.set_title(f"success rate, {engine}", fontsize=9)
         cells[engine] = [[[int(ok[j, i]), int(n[j, i])] for i in range(len(xs))] for j in range(len(ys))]
     if image is not None:
@@ -297,6 +297,7 @@ def summarise(spec: SweepSpec, rows: list[dict[str, Any]], timings: dict[str, di
                     "run_id",
                     "engine",
                     "cause",
+                    "error",
                     "max_abs_torso_deg",
                     "final_torso_deg",
                     "command",
@@ -373,10 +374,13 @@ def summary_markdown(s: dict) -> str:
         "",
     ]
     for k, w in enumerate(s["worst"], 1):
-        what = w["cause"] or "succeeded"
+        if w.get("error"):
+            what = f"raised {w['error']}"
+        else:
+            peak, end = _num(w["max_abs_torso_deg"]), _num(w["final_torso_deg"])
+            what = f"{w['cause'] or 'succeeded'}; torso peak {peak} deg, at the end {end} deg"
         lines += [
-            f"{k}. `{w['run_id']}` ({w['engine']}): {what}; torso peak {_num(w['max_abs_torso_deg'])} deg, "
-            f"at the end {_num(w['final_torso_deg'])} deg",
+            f"{k}. `{w['run_id']}` ({w['engine']}): {what}",
             "",
             "   ```",
             f"   {w['command']}",
