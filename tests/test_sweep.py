@@ -374,6 +374,26 @@ def test_the_journal_drops_a_line_cut_short(tmp_path: Path) -> None:
     assert sorted(journal.read()) == ["a", "b", "d"]
 
 
+def test_the_progress_bar_counts_runs_and_estimates_the_time_left() -> None:
+    import io
+    import time
+
+    from biped_slide.sweep.driver import SweepProgress
+
+    stream = io.StringIO()  # not a terminal: a line at every 5 %
+    bar = SweepProgress(40, done=10, label="sweep t", stream=stream)
+    assert bar.eta_s() is None and "ETA ?" in bar.line()
+    time.sleep(0.05)
+    for k in range(10):
+        bar.update(succeeded=k % 2 == 0)
+    eta = bar.eta_s()
+    assert eta == pytest.approx(2.0 * (time.perf_counter() - bar._start), rel=0.2)  # 20 left after 10 in this session
+    lines = stream.getvalue().splitlines()
+    assert [line.split("runs")[1].split("%")[0].strip() for line in lines] == ["27", "30", "35", "40", "45", "50"]
+    assert lines[-1].startswith("sweep t [") and "20/40 runs  50% 5 failed" in lines[-1]
+    assert "ETA 0:00" in lines[-1]
+
+
 def test_a_run_that_raises_is_a_failure_row_with_its_traceback() -> None:
     task = RunTask("0" * 16, "stand-recovery", "pybullet", {"friction.amplitude": 0.5}, {"predicted": True,
                    "settle_s": 0.2, "cap_s": 30.0})  # fmt: skip

@@ -549,10 +549,7 @@ def load_spec(name_or_path: str | Path, validate: bool = True) -> SweepSpec:
     if not isinstance(duration.predicted, bool) or duration.settle_s <= 0 or duration.cap_s <= 0:
         raise SweepSpecError(f"{where}: [duration] predicted must be true/false, settle_s and cap_s positive")
     if duration.predicted:
-        clash = [
-            k for k in (*fixed, *grid, *random, *(k for b in scenarios for k in b.fixed)) if k == "scenario.duration"
-        ]
-        if clash:
+        if "scenario.duration" in {*fixed, *grid, *random, *(k for b in scenarios for k in b.fixed)}:
             raise SweepSpecError(
                 f"{where}: scenario.duration is set by [duration] predicted = true; set it to false "
                 f"to give the duration yourself"
