@@ -5,9 +5,9 @@ and yield each result as it finishes; the order differs, the results do not
 (the table is sorted by run id at the end).
 
 * ``local``: :class:`concurrent.futures.ProcessPoolExecutor` with ``workers``
-  processes (default: ``os.cpu_count()``), started by the ``forkserver``
-  method where the platform has it (a clean process with biped_slide
-  imported once, then forked per worker), else ``spawn``.  A worker process
+  processes (default: ``os.cpu_count()``), started by the platform's
+  default method (``fork`` on Linux, but the ``forkserver`` when other
+  Python threads run in this process; ``spawn`` on macOS and Windows).  A worker process
   that dies (a crash in native code) breaks the pool: the unfinished runs go
   to a new pool; a run in flight at two such breaks is run alone, and if its
   process dies again it is recorded as a failure.
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -44,11 +45,20 @@ def default_workers() -> int:
 
 
 def _context() -> multiprocessing.context.BaseContext:
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        ctx = multiprocessing.get_context("forkserver")
+    """The platform's default start method, but never ``fork`` from a process running other Python threads.
+
+    ``fork`` (Linux before Python 3.14) starts the workers at once with
+    everything imported; with another thread running (a Ray client, say)
+    the ``forkserver`` starts them instead, from a clean process that
+    imports biped_slide once.
+    """
+    method = multiprocessing.get_start_method(allow_none=True) or multiprocessing.get_all_start_methods()[0]
+    if method == "fork" and threading.active_count() > 1:
+        method = "forkserver"
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
         ctx.set_forkserver_preload(["biped_slide.sweep.run"])
-        return ctx
-    return multiprocessing.get_context("spawn")
+    return ctx
 
 
 def run_local(tasks: Sequence[RunTask], workers: int | None = None, runner: Runner = run_task) -> Iterator[dict]:
