@@ -89,6 +89,9 @@ def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -
     own.write_text(default_path("standing").read_text())
     assert load_config(standing=own).standing == paper.standing  # a user's own table file is taken as written
     assert load_config(overrides={"standing.torso.beta_theta": 0.003}).standing.torso.beta_theta == 0.003
+    assert load_config(overrides={"controller.departures": False}) == paper  # the switch as a key (--set)
+    with pytest.raises(ConfigError, match=r"controller\.departures"):
+        load_config(overrides={"controller.departures": 1})
     bad = tmp_path / "bad.toml"
     bad.write_text('[departures]\n"knee.kp1" = 1.0\n')
     with pytest.raises(ConfigError, match=r"knee\.kp1"):

@@ -335,12 +335,40 @@ def test_bad_keywords_name_themselves(kwargs: dict, error: type, names: str) -> 
 
 def test_a_scenario_key_the_env_would_not_apply_is_refused(tmp_path: Path) -> None:
     shipped = (ROOT / "biped_slide" / "config" / "scenarios" / "stand-recovery.toml").read_text()
-    mine = tmp_path / "pushed.toml"
-    mine.write_text(shipped + "\n[faults]\npush_force = 40.0\n")
-    with pytest.raises(EnvError, match=re.escape("['faults.push_force']")):
+    mine = tmp_path / "noted.toml"
+    mine.write_text(shipped + "\n[notes]\nweather = 1.0\n")
+    with pytest.raises(EnvError, match=re.escape("['notes.weather']")):
         SlidingBipedEnv(mine, engine="reference")
     with SlidingBipedEnv("stand-recovery", engine="reference", **{"robot.foot_radius": 0.03}) as env:
-        assert env.model.foot_radius == 0.03  # the one optional key, applied through the model
+        assert env.model.foot_radius == 0.03  # an optional key, applied through the model
+
+
+def test_faults_apply_in_the_environment() -> None:
+    """The scenario's faults act as in run_scenario: weaker actuators, a push, a noisy, lossy sensor."""
+    keys = {"scenario.duration": 0.3, "faults.torque_scale": 0.2, "faults.push_force": 20.0}
+    keys |= {"faults.push_time": 0.05, "faults.push_duration": 0.1, "faults.force_dropout": 0.3}
+    keys |= {"faults.force_noise_rel": 0.05}
+    runs = []
+    for _ in range(2):
+        with _env("reference", **keys) as env:
+            obs, _ = env.reset(seed=3)
+            taus, observations = [], [obs]
+            done = False
+            while not done:
+                obs, _, terminated, truncated, info = env.step(np.zeros(2))
+                taus.append(info["tau"])
+                observations.append(obs)
+                done = terminated or truncated
+            runs.append((np.array(taus), np.array(observations)))
+            limit = 0.2 * env.tau_max
+    taus, observations = runs[0]
+    assert np.all(np.abs(taus) <= limit + 1e-12) and np.any(np.isclose(np.abs(taus), limit))
+    assert np.all(np.isfinite(observations))  # a lost sample is held in the observation too
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])  # seeded
+    with _env("reference", **{"scenario.duration": 0.3}) as env:
+        env.reset(seed=3)
+        clean = [env.step(np.zeros(2))[0] for _ in range(300)]
+    assert not np.allclose(np.array(clean)[-1, :2], observations[-1, :2])  # the push moved the robot
 
 
 def test_bad_actions_and_call_order() -> None:

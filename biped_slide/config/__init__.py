@@ -388,7 +388,7 @@ def load_config(
     standing: str | Path | None = None,
     controller: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
-    departures: bool | str | Path = True,
+    departures: bool | str | Path | None = None,
 ) -> ControllerConfig:
     """Read and validate the three parameter files.
 
@@ -399,10 +399,12 @@ def load_config(
     overrides : dict, optional
         Dotted keys rooted at ``sliding``, ``standing`` or ``controller``,
         for example ``{"controller.limits.tau_scale": 0.5}``.
-    departures : bool or str or Path
+    departures : bool or str or Path, optional
         biped_slide's departures from Tables 2-3 (``departures.toml``: dotted
         keys, applied before ``overrides``, to the shipped files only); False
-        runs the tables as the paper prints them; a path reads another such file.
+        runs the tables as the paper prints them; a path reads another such
+        file.  None (the default) follows the key ``controller.departures``
+        (true in the shipped file; ``--set controller.departures=false``).
     """
     paths = {
         "sliding": Path(sliding) if sliding else default_path("sliding"),
@@ -412,14 +414,19 @@ def load_config(
     tree = {name: _read(path) for name, path in paths.items()}
     shipped = {name for name, given in (("sliding", sliding), ("standing", standing), ("controller", controller))
                if not given}  # fmt: skip
+    if departures is None:
+        departures = (overrides or {}).get("controller.departures", tree["controller"].get("departures", True))
+        if not isinstance(departures, bool):
+            raise ConfigError(f"controller.departures must be true or false, got {departures!r}")
     changes = {k: v for k, v in read_departures(departures).items() if k.split(".")[0] in shipped}
     apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
     _check_keys(
         ctrl,
-        ["limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
+        ["departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
         f"controller ({paths['controller']})",
+        optional=("departures",),
     )
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding"),

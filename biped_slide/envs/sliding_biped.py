@@ -51,6 +51,7 @@ from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.providers import compiled_provider
 from biped_slide.scenario import ENGINES, Scenario, load_scenario, make_engine, release, robot_model
+from biped_slide.sim.faults import FaultConfig, Sensors, push_point
 
 #: The two meanings of an action.
 ACTIONS = ("torque", "residual")
@@ -71,7 +72,7 @@ ENV_KEYWORDS = (
     "render_mode",
 )
 #: Scenario keys beyond the shipped scenarios' tables that the environment applies.
-APPLIED_OPTIONAL_KEYS = ("robot.foot_radius",)
+APPLIED_OPTIONAL_KEYS = ("robot.foot_radius", *(f"faults.{name}" for name in FaultConfig().__dict__))
 #: The reward's terms, in the order of ``info["reward_terms"]``.
 REWARD_TERMS = ("alive", "upright", "tracking", "torque")
 
@@ -247,6 +248,14 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_names += ["force.x", "force.y", "mu_est"]
         self.action_names = [names[k] for k in m.actuated]
         self._fy_flight = controller_config.flight.fy_max
+        self.faults = s.faults()
+        self._torque_limit = self.faults.torque_scale * self.tau_max
+        if self.faults.pushes:
+            if not hasattr(self.engine, "apply_external_force"):
+                raise EnvError(f"the engine {engine!r} cannot push the robot (faults.push_force)")
+            self._push_link, self._push_point = push_point(m)
+        self._sensors: Sensors | None = None
+        self._sensed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._force = np.zeros(2)
         self._ticks: int | None = None  # None until reset
         self._ended = False
@@ -278,6 +287,9 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
             solver.reset()
         self.engine.reset(q0, v0)
         self._force = np.array(self.engine.force, dtype=np.float64)
+        self._sensors = Sensors(self.faults, episode_seed) if self.faults.sensors_faulty else None
+        self._pushing = False
+        self._sense()
         self._ticks = 0
         self._ended = False
         self._record = None
@@ -305,14 +317,27 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         terms = dict.fromkeys(REWARD_TERMS, 0.0)
         reason: str | None = None
         truncated = False
+        faults = self.faults
         for _ in range(self.frame_skip):
+            q_seen, v_seen, f_seen = self._sensed
             if runs_controller:
-                tau_c, rec = controller.step(engine.q.copy(), engine.v.copy(), self._force, engine.t)
+                tau_c, rec = controller.step(q_seen, v_seen, f_seen, engine.t)
                 self._record = rec
-            else:  # the estimate the controller would make of this force (Eq. 15)
-                self.estimator.update(float(self._force[0]), float(self._force[1]))
+            elif math.isfinite(f_seen[0]) and math.isfinite(f_seen[1]):  # the estimate of this force (Eq. 15)
+                self.estimator.update(float(f_seen[0]), float(f_seen[1]))
             tau = np.minimum(np.maximum(tau_c + a, neg_tau_max), tau_max) if residual else a.copy()
+            if faults.torque_scale < 1.0:  # weaker actuators than the model's (the policy does not know)
+                tau = np.clip(tau, -self._torque_limit, self._torque_limit)
+            if faults.pushes:
+                push = faults.push_at(engine.t)
+                if push != 0.0:
+                    engine.apply_external_force(self._push_link, self._push_point, np.array([push, 0.0]))
+                    self._pushing = True
+                elif self._pushing:
+                    engine.clear_external_force()
+                    self._pushing = False
             self._force = np.array(engine.step(tau), dtype=np.float64)
+            self._sense()
             self._ticks += 1
             q, v = engine.q, engine.v
             reason = engine.fall_reason()
@@ -413,13 +438,22 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
             raise EnvError(f"an action must be finite, got {a.tolist()}")
         return np.minimum(np.maximum(a, self.action_space.low), self.action_space.high)
 
+    def _sense(self) -> None:
+        """The measurement of this tick: the engine's state and force, through the sensor faults if any."""
+        q, v = np.array(self.engine.q, dtype=np.float64), np.array(self.engine.v, dtype=np.float64)
+        if self._sensors is None:
+            self._sensed = (q, v, self._force.copy())
+            return
+        q, v, f = self._sensors.measure(q, v, self._force)
+        if np.all(np.isfinite(f)):
+            self._observed_force = f
+        elif not hasattr(self, "_observed_force") or self._ticks == 0:
+            self._observed_force = np.zeros(2)
+        self._sensed = (q, v, f)
+
     def _observation(self) -> np.ndarray:
-        engine = self.engine
-        return np.concatenate(
-            [
-                np.asarray(engine.q, dtype=np.float64),
-                np.asarray(engine.v, dtype=np.float64),
-                self._force,
-                [self._mu_est()],
-            ]
-        )
+        """q, v, the force as sensed (through the sensor faults; a lost sample holds the last) and mu*."""
+        q, v, f = self._sensed
+        if self._sensors is not None:
+            f = self._observed_force  # a lost sample (NaN to the controller) holds the last one here
+        return np.concatenate([q, v, f, [self._mu_est()]])
