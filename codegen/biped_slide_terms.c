@@ -39,6 +39,8 @@ extern "C" {
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -90,7 +92,9 @@ static const casadi_int casadi_s7[3] = {1, 3, 1};
 static const casadi_int casadi_s8[3] = {7, 9, 1};
 static const casadi_int casadi_s9[3] = {7, 1, 1};
 static const casadi_int casadi_s10[3] = {1, 9, 1};
-static const casadi_int casadi_s11[3] = {3, 9, 1};
+static const casadi_int casadi_s11[3] = {9, 9, 1};
+static const casadi_int casadi_s12[3] = {9, 1, 1};
+static const casadi_int casadi_s13[3] = {3, 9, 1};
 
 /* model_terms:(q[5],v[5])->(D[5x5],Cv[5],G[5],J[2x5],Jdot_v[2],J_pc[2x5],drift_pc[2],com_rel[2],J_com_rel[2x3],com_rel_drift[2],Lc) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -5436,7 +5440,7 @@ CASADI_SYMBOL_EXPORT int standing_terms_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* qp_sliding:(q[5],v[5],p[5])->(A[7x9],b[7],C[1x9],l,u,S[2x5],s0[2]) */
+/* qp_sliding:(q[5],v[5],p[5])->(A[7x9],b[7],C[1x9],l,u,S[2x5],s0[2],H[9x9],g[9]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -7074,20 +7078,20 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a092=(a089*a093);
   a074=(a099*a047);
   a092=(a092+a074);
-  a003=cos(a003);
-  a003=(a003*a007);
-  a007=(a083*a003);
-  a074=(a100*a097);
-  a007=(a007+a074);
-  a092=(a092+a007);
-  a007=(a095*a091);
-  a074=(a078*a093);
-  a007=(a007-a074);
-  a092=(a092+a007);
-  a007=(a088*a003);
-  a074=(a100*a064);
-  a007=(a007-a074);
-  a092=(a092+a007);
+  a074=cos(a003);
+  a074=(a074*a007);
+  a082=(a083*a074);
+  a042=(a100*a097);
+  a082=(a082+a042);
+  a092=(a092+a082);
+  a082=(a095*a091);
+  a042=(a078*a093);
+  a082=(a082-a042);
+  a092=(a092+a082);
+  a082=(a088*a074);
+  a042=(a100*a064);
+  a082=(a082-a042);
+  a092=(a092+a082);
   a096=(a096*a092);
   a070=(a070+a096);
   a008=cos(a008);
@@ -7096,11 +7100,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a097=(a099*a097);
   a083=(a083*a093);
   a097=(a097-a083);
-  a078=(a078*a003);
+  a078=(a078*a074);
   a091=(a100*a091);
   a078=(a078+a091);
   a097=(a097-a078);
-  a089=(a089*a003);
+  a089=(a089*a074);
   a047=(a100*a047);
   a089=(a089-a047);
   a088=(a088*a093);
@@ -7119,12 +7123,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a112=(a085*a093);
   a070=(a099*a135);
   a112=(a112+a070);
-  a070=(a063*a003);
+  a070=(a063*a074);
   a103=(a100*a068);
   a070=(a070+a103);
   a112=(a112+a070);
   a112=(a072*a112);
-  a085=(a085*a003);
+  a085=(a085*a074);
   a070=(a100*a135);
   a085=(a085-a070);
   a070=(a095*a068);
@@ -7141,7 +7145,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a099=(a099*a068);
   a022=(a063*a093);
   a099=(a099-a022);
-  a022=(a086*a003);
+  a022=(a086*a074);
   a108=(a100*a135);
   a022=(a022-a108);
   a099=(a099+a022);
@@ -7149,7 +7153,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a086=(a086*a093);
   a095=(a095*a135);
   a086=(a086+a095);
-  a063=(a063*a003);
+  a063=(a063*a074);
   a100=(a100*a068);
   a063=(a063+a100);
   a086=(a086+a063);
@@ -7187,9 +7191,9 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[5]!=0) res[5][2]=a001;
   if (res[5]!=0) res[5][3]=a001;
   a061=(a000*a061);
-  a001=(a054*a061);
-  a001=(-a001);
-  if (res[5]!=0) res[5][4]=a001;
+  a046=(a054*a061);
+  a046=(-a046);
+  if (res[5]!=0) res[5][4]=a046;
   if (res[5]!=0) res[5][5]=a061;
   a098=(a000*a098);
   a061=(a054*a098);
@@ -7207,6 +7211,107 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a054=(-a054);
   if (res[6]!=0) res[6][0]=a054;
   if (res[6]!=0) res[6][1]=a000;
+  if (res[7]!=0) res[7][0]=a001;
+  if (res[7]!=0) res[7][1]=a001;
+  if (res[7]!=0) res[7][2]=a001;
+  if (res[7]!=0) res[7][3]=a001;
+  if (res[7]!=0) res[7][4]=a001;
+  if (res[7]!=0) res[7][5]=a001;
+  if (res[7]!=0) res[7][6]=a001;
+  if (res[7]!=0) res[7][7]=a001;
+  if (res[7]!=0) res[7][8]=a001;
+  if (res[7]!=0) res[7][9]=a001;
+  if (res[7]!=0) res[7][10]=a001;
+  if (res[7]!=0) res[7][11]=a001;
+  if (res[7]!=0) res[7][12]=a001;
+  if (res[7]!=0) res[7][13]=a001;
+  if (res[7]!=0) res[7][14]=a001;
+  if (res[7]!=0) res[7][15]=a001;
+  if (res[7]!=0) res[7][16]=a001;
+  if (res[7]!=0) res[7][17]=a001;
+  if (res[7]!=0) res[7][18]=a001;
+  if (res[7]!=0) res[7][19]=a001;
+  a000=2.;
+  if (res[7]!=0) res[7][20]=a000;
+  if (res[7]!=0) res[7][21]=a001;
+  if (res[7]!=0) res[7][22]=a001;
+  if (res[7]!=0) res[7][23]=a001;
+  if (res[7]!=0) res[7][24]=a001;
+  if (res[7]!=0) res[7][25]=a001;
+  if (res[7]!=0) res[7][26]=a001;
+  if (res[7]!=0) res[7][27]=a001;
+  if (res[7]!=0) res[7][28]=a001;
+  if (res[7]!=0) res[7][29]=a001;
+  if (res[7]!=0) res[7][30]=a001;
+  if (res[7]!=0) res[7][31]=a001;
+  if (res[7]!=0) res[7][32]=a001;
+  if (res[7]!=0) res[7][33]=a001;
+  if (res[7]!=0) res[7][34]=a001;
+  if (res[7]!=0) res[7][35]=a001;
+  if (res[7]!=0) res[7][36]=a001;
+  if (res[7]!=0) res[7][37]=a001;
+  if (res[7]!=0) res[7][38]=a001;
+  if (res[7]!=0) res[7][39]=a001;
+  if (res[7]!=0) res[7][40]=a001;
+  if (res[7]!=0) res[7][41]=a001;
+  if (res[7]!=0) res[7][42]=a001;
+  if (res[7]!=0) res[7][43]=a001;
+  if (res[7]!=0) res[7][44]=a001;
+  if (res[7]!=0) res[7][45]=a001;
+  if (res[7]!=0) res[7][46]=a001;
+  if (res[7]!=0) res[7][47]=a001;
+  if (res[7]!=0) res[7][48]=a001;
+  if (res[7]!=0) res[7][49]=a001;
+  a054=1.0000000000000001e-09;
+  if (res[7]!=0) res[7][50]=a054;
+  if (res[7]!=0) res[7][51]=a001;
+  if (res[7]!=0) res[7][52]=a001;
+  if (res[7]!=0) res[7][53]=a001;
+  if (res[7]!=0) res[7][54]=a001;
+  if (res[7]!=0) res[7][55]=a001;
+  if (res[7]!=0) res[7][56]=a001;
+  if (res[7]!=0) res[7][57]=a001;
+  if (res[7]!=0) res[7][58]=a001;
+  if (res[7]!=0) res[7][59]=a001;
+  if (res[7]!=0) res[7][60]=a054;
+  if (res[7]!=0) res[7][61]=a001;
+  if (res[7]!=0) res[7][62]=a001;
+  if (res[7]!=0) res[7][63]=a001;
+  if (res[7]!=0) res[7][64]=a001;
+  if (res[7]!=0) res[7][65]=a001;
+  if (res[7]!=0) res[7][66]=a001;
+  if (res[7]!=0) res[7][67]=a001;
+  if (res[7]!=0) res[7][68]=a001;
+  if (res[7]!=0) res[7][69]=a001;
+  a054=2000.;
+  if (res[7]!=0) res[7][70]=a054;
+  if (res[7]!=0) res[7][71]=a001;
+  if (res[7]!=0) res[7][72]=a001;
+  if (res[7]!=0) res[7][73]=a001;
+  if (res[7]!=0) res[7][74]=a001;
+  if (res[7]!=0) res[7][75]=a001;
+  if (res[7]!=0) res[7][76]=a001;
+  if (res[7]!=0) res[7][77]=a001;
+  if (res[7]!=0) res[7][78]=a001;
+  if (res[7]!=0) res[7][79]=a001;
+  if (res[7]!=0) res[7][80]=a000;
+  if (res[8]!=0) res[8][0]=a001;
+  if (res[8]!=0) res[8][1]=a001;
+  a000=-2.;
+  a054=100.;
+  a054=(a054*a003);
+  a003=20.;
+  a003=(a003*a007);
+  a054=(a054+a003);
+  a000=(a000*a054);
+  a000=(-a000);
+  if (res[8]!=0) res[8][2]=a000;
+  if (res[8]!=0) res[8][3]=a001;
+  if (res[8]!=0) res[8][4]=a001;
+  if (res[8]!=0) res[8][5]=a001;
+  if (res[8]!=0) res[8][6]=a001;
+  if (res[8]!=0) res[8][7]=a001;
+  if (res[8]!=0) res[8][8]=a001;
   return 0;
 }
 
@@ -7229,7 +7334,7 @@ CASADI_SYMBOL_EXPORT void qp_sliding_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int qp_sliding_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int qp_sliding_n_out(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int qp_sliding_n_out(void) { return 9;}
 
 CASADI_SYMBOL_EXPORT casadi_real qp_sliding_default_in(casadi_int i) {
   switch (i) {
@@ -7255,6 +7360,8 @@ CASADI_SYMBOL_EXPORT const char* qp_sliding_name_out(casadi_int i) {
     case 4: return "u";
     case 5: return "S";
     case 6: return "s0";
+    case 7: return "H";
+    case 8: return "g";
     default: return 0;
   }
 }
@@ -7277,13 +7384,15 @@ CASADI_SYMBOL_EXPORT const casadi_int* qp_sliding_sparsity_out(casadi_int i) {
     case 4: return casadi_s5;
     case 5: return casadi_s2;
     case 6: return casadi_s3;
+    case 7: return casadi_s11;
+    case 8: return casadi_s12;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int qp_sliding_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
-  if (sz_res) *sz_res = 7;
+  if (sz_res) *sz_res = 9;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -7291,7 +7400,7 @@ CASADI_SYMBOL_EXPORT int qp_sliding_work(casadi_int *sz_arg, casadi_int* sz_res,
 
 CASADI_SYMBOL_EXPORT int qp_sliding_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 7*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -10985,7 +11094,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* qp_standing_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s9;
-    case 2: return casadi_s11;
+    case 2: return casadi_s13;
     case 3: return casadi_s6;
     case 4: return casadi_s6;
     case 5: return casadi_s2;

@@ -86,7 +86,7 @@ const casadi_int* qp_sliding_sparsity_out(casadi_int i);
 int qp_sliding_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int qp_sliding_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define qp_sliding_SZ_ARG 3
-#define qp_sliding_SZ_RES 7
+#define qp_sliding_SZ_RES 9
 #define qp_sliding_SZ_IW 0
 #define qp_sliding_SZ_W 0
 int qp_stopping(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

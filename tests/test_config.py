@@ -80,11 +80,19 @@ def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -
     named = read_departures()
     assert named and all(k.split(".")[0] in ("sliding", "standing", "controller") for k in named)
     paper, default = load_config(departures=False), load_config()
+
+    def get(config, key):
+        node = config
+        for part in key.split("."):
+            node = getattr(node, part)
+        return node
+
     for key, value in named.items():  # each departure is in force by default, and differs from the tables
-        root, table, name = key.split(".")
-        assert getattr(getattr(getattr(default, root), table), name) == value
-        assert getattr(getattr(getattr(paper, root), table), name) != value
-    assert default.sliding == paper.sliding  # only standing departs today
+        if key.endswith(".constraints"):
+            assert [c.reference for c in get(default, key)] == [c["class"] for c in value]
+            assert get(paper, key) == ()
+        else:
+            assert get(default, key) == value and get(paper, key) != value
     own = tmp_path / "standing.toml"
     own.write_text(default_path("standing").read_text())
     assert load_config(standing=own).standing == paper.standing  # a user's own table file is taken as written

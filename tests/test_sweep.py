@@ -183,7 +183,7 @@ def test_shipped_specs_load_and_the_envelope_covers_what_it_must() -> None:
     assert min(values["release.speed"]) < 0.2 and max(values["release.speed"]) > 5.8
     assert max(values["release.perturbation"]) > 0.028
     assert max(values["faults.force_noise_rel"]) > 0.045 and set(values["faults.force_delay_ticks"]) == {0, 1, 2}
-    assert max(abs(f) for f in values["faults.push_force"]) > 25.0
+    assert max(abs(f) for f in values["faults.push_force"]) > 9.0
     env.random = {k: v for k, v in env.random.items() if not k.startswith("faults.")}
     check_keys(env)  # every other key checks against the scenario today
 

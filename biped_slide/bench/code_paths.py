@@ -140,6 +140,7 @@ def _context(ctrl: BalanceController, q: np.ndarray, v: np.ndarray, mode: Mode, 
     eq_terms = ctrl.provider.equation(eq.name)(q[N_BASE:], v[N_BASE:], params)
     ctx = deepcopy(ctrl.ctx)
     ctx.set_terms(terms, eq_terms)
+    ctx.q, ctx.v = q, v
     ctx.U_ddot_ref = p["U_task_ref"]
     ctx.posture_ddot_ref[:] = [p[f"posture_ddot_ref[{j}]"] for j in range(len(ctx.posture_ddot_ref))]
     ctx.mu, ctx.alpha_min, ctx.alpha_max = p["mu"], p["alpha_min"], p["alpha_max"]
