@@ -62,6 +62,10 @@ def test_no_standing_where_the_foot_cannot_stay() -> None:
     for k in range(50):
         assert not switch.update(0.0, k * 1e-3, prepare=False, can_stick=False)
     assert switch.mode is Mode.SLIDING
+    stuck = [switch.update(0.0, (50 + k) * 1e-3, prepare=False, can_stick=False) for k in range(300)]
+    assert sum(stuck) == 1 and switch.mode is Mode.STANDING  # it stayed stopped: the ground held it after all
+    assert 1e-3 * (50 + stuck.index(True)) == pytest.approx(params.stuck_time, abs=1.5e-3)
+    switch.reset(Mode.SLIDING)
     switch.reset(Mode.STOPPING)
     assert switch.update(0.05, 0.0, prepare=False, can_stick=False) and switch.mode is Mode.SLIDING
     switch.reset(Mode.SLIDING)

@@ -140,6 +140,7 @@ class SwitchParams:
     stop_speed: float = _field(doc="m/s")
     stop_time: float = _field(_NONNEGATIVE, "s")
     slip_speed: float = _field(doc="m/s")
+    stuck_time: float = _field(_NONNEGATIVE, "s: stopped this long where the slope should not hold it", default=0.2)
 
 
 @dataclass(frozen=True)

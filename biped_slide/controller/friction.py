@@ -76,7 +76,9 @@ class ModeSwitch:
         ``prepare`` asks for the stopping phase (the slide is about to end).
         ``can_stick`` False (the ground too steep for its friction,
         :class:`~biped_slide.controller.ground.GroundEstimate`) keeps the
-        controller sliding through a stop: the foot will slide back.
+        controller sliding through a stop, the foot is expected to slide
+        back, unless it stays stopped for ``stuck_time`` (the estimate was
+        wrong: near the limit the ground holds it after all).
         """
         p = self.params
         speed = abs(foot_speed) if math.isfinite(foot_speed) else math.inf
@@ -88,10 +90,10 @@ class ModeSwitch:
             self.mode = Mode.SLIDING
             return True
         if self.mode is not Mode.STANDING:
-            if speed < p.stop_speed and can_stick:
+            if speed < p.stop_speed:
                 if self._slow_since is None:
                     self._slow_since = t
-                if t - self._slow_since >= p.stop_time:
+                if t - self._slow_since >= (p.stop_time if can_stick else max(p.stop_time, p.stuck_time)):
                     self.mode = Mode.STANDING
                     self._slow_since = None
                     return True
