@@ -7300,7 +7300,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a000=-2.;
   a054=100.;
   a054=(a054*a003);
-  a003=20.;
+  a003=30.;
   a003=(a003*a007);
   a054=(a054+a003);
   a000=(a000*a054);
