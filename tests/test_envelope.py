@@ -1,0 +1,80 @@
+"""The operating envelope: the failure cases of the paper's controller stay up, and a sample of the envelope holds.
+
+Each case below fell (or ended leaning) with the paper's controller before
+biped_slide's changes (docs/controller.md, "The operating envelope").  A run
+succeeds as a sweep's does: it has not fallen, it ends standing, the torso
+within 5 degrees of upright.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biped_slide.scenario import load_scenario, run_scenario
+
+ENGINES = ("reference", "pybullet")
+
+
+def _run(engine: str, **overrides: object):
+    run = run_scenario(load_scenario("trapezoid", overrides=overrides), engine)
+    torso = np.degrees(run.log.theta)
+    return run, torso
+
+
+def _assert_ends_upright(run, torso: np.ndarray) -> None:
+    assert run.log.fall_reason is None, run.log.fall_reason
+    assert run.log.records[-1].mode == "standing"
+    assert abs(torso[-1]) < 5.0, torso[-1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ENGINES)
+def test_it_stops_on_a_slope_and_its_torso_does_not_drift(engine: str) -> None:
+    """Stopped on an 8-degree downhill: the torso drifted back at 9 degrees per second and fell at 8.6-9.7 s."""
+    run, torso = _run(
+        engine,
+        **{"friction.mean": 0.242, "release.speed": 5.89, "terrain.slope_deg": 8.0, "terrain.run_out": 80.0},
+        **{"scenario.duration": 12.0},
+    )
+    _assert_ends_upright(run, torso)
+    stand = next(i for i, r in enumerate(run.log.records) if r.mode == "standing")
+    foot_x = run.model.contact_point(run.log.q[stand])[0]
+    assert np.degrees(run.terrain.slope_angle(foot_x)) == pytest.approx(-8.0)  # it stopped on the downhill
+    assert np.all(np.abs(torso[-2000:]) < 5.0)  # upright for the last 2 s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("speed", [2.0, 3.0, 3.5])
+def test_too_slow_for_the_hill_it_slides_back_and_stops_behind(engine: str, speed: float) -> None:
+    """Onto the 10-degree uphill with mu 0.10 < tan 10: it stops, slides back down and stops on the run-in."""
+    run, torso = _run(engine, **{"friction.mean": 0.10, "release.speed": speed, "scenario.duration": 10.0})
+    _assert_ends_upright(run, torso)
+    foot_speed = np.array([r.foot_speed for r in run.log.records])
+    assert foot_speed.min() < -0.5  # it did slide back
+    assert run.model.contact_point(run.log.q[-1])[0] < 1.1  # on the flat run-in, before the hill
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize(("mu", "speed"), [(0.10, 5.0), (0.15, 5.0), (0.20, 5.0), (0.20, 6.0)])
+def test_a_13_degree_trapezoid(engine: str, mu: float, speed: float) -> None:
+    """13 degrees: 8 of 9 runs fell in PyBullet (mu 0.10-0.20 at 4.5-6 m/s); these four stay up in both engines.
+
+    Not yet the other five (docs/controller.md): at 4.5 m/s the slide ends near the crest, and at 6 m/s
+    mu 0.10 (reference) and mu 0.15 (PyBullet) still fall.
+    """
+    run, torso = _run(
+        engine, **{"friction.mean": mu, "release.speed": speed, "terrain.slope_deg": 13.0, "scenario.duration": 12.0}
+    )
+    _assert_ends_upright(run, torso)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ENGINES)
+def test_10_degrees_at_6_m_s_on_mu_0_10_keeps_the_torso_within_60_degrees(engine: str) -> None:
+    """The torso peaked at 87.7 degrees (PyBullet) on the paper's hill at 6 m/s and mu 0.10."""
+    run, torso = _run(engine, **{"friction.mean": 0.10, "release.speed": 6.0, "scenario.duration": 10.0})
+    _assert_ends_upright(run, torso)
+    assert np.abs(torso).max() < 60.0
