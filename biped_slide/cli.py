@@ -293,8 +293,12 @@ def _controller_config(args: argparse.Namespace, model):
     from biped_slide.scenario import parse_assignment
 
     overrides = dict(parse_assignment(text) for text in args.overrides)
-    robot = model.description.controller if model.description is not None else {}
-    return load_config(overrides={**robot, **overrides})
+    description = model.description
+    if description is None:
+        return load_config(overrides=overrides)
+    return load_config(
+        overrides=overrides, robot_values=description.controller, robot_departures=description.departures
+    )
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:

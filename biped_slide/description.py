@@ -28,6 +28,10 @@ the package ``biped_slide.robots``, or a user's TOML anywhere) reads:
     [controller]                        # optional: values other than Tables 2-3 for this robot
     "sliding.epsilon" = 0.03
 
+    [departures]                        # optional: biped_slide's departures from Tables 2-3 at this robot's
+    "standing.torso.beta_theta" = 0.003 # size, in place of the shipped departures.toml (off with
+                                        # controller.departures = false, like the shipped ones)
+
     [scenarios]                         # optional: the shipped scenarios that make physical sense for it
     names = ["trapezoid", "sine-friction", "stand-recovery"]
 
@@ -122,6 +126,10 @@ class RobotDescription:
     controller : dict
         Dotted controller keys (``"sliding.epsilon"``) with this robot's values,
         applied under a scenario's own overrides.
+    departures : dict or None
+        Dotted keys: this robot's own version of biped_slide's departures from
+        Tables 2-3 (the shipped ``departures.toml``, scaled to its size), used
+        in its place while ``controller.departures`` is on; None: the shipped ones.
     scenarios : tuple of str
         The shipped scenarios that make physical sense for it (empty: all).
     scenario_overrides : dict
@@ -136,6 +144,7 @@ class RobotDescription:
     roles: RobotRoles
     summary: str = ""
     controller: dict[str, Any] = field(default_factory=dict)
+    departures: dict[str, Any] | None = None
     scenarios: tuple[str, ...] = ()
     scenario_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     source: Path | None = None
@@ -201,7 +210,7 @@ def _number(value: Any, where: str) -> float:
 def parse_description(data: dict, source: Path) -> RobotDescription:
     """A :class:`RobotDescription` from the parsed TOML of ``source`` (the URDF is resolved beside it)."""
     where = f"robot description {source}"
-    known = {"robot", "roles", "posture", "controller", "scenarios"}
+    known = {"robot", "roles", "posture", "controller", "departures", "scenarios"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ModelError(f"{where}: unknown table(s) {unknown}; expected {sorted(known)}")
@@ -244,6 +253,9 @@ def parse_description(data: dict, source: Path) -> RobotDescription:
         balance_joint=_string(roles, "balance_joint", f"{where} [roles]"),
     )
     controller = _table(data, "controller", where, required=False)
+    departures = data.get("departures")
+    if departures is not None and not isinstance(departures, dict):
+        raise ModelError(f"{where}: [departures] must be a table of dotted controller keys, got {departures!r}")
     scenarios = _table(data, "scenarios", where, required=False)
     names = scenarios.get("names", [])
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
@@ -260,6 +272,7 @@ def parse_description(data: dict, source: Path) -> RobotDescription:
         roles=rob_roles,
         summary=str(robot.get("summary", "")),
         controller=dict(controller),
+        departures=None if departures is None else dict(departures),
         scenarios=tuple(names),
         scenario_overrides={str(k): dict(v) for k, v in overrides.items()},
         source=source,

@@ -171,7 +171,10 @@ class Scenario:
 
     def controller_config(self) -> ControllerConfig:
         """The controller parameters: Tables 2-3 and controller.toml, the robot's values, then this scenario's."""
-        return load_config(overrides={**self.robot().controller, **self.controller_overrides})
+        robot = self.robot()
+        return load_config(
+            overrides=self.controller_overrides, robot_values=robot.controller, robot_departures=robot.departures
+        )
 
     def model(self, workdir: Path | None = None) -> BipedModel:
         """The robot's model, with ``robot.foot_radius`` if the scenario sets one (see :func:`robot_model`)."""

@@ -100,7 +100,45 @@ def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -
     assert load_config(overrides={"controller.departures": False}) == paper  # the switch as a key (--set)
     with pytest.raises(ConfigError, match=r"controller\.departures"):
         load_config(overrides={"controller.departures": 1})
+
     bad = tmp_path / "bad.toml"
     bad.write_text('[departures]\n"knee.kp1" = 1.0\n')
     with pytest.raises(ConfigError, match=r"knee\.kp1"):
         load_config(departures=bad)
+
+
+def test_a_robots_own_values_and_departures() -> None:
+    """A robot's [controller] values replace the tables' under the departures, its [departures] the shipped ones."""
+    from biped_slide.description import load_description
+
+    values = {"standing.torso.beta_theta": 0.0014, "sliding.epsilon": 0.03}
+    own = {"standing.torso.beta_theta": 0.0028}
+    config = load_config(robot_values=values, robot_departures=own)
+    assert config.standing.torso.beta_theta == 0.0028  # its departure over its value
+    assert config.sliding.epsilon == 0.03
+    assert config.standing.torso.integral_rate == 0.0  # the shipped departures are not applied
+    assert config.sliding.constraints == ()
+    off = load_config(robot_values=values, robot_departures=own, overrides={"controller.departures": False})
+    assert off.standing.torso.beta_theta == 0.0014  # its tables' value, as printed at its size
+    shipped = load_config(robot_values=values)  # no departures of its own: the shipped ones over its values
+    assert shipped.standing.torso.beta_theta == read_departures_value("standing.torso.beta_theta")
+    assert (
+        load_config(robot_values=values, overrides={"standing.torso.beta_theta": 0.005}).standing.torso.beta_theta
+        == 0.005
+    )
+    child = load_description("child_biped")
+    assert child.departures is not None and set(child.departures) == set(read_departures_keys())
+    with pytest.raises(ConfigError, match=r"departure 'beta_theta'"):
+        load_config(robot_departures={"beta_theta": 0.003})
+
+
+def read_departures_value(key: str):
+    from biped_slide.config import read_departures
+
+    return read_departures()[key]
+
+
+def read_departures_keys():
+    from biped_slide.config import read_departures
+
+    return read_departures().keys()

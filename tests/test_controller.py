@@ -274,7 +274,13 @@ def test_standing_recovery_from_com_offset(model: BipedModel) -> None:
     assert np.all(np.abs(F[:, 0]) <= MU * F[:, 1] + 1e-9)
     U = log.column("U")
     assert abs(U[0] + 0.02) < 1e-9
-    assert np.max(np.abs(U[1000:])) < 0.002
+    # After the first second U follows the torso feedback's U_ref (Eqs. 21-25), within that feedback's
+    # authority (beta_theta + beta_thetadot and the integral term's bound), and ends at the foot.
+    torso = load_config().standing.torso
+    U_ref = log.column("U_ref")
+    assert np.max(np.abs(U[1000:] - U_ref[1000:])) < 0.002
+    assert np.max(np.abs(U_ref)) <= torso.beta_theta + torso.beta_thetadot + torso.integral_max + 1e-12
+    assert abs(U[-1]) < 0.001
     theta = np.degrees(log.theta)
     assert 20.0 < np.max(np.abs(theta)) < 90.0
     assert abs(theta[-1]) < 10.0

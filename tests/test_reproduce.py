@@ -49,6 +49,14 @@ def test_report_lists_the_papers_numbers_with_figures(reproduced) -> None:
     for link in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / link).is_file(), link
     assert "| torso angle stays within (Fig. 10) [deg] | 60 |" in report
+    # Tables 2-3 as printed, beside the defaults, in the reference engine
+    assert "## The tables as printed" in report
+    printed = json.loads((out / "tables-as-printed.json").read_text())
+    assert set(printed) == {"trapezoid", "sine-friction", "stand-recovery"}
+    for name in printed:
+        assert f"| {name} | reference | tables as printed |" in report
+        scenario = json.loads((out / "tables-as-printed" / name / "reference" / "scenario.json").read_text())
+        assert scenario["controller"] == {"controller.departures": False}
     engines = json.loads((out / "results.json").read_text())["trapezoid"]
     if "mujoco" in engines:  # a column per engine, and their agreement per scenario
         assert "ours, mujoco | diff, mujoco" in report and (out / "trapezoid" / "mujoco" / "log.npz").is_file()

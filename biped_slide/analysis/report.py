@@ -2,7 +2,7 @@
 
 ``simulate`` writes into its folder: ``log.npz`` and ``log.csv`` (one row
 per tick, units in the column names), ``metrics.json``, ``scenario.json``
-(every resolved key, so the run can be repeated), the PNG figures of
+(every resolved scenario key and the controller keys set, so the run can be repeated), the PNG figures of
 :mod:`biped_slide.analysis.plots` and, on request, ``video.gif`` and
 ``replay.html`` (:mod:`biped_slide.analysis.video`, :mod:`biped_slide.analysis.replay_html`).
 ``reproduce`` runs the three scenarios in each engine and writes
@@ -99,7 +99,12 @@ def simulate(
     cols = log_columns(run.log, run.scenario, run.model)
     metrics = compute_metrics(run.log, run.scenario, cols)
     metrics["log_sha256"] = log_digest(cols)
-    meta = {"scenario": scenario.as_tree(), "engine": engine, "source": scenario.source}
+    meta = {
+        "scenario": scenario.as_tree(),
+        "controller": dict(sorted(scenario.controller_overrides.items())),
+        "engine": engine,
+        "source": scenario.source,
+    }
     write_log(cols, out, meta)
     (out / "scenario.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n")
@@ -194,6 +199,7 @@ def write_report(
     results: dict[str, dict[str, dict]],
     notes: Sequence[str] = (),
     robots: dict[str, dict[str, dict[str, dict]]] | None = None,
+    tables: dict[str, dict[str, dict]] | None = None,
 ) -> Path:
     """``report.md`` from ``results[scenario][engine]`` metrics (and ``robots[robot][scenario][engine]``).
 
@@ -215,8 +221,10 @@ def write_report(
         "## Set-up",
         "",
         "- Every engine runs the same scenario files (`biped_slide/config/scenarios/`) and the same controller",
-        "  parameters: Table 2 (`sliding.toml`), Table 3 (`standing.toml`) as printed. **No parameter was changed",
-        "  for PyBullet or MuJoCo.** The engines' own settings: `docs/experiments.md`.",
+        "  parameters: Table 2 (`sliding.toml`) and Table 3 (`standing.toml`) with biped_slide's named departures",
+        '  for the operating envelope (`departures.toml`, `docs/controller.md`; the section "The tables as',
+        "  printed\" below runs without them). **No parameter was changed for PyBullet or MuJoCo.** The engines'",
+        "  own settings: `docs/experiments.md`.",
         "- Choices the paper leaves open (`controller.toml`, `docs/controller.md`): the knee reference (-90 deg),",
         "  torque, acceleration and slack limits, the mu* filter and F_y guard, the sliding/standing switch,",
         "  the stopping phase (the last 0.3 s of a predicted slide runs the standing equation, its target paced",
@@ -265,11 +273,47 @@ def write_report(
                 if number or fig in ("equilibrium.png", "torso.png", "fy.png"):
                     lines.append(f"![{label}]({name}/{engine}/{fig})")
                     lines.append("")
+    if tables:
+        lines += _tables_section(results, tables)
     if robots:
         lines += _robots_section(robots, engines)
     path = out / "report.md"
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
+
+
+#: The metrics the section on the tables as printed compares: (metrics.json key, heading).
+TABLES_COLUMNS = (
+    ("fell", "fell"),
+    ("max_abs_torso_deg", "torso peak [deg]"),
+    ("max_abs_torso_sliding_deg", "torso peak sliding [deg]"),
+    ("max_u_error_m", "max U error [m]"),
+    ("stop_time_s", "stop [s]"),
+    ("final_torso_deg", "torso at the end [deg]"),
+)
+
+
+def _tables_section(results: dict[str, dict[str, dict]], tables: dict[str, dict[str, dict]]) -> list[str]:
+    """Each experiment with Tables 2-3 as printed (``controller.departures = false``) beside the default."""
+    lines = [
+        "",
+        "## The tables as printed",
+        "",
+        "The same experiments without biped_slide's departures from Tables 2-3 (`--set controller.departures=false`:",
+        "the paper's law and values; the choices of `controller.toml` stay). The defaults above carry them for the",
+        'operating envelope beyond these three set-ups (`docs/controller.md`, "The operating envelope").',
+        "",
+        "| experiment | engine | parameters | " + " | ".join(head for _, head in TABLES_COLUMNS) + " |",
+        "|---|---|---|" + "---|" * len(TABLES_COLUMNS),
+    ]
+    for name, per_engine in tables.items():
+        for engine, printed in per_engine.items():
+            for label, m in (("default", results.get(name, {}).get(engine)), ("tables as printed", printed)):
+                if m is None:
+                    continue
+                cells = " | ".join(_fmt(m.get(key)) for key, _ in TABLES_COLUMNS)
+                lines.append(f"| {name} | {engine} | {label} | {cells} |")
+    return lines
 
 
 def _robots_section(robots: dict[str, dict[str, dict[str, dict]]], engines: Sequence[str]) -> list[str]:
@@ -308,12 +352,17 @@ def reproduce(
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
     robots: Sequence[str] | None = None,
+    tables_as_printed: bool = True,
 ) -> Path:
     """Run the scenarios in each engine into ``out/<scenario>/<engine>/`` and write ``out/report.md``.
 
     ``robots`` (default: every shipped robot but the paper's) also run each
     scenario their description names, into ``out/robots/<robot>/<scenario>/<engine>/``,
     for the report's section on other robots.
+    ``tables_as_printed`` also runs each scenario with Tables 2-3 as printed
+    (``controller.departures = false``) in the reference engine (or the first
+    one), into ``out/tables-as-printed/<scenario>/<engine>/``, unless
+    ``overrides`` sets ``controller.departures`` itself.
     ``engines`` defaults to every installed one (:func:`biped_slide.scenario.available_engines`).
     """
     engines = available_engines() if engines is None else tuple(engines)
@@ -333,6 +382,14 @@ def reproduce(
                 {**(overrides or {}), "robot.description": robot}, progress, label=f"{description.name}/{name}",
             )  # fmt: skip
             robot_results.setdefault(description.name, {})[name] = per_engine
+    tables: dict[str, dict[str, dict]] = {}
+    if tables_as_printed and engines and "controller.departures" not in (overrides or {}):
+        engine = "reference" if "reference" in engines else engines[0]
+        for name in chosen:
+            tables[name] = _run_all(
+                name, [engine], out / "tables-as-printed" / name, duration,
+                {**(overrides or {}), "controller.departures": False}, progress, label=f"tables/{name}",
+            )  # fmt: skip
     notes = []
     if duration is not None:
         notes.append(f"Runs shortened to {duration} s (the paper's runs are 10 s); late-time numbers are n/a.")
@@ -340,7 +397,8 @@ def reproduce(
         notes.append(f"Parameters overridden: {overrides}.")
     (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
     (out / "robots.json").write_text(json.dumps(robot_results, indent=2, default=_json_default) + "\n")
-    return write_report(out, results, notes, robot_results)
+    (out / "tables-as-printed.json").write_text(json.dumps(tables, indent=2, default=_json_default) + "\n")
+    return write_report(out, results, notes, robot_results, tables)
 
 
 def _run_all(

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -363,8 +364,9 @@ def apply_overrides(tree: dict[str, dict], overrides: dict[str, Any]) -> None:
                 node = node[part]
 
 
-def read_departures(departures: bool | str | Path = True) -> dict[str, Any]:
-    """The departures from Tables 2-3 as dotted keys: the shipped ``departures.toml`` (True), none (False) or a file's.
+def read_departures(departures: bool | str | Path | Mapping[str, Any] = True) -> dict[str, Any]:
+    """The departures from Tables 2-3 as dotted keys: the shipped ``departures.toml`` (True), none (False), a
+    file's, or a table already read (a robot description's ``[departures]``).
 
     Raises
     ------
@@ -373,14 +375,18 @@ def read_departures(departures: bool | str | Path = True) -> dict[str, Any]:
     """
     if departures is False:
         return {}
-    path = default_path("departures") if departures is True else Path(departures)
-    data = _read(path)
-    table = data.get("departures")
-    if set(data) != {"departures"} or not isinstance(table, dict):
-        raise ConfigError(f"{path} must hold one [departures] table of dotted keys, got tables {sorted(data)}")
+    if isinstance(departures, Mapping):
+        where, table = "departures", dict(departures)
+    else:
+        path = default_path("departures") if departures is True else Path(departures)
+        data = _read(path)
+        table = data.get("departures")
+        where = str(path)
+        if set(data) != {"departures"} or not isinstance(table, dict):
+            raise ConfigError(f"{path} must hold one [departures] table of dotted keys, got tables {sorted(data)}")
     for key, value in table.items():
         if key.split(".")[0] not in ("sliding", "standing", "controller") or isinstance(value, dict):
-            raise ConfigError(f"{path}: departure {key!r} must be a dotted key under sliding, standing or controller")
+            raise ConfigError(f"{where}: departure {key!r} must be a dotted key under sliding, standing or controller")
     return dict(table)
 
 
@@ -390,6 +396,8 @@ def load_config(
     controller: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
     departures: bool | str | Path | None = None,
+    robot_values: Mapping[str, Any] | None = None,
+    robot_departures: Mapping[str, Any] | None = None,
 ) -> ControllerConfig:
     """Read and validate the three parameter files.
 
@@ -399,13 +407,24 @@ def load_config(
         Parameter files; the shipped ones when omitted.
     overrides : dict, optional
         Dotted keys rooted at ``sliding``, ``standing`` or ``controller``,
-        for example ``{"controller.limits.tau_scale": 0.5}``.
+        for example ``{"controller.limits.tau_scale": 0.5}``, applied last.
     departures : bool or str or Path, optional
         biped_slide's departures from Tables 2-3 (``departures.toml``: dotted
         keys, applied before ``overrides``, to the shipped files only); False
         runs the tables as the paper prints them; a path reads another such
         file.  None (the default) follows the key ``controller.departures``
         (true in the shipped file; ``--set controller.departures=false``).
+    robot_values : mapping, optional
+        A robot's own values of the tables (its description's
+        ``[controller]``), applied before the departures.
+    robot_departures : mapping, optional
+        A robot's own departures (its description's ``[departures]``, the
+        same design scaled to its size), used in place of the shipped
+        ``departures.toml`` whenever the departures are on.
+
+    Notes
+    -----
+    The order: the files, the robot's values, the departures, ``overrides``.
     """
     paths = {
         "sliding": Path(sliding) if sliding else default_path("sliding"),
@@ -416,10 +435,14 @@ def load_config(
     shipped = {name for name, given in (("sliding", sliding), ("standing", standing), ("controller", controller))
                if not given}  # fmt: skip
     if departures is None:
-        departures = (overrides or {}).get("controller.departures", tree["controller"].get("departures", True))
+        default = {**(robot_values or {}), **(overrides or {})}.get("controller.departures")
+        departures = tree["controller"].get("departures", True) if default is None else default
         if not isinstance(departures, bool):
             raise ConfigError(f"controller.departures must be true or false, got {departures!r}")
+    if departures is True and robot_departures is not None:
+        departures = robot_departures
     changes = {k: v for k, v in read_departures(departures).items() if k.split(".")[0] in shipped}
+    apply_overrides(tree, dict(robot_values or {}))
     apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
     ctrl = tree["controller"]
