@@ -13,11 +13,15 @@ simulate
     Run one scenario (Sections 4.1-4.3) and write its log, metrics, figures
     and, with --video, an animated GIF; with --html, a replay page.
 reproduce
-    Run the three scenarios in both engines, and the other robots', and write report.md.
+    Run the three scenarios in every engine, and the other robots', and write report.md.
 compare
     Two run folders side by side: metrics and overlaid figures.
 bench
     Time the 1 kHz loop stage by stage, its code paths and QP solvers.
+sweep
+    Run a grid and/or seeded Monte-Carlo samples of any scenario or
+    controller key in both engines, locally or on Ray; write the runs table,
+    the summary (success rate, causes, worst cases) and success maps.
 
 Bad input gives one line on standard error and exit status 2.
 """
@@ -66,6 +70,8 @@ def _positive_float(text: str) -> float:
 
 
 def _build_parser() -> _Parser:
+    from biped_slide.scenario import ENGINES
+
     parser = _Parser(
         prog="biped-slide",
         description="Sliding and standing balance control of a point-foot biped (Lu et al. 2021).",
@@ -173,9 +179,7 @@ def _build_parser() -> _Parser:
     )
     sm.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name or a scenario .toml file")
     sm.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML file of overrides (same tables)")
-    sm.add_argument(
-        "--engine", choices=["pybullet", "reference"], default="pybullet", help="simulator (default: pybullet)"
-    )
+    sm.add_argument("--engine", choices=list(ENGINES), default="pybullet", help="simulator (default: pybullet)")
     sm.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: runs/SCENARIO)")
     sm.add_argument(
         "--video", action="store_true", help="also write video.gif (640x360: links in colour, ground, time, mode, mu)"
@@ -191,8 +195,8 @@ def _build_parser() -> _Parser:
         help="run the paper's three experiments and write report.md",
         description=(
             "Run trapezoid, sine-friction and stand-recovery in each engine into DIR/<scenario>/<engine>/ and "
-            "write DIR/report.md: every number the paper reports, ours beside it, and the figures; then the "
-            "other shipped robots' experiments into DIR/robots/."
+            "write DIR/report.md: every number the paper reports, ours beside it, the figures, and the engines' "
+            "agreement per scenario; then the other shipped robots' experiments into DIR/robots/."
         ),
     )
     rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
@@ -207,10 +211,10 @@ def _build_parser() -> _Parser:
     rp.add_argument(
         "--engine",
         action="append",
-        choices=["pybullet", "reference"],
+        choices=list(ENGINES),
         default=None,
         dest="engines",
-        help="engine to run (repeatable; default: both)",
+        help="engine to run (repeatable; default: every installed one, mujoco with the mujoco extra)",
     )
 
     cp = sub.add_parser(
@@ -235,6 +239,44 @@ def _build_parser() -> _Parser:
     )
     bn.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR", help="output directory (default: bench)")
     bn.add_argument("--quick", action="store_true", help="few samples (seconds, for CI); numbers are rough")
+
+    sw = sub.add_parser(
+        "sweep",
+        help="the operating envelope: a grid and seeded samples of any key, in both engines",
+        description=(
+            "Expand SPEC (a shipped sweep, envelope or quick, or a sweep .toml: docs/sweeps.md) into runs, run them "
+            "on a local process pool or on Ray and write into DIR: runs.parquet and runs.csv (one row per run: "
+            "every parameter, every metric, the log digest, the command that repeats it), timings.csv, "
+            "summary.md and summary.json (the success rate with its 95 %% interval, the causes of failure, the "
+            "worst cases), and heat maps of the success rate. Each finished run goes to DIR/journal.jsonl at "
+            "once: the same command on the same DIR resumes an interrupted sweep."
+        ),
+    )
+    sw.add_argument("spec", metavar="SPEC", help="a shipped sweep name (envelope, quick) or a sweep .toml file")
+    sw.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (an existing one resumes)")
+    sw.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool (default) or Ray")
+    sw.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="processes, or a local Ray's CPUs (default: the machine's cores)",
+    )
+    sw.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="a Ray cluster to join (default: RAY_ADDRESS, else a Ray started here)",
+    )
+    sw.add_argument(
+        "--samples",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="Monte-Carlo samples per grid point instead "
+        "of the spec's (a smaller sweep: its runs are among the full one's)",
+    )
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
     vf.add_argument("--states", type=_positive_int, default=200, metavar="N", help="random states (default: 200)")
     vf.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
@@ -261,8 +303,12 @@ def _controller_config(args: argparse.Namespace, model):
     from biped_slide.scenario import parse_assignment
 
     overrides = dict(parse_assignment(text) for text in args.overrides)
-    robot = model.description.controller if model.description is not None else {}
-    return load_config(overrides={**robot, **overrides})
+    description = model.description
+    if description is None:
+        return load_config(overrides=overrides)
+    return load_config(
+        overrides=overrides, robot_values=description.controller, robot_departures=description.departures
+    )
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -383,7 +429,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     robots = None if args.robots is None else [r for r in args.robots if r != "none"]
     path = reproduce(
         args.out,
-        engines=args.engines or ("pybullet", "reference"),
+        engines=args.engines,
         duration=args.duration,
         overrides=_overrides(args),
         robots=robots,
@@ -417,6 +463,35 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from biped_slide.files import prepare_output_dir
+    from biped_slide.sweep.backends import check_backend
+    from biped_slide.sweep.driver import run_sweep
+    from biped_slide.sweep.spec import load_spec
+
+    check_backend(args.backend, args.ray_address)  # Ray missing: the one-line message before anything runs
+    spec = load_spec(args.spec)
+    prepare_output_dir(args.out)
+    try:
+        result = run_sweep(
+            spec, args.out, backend=args.backend, workers=args.workers, samples=args.samples,
+            address=args.ray_address, progress=not args.quiet,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"biped-slide: interrupted; the finished runs are in {args.out / 'journal.jsonl'}: the same command "
+              f"resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    rate = result.summary["success"]["all"]
+    ci = rate["ci95"]
+    print(
+        f"wrote {result.out}: {result.total} runs ({result.resumed} resumed, {result.ran} run now), "
+        f"{rate['succeeded']} succeeded ({100 * rate['rate']:.1f} %, "
+        f"95 % interval {100 * ci[0]:.1f}-{100 * ci[1]:.1f} %); "
+        f"{result.out / 'summary.md'}"
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``biped-slide``; returns the exit status."""
     parser = _build_parser()
@@ -428,6 +503,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce": _cmd_reproduce,
         "compare": _cmd_compare,
         "bench": _cmd_bench,
+        "sweep": _cmd_sweep,
     }
     try:
         return commands[args.command](args)

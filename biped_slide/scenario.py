@@ -9,13 +9,14 @@ Overrides rooted at ``sliding``, ``standing`` or ``controller`` go to the
 controller's parameter files (:func:`biped_slide.config.load_config`).
 
 :func:`run_scenario` builds the robot, the terrain and the engine
-(``pybullet`` or ``reference``), releases the robot (Sections 4.1-4.3) and
+(``pybullet``, ``reference`` or ``mujoco``), releases the robot (Sections 4.1-4.3) and
 runs :func:`biped_slide.sim.runner.run_closed_loop`.
 """
 
 from __future__ import annotations
 
 import copy
+import importlib.util
 import math
 import re
 import tomllib
@@ -41,7 +42,8 @@ from biped_slide.sim.runner import RunLog, run_closed_loop
 from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.terms import TermProvider
 
-ENGINES = ("pybullet", "reference")
+#: The simulators :func:`make_engine` builds; ``mujoco`` needs the ``mujoco`` extra.
+ENGINES = ("pybullet", "reference", "mujoco")
 _CONTROLLER_ROOTS = ("sliding", "standing", "controller")
 _CHOICES = {
     "terrain.kind": ("flat", "trapezoid"),
@@ -51,6 +53,11 @@ _CHOICES = {
 
 class ScenarioError(ConfigError):
     """A scenario name, file, key or value that cannot be used."""
+
+
+def available_engines() -> tuple[str, ...]:
+    """The engines of :data:`ENGINES` whose simulator is installed (MuJoCo is an optional extra)."""
+    return tuple(e for e in ENGINES if e != "mujoco" or importlib.util.find_spec("mujoco") is not None)
 
 
 def scenario_names() -> list[str]:
@@ -164,7 +171,10 @@ class Scenario:
 
     def controller_config(self) -> ControllerConfig:
         """The controller parameters: Tables 2-3 and controller.toml, the robot's values, then this scenario's."""
-        return load_config(overrides={**self.robot().controller, **self.controller_overrides})
+        robot = self.robot()
+        return load_config(
+            overrides=self.controller_overrides, robot_values=robot.controller, robot_departures=robot.departures
+        )
 
     def model(self, workdir: Path | None = None) -> BipedModel:
         """The robot's model, with ``robot.foot_radius`` if the scenario sets one (see :func:`robot_model`)."""
@@ -324,7 +334,7 @@ class ScenarioRun:
     scenario : Scenario
         The resolved scenario (a copy).
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES`.
     model : BipedModel
         The robot that ran.
     terrain : Terrain
@@ -363,9 +373,20 @@ def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarr
     task's joints at the robot's references, ``release.joints`` (name =
     value) over them.  A nonzero ``release.perturbation`` adds seeded normal
     noise to every posture coordinate.
+
+    A slide that would end within the controller's stopping phase (speed
+    v, v / (mu g) < ``controller.stopping.duration`` D) starts where that
+    phase would have brought it: the balance line's friction scaled by
+    s = v / (mu g D) (the paced target of
+    :func:`~biped_slide.controller.stopping.paced_target`), so a release at
+    0.1 m/s is not a robot leaning back as for a long slide and stopped at
+    once.  Longer slides (the paper's) are released in sliding balance.
     """
     s = scenario
     mu = s.friction()(0.0) if s["scenario.initial_mode"] == "sliding" else 0.0
+    stopping = s.controller_config().stopping
+    if mu > 0.0 and stopping.enabled and stopping.pace_shift:
+        mu *= min(s["release.speed"] / (mu * model.gravity * stopping.duration), 1.0)
     posture = balanced_posture(model, s["release.theta"], s["release.com_offset"], mu=mu, joints=s["release.joints"])
     if s["release.perturbation"] > 0.0:
         rng = np.random.default_rng(s["scenario.seed"])
@@ -381,7 +402,10 @@ def make_engine(
     gui: bool = False,
     provider: TermProvider | None = None,
 ) -> Engine:
-    """The simulator for ``engine`` ('pybullet' or 'reference'); ``provider`` gives the reference its model terms."""
+    """The simulator for ``engine`` (one of :data:`ENGINES`); ``provider`` gives the reference its model terms.
+
+    The engines' modules are imported here, so that importing this module needs neither PyBullet nor MuJoCo.
+    """
     friction = scenario.friction()
     mu = friction.mean if friction.amplitude == 0.0 else friction.on(terrain)
     if engine == "pybullet":
@@ -406,6 +430,19 @@ def make_engine(
             max_airborne=scenario["fall.max_airborne"],
             provider=provider,
         )
+    if engine == "mujoco":
+        try:
+            from biped_slide.sim.mujoco_world import MuJoCoWorld
+        except ImportError as exc:
+            raise ScenarioError(f"engine 'mujoco' needs MuJoCo (pip install 'biped_slide[mujoco]'): {exc}") from None
+
+        return MuJoCoWorld(
+            model,
+            mu,
+            dt=scenario["scenario.dt"],
+            terrain=terrain,
+            max_airborne=scenario["fall.max_airborne"],
+        )
     raise ScenarioError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
 
 
@@ -423,7 +460,7 @@ def run_scenario(
     ----------
     scenario : Scenario
     engine : str
-        ``pybullet`` or ``reference``.
+        One of :data:`ENGINES` (``pybullet``, ``reference``, ``mujoco``).
     duration : float, optional
         Simulated time, s (default: the scenario's ``scenario.duration``).
     progress : callable, optional

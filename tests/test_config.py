@@ -11,7 +11,7 @@ from biped_slide.config import ConfigError, default_path, load_config
 
 
 def test_shipped_values_are_tables_2_and_3() -> None:
-    cfg = load_config()
+    cfg = load_config(departures=False)
     sl, st = cfg.sliding, cfg.standing
     assert sl.epsilon == 0.025 and st.epsilon == 0.01
     assert (sl.torso.rho_E, sl.torso.delta_rho_E, sl.torso.rho_U, sl.torso.delta_rho_U) == (0.5, 0.25, 0.04, 0.02)
@@ -72,3 +72,73 @@ def test_bad_files(tmp_path: Path) -> None:
     missing.write_text(default_path("sliding").read_text().replace("rho_q = 1.0", ""))
     with pytest.raises(ConfigError, match=r"missing key\(s\) \['rho_q'\] in sliding.qp"):
         load_config(sliding=missing)
+
+
+def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -> None:
+    from biped_slide.config import read_departures
+
+    named = read_departures()
+    assert named and all(k.split(".")[0] in ("sliding", "standing", "controller") for k in named)
+    paper, default = load_config(departures=False), load_config()
+
+    def get(config, key):
+        node = config
+        for part in key.split("."):
+            node = getattr(node, part)
+        return node
+
+    for key, value in named.items():  # each departure is in force by default, and differs from the tables
+        if key.endswith(".constraints"):
+            assert [c.reference for c in get(default, key)] == [c["class"] for c in value]
+            assert get(paper, key) == ()
+        else:
+            assert get(default, key) == value and get(paper, key) != value
+    own = tmp_path / "standing.toml"
+    own.write_text(default_path("standing").read_text())
+    assert load_config(standing=own).standing == paper.standing  # a user's own table file is taken as written
+    assert load_config(overrides={"standing.torso.beta_theta": 0.003}).standing.torso.beta_theta == 0.003
+    assert load_config(overrides={"controller.departures": False}) == paper  # the switch as a key (--set)
+    with pytest.raises(ConfigError, match=r"controller\.departures"):
+        load_config(overrides={"controller.departures": 1})
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[departures]\n"knee.kp1" = 1.0\n')
+    with pytest.raises(ConfigError, match=r"knee\.kp1"):
+        load_config(departures=bad)
+
+
+def test_a_robots_own_values_and_departures() -> None:
+    """A robot's [controller] values replace the tables' under the departures, its [departures] the shipped ones."""
+    from biped_slide.description import load_description
+
+    values = {"standing.torso.beta_theta": 0.0014, "sliding.epsilon": 0.03}
+    own = {"standing.torso.beta_theta": 0.0028}
+    config = load_config(robot_values=values, robot_departures=own)
+    assert config.standing.torso.beta_theta == 0.0028  # its departure over its value
+    assert config.sliding.epsilon == 0.03
+    assert config.standing.torso.integral_rate == 0.0  # the shipped departures are not applied
+    assert config.sliding.constraints == ()
+    off = load_config(robot_values=values, robot_departures=own, overrides={"controller.departures": False})
+    assert off.standing.torso.beta_theta == 0.0014  # its tables' value, as printed at its size
+    shipped = load_config(robot_values=values)  # no departures of its own: the shipped ones over its values
+    assert shipped.standing.torso.beta_theta == read_departures_value("standing.torso.beta_theta")
+    assert (
+        load_config(robot_values=values, overrides={"standing.torso.beta_theta": 0.005}).standing.torso.beta_theta
+        == 0.005
+    )
+    child = load_description("child_biped")
+    assert child.departures is not None and set(child.departures) == set(read_departures_keys())
+    with pytest.raises(ConfigError, match=r"departure 'beta_theta'"):
+        load_config(robot_departures={"beta_theta": 0.003})
+
+
+def read_departures_value(key: str):
+    from biped_slide.config import read_departures
+
+    return read_departures()[key]
+
+
+def read_departures_keys():
+    from biped_slide.config import read_departures
+
+    return read_departures().keys()

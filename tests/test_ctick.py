@@ -37,7 +37,8 @@ P = ctypes.POINTER
 
 class _Torso(ctypes.Structure):
     _fields_ = [(k, D) for k in ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot",
-                                 "beta_theta", "beta_thetadot", "theta_ref")]  # fmt: skip
+                                 "beta_theta", "beta_thetadot", "theta_ref", "integral_rate",
+                                 "integral_max")]  # fmt: skip
 
 
 class _PD(ctypes.Structure):
@@ -49,12 +50,14 @@ class _Friction(ctypes.Structure):
 
 
 class _Switch(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("stop_speed", "stop_time", "slip_speed")]
+    _fields_ = [(k, D) for k in ("stop_speed", "stop_time", "slip_speed", "stuck_time")]
 
 
 class _Stopping(ctypes.Structure):
     _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("duration", D), ("pace_speed", D),
-                ("exit_duration", D)]  # fmt: skip
+                ("exit_duration", D), ("reversal_duration", D)]  # fmt: skip
+
+
 
 
 def _struct(cls, params):
@@ -72,7 +75,7 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     lib.bs_friction_update.restype = D
     lib.bs_friction_update.argtypes = [P(_Friction), P(D), P(ctypes.c_int), D, D]
-    lib.bs_mode_switch.argtypes = [P(_Switch), P(ctypes.c_int), P(D), D, D, ctypes.c_int]
+    lib.bs_mode_switch.argtypes = [P(_Switch), P(ctypes.c_int), P(D), D, D, ctypes.c_int, ctypes.c_int]
     lib.bs_time_to_stop.restype = D
     lib.bs_time_to_stop.argtypes = [D, D]
     lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D]
@@ -80,7 +83,7 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D]
     lib.bs_torso_coefficient.argtypes = [P(_Torso), D, D, P(D), P(D)]
     lib.bs_equilibrium_offset.restype = D
-    lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D]
+    lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D, D]
     lib.bs_saturated_pd.argtypes = [P(_PD), D, D, D, P(D), P(D)]
     lib.bs_fallback_torque.argtypes = [P(D), P(D), P(D)]
     return lib
@@ -115,9 +118,10 @@ def test_friction_update_is_the_python_twin(tick_lib, model, config) -> None:
 
 def test_mode_switch_is_the_python_twin(tick_lib, config) -> None:
     rng = np.random.default_rng(2)
-    p = config.switch
-    c = _struct(_Switch, p)
-    for start in Mode:
+    variants = (config.switch, dataclasses.replace(config.switch, stop_time=0.002, stuck_time=0.006),
+                dataclasses.replace(config.switch, stop_time=0.003, stuck_time=0.0))  # fmt: skip
+    for p, start in ((p, start) for p in variants for start in Mode):
+        c = _struct(_Switch, p)
         py = ModeSwitch(p, start)
         mode, slow = ctypes.c_int(list(Mode).index(start)), D(math.nan)
         t = 0.0
@@ -125,8 +129,10 @@ def test_mode_switch_is_the_python_twin(tick_lib, config) -> None:
             t += 1e-3
             speed = float(rng.choice([0.0, 0.01, 0.05, 0.15, -0.3, math.nan]))
             prepare = bool(rng.integers(0, 2))
-            want = py.update(speed, t, prepare)
-            got = tick_lib.bs_mode_switch(ctypes.byref(c), ctypes.byref(mode), ctypes.byref(slow), speed, t, prepare)
+            can_stick = bool(rng.random() < 0.7)
+            want = py.update(speed, t, prepare, can_stick)
+            got = tick_lib.bs_mode_switch(ctypes.byref(c), ctypes.byref(mode), ctypes.byref(slow), speed, t, prepare,
+                                          can_stick)  # fmt: skip
             assert bool(got) == want and list(Mode)[mode.value] is py.mode
 
 
@@ -158,8 +164,9 @@ def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
             tick_lib.bs_torso_coefficient(torso, E, err, be, bu)
             want = torso_recovery_coefficient(E, err, mode_params.torso)
             assert _same(be.value, want[0]) and _same(bu.value, want[1])
-            assert _same(tick_lib.bs_equilibrium_offset(torso, theta, thetadot, coef),
-                         equilibrium_offset(theta, thetadot, coef, mode_params.torso))  # fmt: skip
+            integral = float(rng.normal(0.0, 0.01))
+            assert _same(tick_lib.bs_equilibrium_offset(torso, theta, thetadot, coef, integral),
+                         equilibrium_offset(theta, thetadot, coef, mode_params.torso, integral))  # fmt: skip
             r, rr = D(), D()
             tick_lib.bs_saturated_pd(pd, x_ref, x, xd, r, rr)
             want = saturated_pd(x_ref, x, xd, mode_params.pd_U)

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -33,8 +34,15 @@ _NONNEGATIVE = "nonnegative"
 _ANY = "any"
 
 
-def _field(check: str = _POSITIVE, doc: str = "", choices: tuple[str, ...] = ()) -> Any:
-    return field(metadata={"check": check, "doc": doc, "choices": choices})
+_REQUIRED = object()
+
+
+def _field(check: str = _POSITIVE, doc: str = "", choices: tuple[str, ...] = (), default: Any = _REQUIRED) -> Any:
+    """A parameter; one with a ``default`` may be left out of a file (files written before it existed)."""
+    metadata = {"check": check, "doc": doc, "choices": choices}
+    if default is _REQUIRED:
+        return field(metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,8 @@ class TorsoParams:
     beta_theta: float = _field(_NONNEGATIVE, "m")
     beta_thetadot: float = _field(_NONNEGATIVE, "m")
     theta_ref: float = _field(_ANY, "rad")
+    integral_rate: float = _field(_NONNEGATIVE, "m/s", default=0.0)
+    integral_max: float = _field(_NONNEGATIVE, "m", default=0.0)
 
 
 @dataclass(frozen=True)
@@ -131,6 +141,7 @@ class SwitchParams:
     stop_speed: float = _field(doc="m/s")
     stop_time: float = _field(_NONNEGATIVE, "s")
     slip_speed: float = _field(doc="m/s")
+    stuck_time: float = _field(_NONNEGATIVE, "s: stopped this long where the slope should not hold it", default=0.2)
 
 
 @dataclass(frozen=True)
@@ -142,6 +153,16 @@ class StoppingParams:
     pace_shift: bool
     exit_duration: float = _field(doc="s")
     pace_speed: float = _field(_NONNEGATIVE, "m/s")
+    reversal_duration: float = _field(doc="s: a slide that turns blends its balance line over this on each side")
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """The ground's slope from the foot's motion and the stick test (biped_slide's, not the paper's)."""
+
+    slope_speed: float = _field(doc="m/s: the slope is read from the foot's velocity only above this speed")
+    time_constant: float = _field(_NONNEGATIVE, "s: low-pass filter of the slope and friction estimates")
+    stick_margin: float = _field(doc="a stopped foot stays when mu >= stick_margin tan|slope|")
 
 
 @dataclass(frozen=True)
@@ -181,13 +202,14 @@ class ControllerConfig:
     friction: FrictionParams
     switch: SwitchParams
     stopping: StoppingParams
+    ground: GroundParams
     flight: FlightParams
     solver: SolverParams
     backend: str = "auto"
 
 
 def default_path(name: str) -> Path:
-    """Path of a shipped parameter file (``sliding``, ``standing`` or ``controller``)."""
+    """Path of a shipped parameter file (``sliding``, ``standing``, ``controller`` or ``departures``)."""
     return Path(str(resources.files("biped_slide.config") / f"{name}.toml"))
 
 
@@ -217,23 +239,26 @@ def _check(where: str, check: str, value: float) -> None:
         raise ConfigError(f"{where} must be >= 0, got {value!r}")
 
 
-def _check_keys(data: Any, names: list[str], where: str) -> None:
-    """Raise :class:`ConfigError` unless ``data`` is a table with exactly ``names``."""
+def _check_keys(data: Any, names: list[str], where: str, optional: tuple[str, ...] = ()) -> None:
+    """Raise :class:`ConfigError` unless ``data`` is a table with ``names`` (those in ``optional`` may be absent)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be a table, got {data!r}")
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; expected {names}")
-    missing = [n for n in names if n not in data]
+    missing = [n for n in names if n not in data and n not in optional]
     if missing:
         raise ConfigError(f"missing key(s) {missing} in {where}")
 
 
 def _build(cls: type, data: Any, where: str) -> Any:
-    _check_keys(data, [f.name for f in fields(cls)], where)
+    defaulted = tuple(f.name for f in fields(cls) if f.default is not MISSING)
+    _check_keys(data, [f.name for f in fields(cls)], where, defaulted)
     values = {}
     for f in fields(cls):
         key = f"{where}.{f.name}"
+        if f.name not in data:
+            continue  # its default
         raw = data[f.name]
         if f.type == "bool":
             if not isinstance(raw, bool):
@@ -349,11 +374,40 @@ def apply_overrides(tree: dict[str, dict], overrides: dict[str, Any]) -> None:
                 node = node[part]
 
 
+def read_departures(departures: bool | str | Path | Mapping[str, Any] = True) -> dict[str, Any]:
+    """The departures from Tables 2-3 as dotted keys: the shipped ``departures.toml`` (True), none (False), a
+    file's, or a table already read (a robot description's ``[departures]``).
+
+    Raises
+    ------
+    ConfigError
+        For a file that is not a ``[departures]`` table of dotted keys to values.
+    """
+    if departures is False:
+        return {}
+    if isinstance(departures, Mapping):
+        where, table = "departures", dict(departures)
+    else:
+        path = default_path("departures") if departures is True else Path(departures)
+        data = _read(path)
+        table = data.get("departures")
+        where = str(path)
+        if set(data) != {"departures"} or not isinstance(table, dict):
+            raise ConfigError(f"{path} must hold one [departures] table of dotted keys, got tables {sorted(data)}")
+    for key, value in table.items():
+        if key.split(".")[0] not in ("sliding", "standing", "controller") or isinstance(value, dict):
+            raise ConfigError(f"{where}: departure {key!r} must be a dotted key under sliding, standing or controller")
+    return dict(table)
+
+
 def load_config(
     sliding: str | Path | None = None,
     standing: str | Path | None = None,
     controller: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
+    departures: bool | str | Path | None = None,
+    robot_values: Mapping[str, Any] | None = None,
+    robot_departures: Mapping[str, Any] | None = None,
 ) -> ControllerConfig:
     """Read and validate the three parameter files.
 
@@ -363,7 +417,24 @@ def load_config(
         Parameter files; the shipped ones when omitted.
     overrides : dict, optional
         Dotted keys rooted at ``sliding``, ``standing`` or ``controller``,
-        for example ``{"controller.limits.tau_scale": 0.5}``.
+        for example ``{"controller.limits.tau_scale": 0.5}``, applied last.
+    departures : bool or str or Path, optional
+        biped_slide's departures from Tables 2-3 (``departures.toml``: dotted
+        keys, applied before ``overrides``, to the shipped files only); False
+        runs the tables as the paper prints them; a path reads another such
+        file.  None (the default) follows the key ``controller.departures``
+        (true in the shipped file; ``--set controller.departures=false``).
+    robot_values : mapping, optional
+        A robot's own values of the tables (its description's
+        ``[controller]``), applied before the departures.
+    robot_departures : mapping, optional
+        A robot's own departures (its description's ``[departures]``, the
+        same design scaled to its size), used in place of the shipped
+        ``departures.toml`` whenever the departures are on.
+
+    Notes
+    -----
+    The order: the files, the robot's values, the departures, ``overrides``.
     """
     paths = {
         "sliding": Path(sliding) if sliding else default_path("sliding"),
@@ -371,12 +442,25 @@ def load_config(
         "controller": Path(controller) if controller else default_path("controller"),
     }
     tree = {name: _read(path) for name, path in paths.items()}
+    shipped = {name for name, given in (("sliding", sliding), ("standing", standing), ("controller", controller))
+               if not given}  # fmt: skip
+    if departures is None:
+        default = {**(robot_values or {}), **(overrides or {})}.get("controller.departures")
+        departures = tree["controller"].get("departures", True) if default is None else default
+        if not isinstance(departures, bool):
+            raise ConfigError(f"controller.departures must be true or false, got {departures!r}")
+    if departures is True and robot_departures is not None:
+        departures = robot_departures
+    changes = {k: v for k, v in read_departures(departures).items() if k.split(".")[0] in shipped}
+    apply_overrides(tree, dict(robot_values or {}))
+    apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
     ctrl = {"backend": "auto", **tree["controller"]}
     _check_keys(
         ctrl,
-        ["backend", "limits", "friction", "switch", "stopping", "flight", "solver"],
+        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
         f"controller ({paths['controller']})",
+        optional=("departures",),
     )
     backend = ctrl["backend"]
     if not isinstance(backend, str) or backend not in BACKEND_NAMES:
@@ -388,6 +472,7 @@ def load_config(
         friction=_build(FrictionParams, ctrl["friction"], "controller.friction"),
         switch=_build(SwitchParams, ctrl["switch"], "controller.switch"),
         stopping=_build(StoppingParams, ctrl["stopping"], "controller.stopping"),
+        ground=_build(GroundParams, ctrl["ground"], "controller.ground"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
         backend=backend,

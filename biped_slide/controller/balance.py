@@ -57,6 +57,7 @@ from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
 from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.modes import (
     Mode,
     mode_constraints,
@@ -68,8 +69,8 @@ from biped_slide.controller.modes import (
 )
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
-from biped_slide.controller.stopping import paced_target, should_prepare_stop
-from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
+from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop
+from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -83,6 +84,8 @@ class TickRecord:
     """Everything one tick computed, as the paper plots it (SI units).
 
     ``mu_est`` is mu* of Eq. (15); ``mu_used`` the coefficient the QP used;
+    ``mu_equation`` the one the equation used (``mu_used`` but while a slide
+    turns, :class:`~biped_slide.controller.stopping.ReversalBlend`);
     ``E``, ``U``, ``U_ref`` the mode's criterion, equilibrium variable and
     target; ``delta_U`` the torso offset of Eq. (25); ``beta_E``, ``beta_U``
     Eqs. (21)-(22) (``torso_coefficient`` their product); ``*_ref`` the PD
@@ -100,6 +103,7 @@ class TickRecord:
     foot_speed: float
     mu_est: float
     mu_used: float
+    mu_equation: float
     E: float
     U: float
     U_dot: float
@@ -283,6 +287,8 @@ class BalanceController:
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         self.switch = ModeSwitch(self.config.switch, mode)
+        self.ground = GroundEstimate(self.config.ground, dt)
+        self.reversal = ReversalBlend(self.config.stopping)
         self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
@@ -330,7 +336,7 @@ class BalanceController:
             own = f.problem
             problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
             self._c_problems[mode_] = (problem, arrays[9:])
-        n_p, k = len(self.posture_joints), 14  # bs_tick_record's doubles: 14 scalars, then the arrays
+        n_p, k = len(self.posture_joints), 15  # bs_tick_record's doubles: 15 scalars, then the arrays
         i_U = k + 3 * n_p
         i_fx = i_U + 1 + n_p
         self._c_slices = (
@@ -401,8 +407,8 @@ class BalanceController:
         s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
         rec = TickRecord(
             d[0], _MODE_NAMES[i[0]], i[1] == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
-            d[12], d[13], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), i[2] == 1, C_QP_STATUS[i[3]], i[4], i[5] == 1,
-            d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), i[6] == 1, i[7] == 1,
+            d[12], d[13], d[14], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), i[2] == 1, C_QP_STATUS[i[3]], i[4],
+            i[5] == 1, d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), i[6] == 1, i[7] == 1,
         )  # fmt: skip
         return ct.tau.copy(), rec
 
@@ -517,11 +523,14 @@ class BalanceController:
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
         """Forget the history (filter, switch, last torque, previous U error)."""
         self.friction.reset(mu)
+        self.ground.reset()
+        self.reversal.reset()
         self.switch.reset(mode)
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
         self._contact_seen = False
         self._force_last = np.zeros(2)
+        self._torso_integral = 0.0
         self._U_prev: float | None = None
         self.last_problem = None
         self.last_solution = None
@@ -538,6 +547,7 @@ class BalanceController:
             mode=self.mode.value,
             switched=False,
             mu_est=self.friction.mu,
+            mu_equation=_NAN,
             posture_ref=tuple(self.posture_references.tolist()),
             posture_dot_ref=(_NAN,) * len(self.posture_joints),
             posture_ddot_ref=(_NAN,) * len(self.posture_joints),
@@ -618,14 +628,19 @@ class BalanceController:
         in_contact = force[1] > cfg.flight.fy_max
         flight = self._contact_seen and not in_contact
         self._contact_seen = self._contact_seen or in_contact
-        # Friction decelerates the robot by |mu*| F_y / m, and F_y averages m g over a
-        # slide; the measured F_y carries the controller's own transients (tens of percent
-        # over ~10 ms), which made the prediction, and the mode, flip every tick.
-        decel = abs(mu_est) * m.gravity
-        prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, self.switch.mode is Mode.STOPPING, com_speed)
-        switched = self.switch.update(foot_speed, t, prepare)
+        # The contact force decelerates the robot by mu* F_y / m against its motion (slope
+        # included: F_x is the whole horizontal force), and F_y averages m g over a slide; the
+        # measured F_y carries the controller's own transients (tens of percent over ~10 ms),
+        # which made the prediction, and the mode, flip every tick.  Negative: it speeds up.
+        decel = mu_est * m.gravity if foot_speed >= 0.0 else -mu_est * m.gravity
+        self.ground.update(foot_speed, float(terms.J_pc[1] @ v), mu_est, in_contact)
+        can_stick = self.ground.can_stick
+        stopping = self.switch.mode is Mode.STOPPING
+        prepare = can_stick and should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed)
+        switched = self.switch.update(foot_speed, t, prepare, can_stick)
         if switched:
             self._u_error_prev = math.inf
+            self._torso_integral = 0.0
         mode = self.switch.mode
         p = self._mode_params[mode]
         fr = cfg.friction
@@ -637,8 +652,17 @@ class BalanceController:
         qp_, dqp = q[N_BASE:], v[N_BASE:]
         eq_params = self._eq_params[mode]
         friction_parameter = self._friction_parameter[mode]
+        mu_equation = mu_used
+        if mode is Mode.SLIDING and friction_parameter is not None:
+            accel = -mu_est * m.gravity  # the CoM's, F_x / m with F_y ~ m g
+            mu_after = self.ground.mu_star_after(com_speed)
+            blended = self.reversal.update(t, com_speed, foot_speed, accel, mu_est, mu_after, can_stick)
+            if blended is not None:  # a slide about to turn, or just turned: the balance line turns smoothly
+                mu_equation = blended
+        elif self.reversal.active:
+            self.reversal.reset()
         if friction_parameter is not None:
-            eq_params[friction_parameter] = mu_used
+            eq_params[friction_parameter] = mu_equation
         eq = self._eq_terms[mode](qp_, dqp, eq_params)
         E, U = eq.E, eq.U
         first_order = self._first_order[mode]
@@ -653,7 +677,8 @@ class BalanceController:
         beta_E, beta_U = torso_recovery_coefficient(E, self._u_error_prev, p.torso)
         coefficient = beta_E * beta_U
         theta, thetadot = q[N_BASE], v[N_BASE]
-        delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso)
+        delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso, self._torso_integral)
+        self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt)
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
             U_ref = paced_target(cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel)
@@ -691,6 +716,9 @@ class BalanceController:
             problem = formulation.problem
         else:
             ctx = self.ctx
+            if mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
+                eq_params[friction_parameter] = mu_used
+                eq = self._eq_terms[mode](qp_, dqp, eq_params)
             ctx.set_terms(terms, eq)
             ctx.q, ctx.v = q, v
             ctx.U_ddot_ref = task_ref
@@ -731,6 +759,7 @@ class BalanceController:
             foot_speed=foot_speed,
             mu_est=mu_est,
             mu_used=mu_used,
+            mu_equation=mu_equation,
             E=E,
             U=U,
             U_dot=U_dot,

@@ -121,7 +121,7 @@ class TickSources:
 
 
 def _mode_block(
-    mode: Mode, p: ModeParams, f: Formulation, first_order: bool
+    mode: Mode, p: ModeParams, f: Formulation, first_order: bool, equation_friction: bool
 ) -> tuple[str, str]:
     """The constant arrays of one mode's QP and its bs_mode_params initialiser."""
     lay = f.layout
@@ -131,7 +131,7 @@ def _mode_block(
     arrays += _array(f"lower_{key}", own.lower) + _array(f"upper_{key}", own.upper)
     t, pu, pp = p.torso, p.pd_U, p.pd_posture
     names = ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot", "beta_theta",
-             "beta_thetadot", "theta_ref")  # fmt: skip
+             "beta_thetadot", "theta_ref", "integral_rate", "integral_max")  # fmt: skip
     torso = ", ".join(_c(getattr(t, k)) for k in names)
     pd = [", ".join(_c(getattr(x, k)) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")) for x in (pu, pp)]
     sliding_contact = 0 if mode is Mode.STANDING else 1
@@ -141,7 +141,7 @@ def _mode_block(
         f"            {{{torso}}},\n"
         f"            {{{pd[0]}}},\n"
         f"            {{{pd[1]}}},\n"
-        f"            {sliding_contact}, {int(first_order)},\n"
+        f"            {sliding_contact}, {int(first_order)}, {int(equation_friction)},\n"
         f"            {{{lay.n}, {f.n_eq}, {f.n_in}, {lay.tau.start}, {lay.blocks['delta_U'].start}, "
         f"{lay.blocks['delta_q'].start}, {int(bool(f.cost_blocks))}, H0_{key}, g0_{key}, lower_{key}, upper_{key}}},\n"
         f"        }}"
@@ -208,13 +208,16 @@ def tick_sources(
         "#include <math.h>\n#include <stddef.h>\n\n#include \"bs_tick.h\"\n#include \"biped_slide_terms.h\"\n\n",
     ]
     first_order = {mode: equations.role(mode_role(mode)).order == 1 for mode in Mode}
+    friction_parameter = {mode: equations.role(mode_role(mode)).friction_parameter is not None for mode in Mode}
     blocks = []
     for mode in Mode:
-        arrays, block = _mode_block(mode, _mode_params(config, mode), formulations[mode], first_order[mode])
+        arrays, block = _mode_block(mode, _mode_params(config, mode), formulations[mode], first_order[mode],
+                                    friction_parameter[mode])  # fmt: skip
         c.append(arrays)
         blocks.append(block)
-    fr, sw, st = config.friction, config.switch, config.stopping
+    fr, sw, st, gr = config.friction, config.switch, config.stopping, config.ground
     alpha = 1.0 if fr.time_constant == 0.0 else 1.0 - math.exp(-dt / fr.time_constant)  # FrictionEstimator
+    alpha_ground = 1.0 if gr.time_constant == 0.0 else 1.0 - math.exp(-dt / gr.time_constant)  # GroundEstimate
     fy_min = fr.fy_min_ratio * model.total_mass * model.gravity
     tau_max = torque_limits(model, config)
     c.append(
@@ -225,9 +228,10 @@ def tick_sources(
         f"    {{{', '.join(_c(x) for x in model.posture_references)}}},\n"
         f"    {_c(config.flight.fy_max)},\n"
         f"    {{{_c(fr.mu_0)}, {_c(fr.mu_abs_max)}, {_c(fr.friction_margin)}, {_c(fy_min)}, {_c(alpha)}}},\n"
-        f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}}},\n"
+        f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
         f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {_c(st.duration)}, {_c(st.pace_speed)}, "
-        f"{_c(st.exit_duration)}}},\n"
+        f"{_c(st.exit_duration)}, {_c(st.reversal_duration)}}},\n"
+        f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}}},\n"
         "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
     )
     # kinematics
@@ -433,7 +437,7 @@ class _Record:
     """Layout of bs_tick_record: the doubles, then 8 ints (mode ... force_held)."""
 
     def __init__(self, n_act: int, n_posture: int) -> None:
-        self.n_double = 14 + 4 * n_posture + 3 + n_act
+        self.n_double = 15 + 4 * n_posture + 3 + n_act
         self.nbytes = 8 * self.n_double + 4 * 8
 
 

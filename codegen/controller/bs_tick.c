@@ -36,8 +36,12 @@ struct bs_tick {
     /* ModeSwitch */
     int mode;
     double slow_since; /* NAN: None */
+    /* GroundEstimate, ReversalBlend */
+    double slope, ground_mu; /* ground_mu INFINITY: unknown */
+    bs_reversal reversal;
     /* BalanceController */
     double u_error_prev, tau_last[BS_NACT], force_last[2], U_prev; /* U_prev NAN: None */
+    double torso_integral;
     int contact_seen;
     mode_qp qp[BS_N_MODES];
     /* work */
@@ -76,7 +80,8 @@ double bs_friction_update(const bs_friction_params *p, double *mu, int *valid, d
 }
 
 /* ModeSwitch.update. */
-int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, double foot_speed, double t, int prepare)
+int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, double foot_speed, double t, int prepare,
+                   int can_stick)
 {
     double speed = isfinite(foot_speed) ? fabs(foot_speed) : INFINITY;
     if (*mode == BS_SLIDING && prepare) {
@@ -84,14 +89,15 @@ int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, dou
         *slow_since = NAN;
         return 1;
     }
-    if (*mode == BS_STOPPING && !prepare && speed > p->slip_speed) {
+    if (*mode == BS_STOPPING && !prepare && (speed > p->slip_speed || !can_stick)) {
         *mode = BS_SLIDING;
         return 1;
     }
     if (*mode != BS_STANDING) {
         if (speed < p->stop_speed) {
             if (isnan(*slow_since)) *slow_since = t;
-            if (t - *slow_since >= p->stop_time) {
+            double hold = p->stuck_time > p->stop_time ? p->stuck_time : p->stop_time; /* max(stop, stuck) */
+            if (t - *slow_since >= (can_stick ? p->stop_time : hold)) {
                 *mode = BS_STANDING;
                 *slow_since = NAN;
                 return 1;
@@ -106,6 +112,33 @@ int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, dou
         return 1;
     }
     return 0;
+}
+
+/* ground.GroundEstimate.update. */
+void bs_ground_update(const bs_ground_params *p, double *slope, double *mu, double foot_vx, double foot_vy,
+                      double mu_star, int in_contact)
+{
+    double speed = hypot(foot_vx, foot_vy), raw, s, m;
+    if (!(in_contact && speed > p->slope_speed && isfinite(speed) && isfinite(mu_star))) return;
+    raw = foot_vx != 0.0 ? atan(foot_vy / foot_vx) : *slope;
+    *slope += p->alpha * (raw - *slope);
+    s = foot_vx > 0.0 ? 1.0 : -1.0;
+    m = s * tan(atan(mu_star) - *slope);
+    m = 0.0 > m ? 0.0 : m; /* max(m, 0.0) */
+    *mu = isinf(*mu) ? m : *mu + p->alpha * (m - *mu);
+}
+
+/* ground.GroundEstimate.can_stick. */
+int bs_ground_can_stick(const bs_ground_params *p, double slope, double mu)
+{
+    return mu >= p->stick_margin * tan(fabs(slope));
+}
+
+/* ground.GroundEstimate.mu_star_after. */
+double bs_ground_mu_star_after(double slope, double mu, double direction)
+{
+    double m = isinf(mu) ? 0.0 : mu;
+    return tan(slope - copysign(1.0, direction) * atan(m));
 }
 
 /* stopping.time_to_stop. */
@@ -137,6 +170,53 @@ double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, dou
     return floor_ < U_ref ? floor_ : U_ref;               /* min(U_ref, floor) */
 }
 
+/* stopping.ReversalBlend.reset. */
+void bs_reversal_reset(bs_reversal *r)
+{
+    r->direction = 0.0;
+    r->t_reversal = NAN;
+    r->mu_before = 0.0;
+    r->mu_before_last = 0.0;
+}
+
+/* stopping.ReversalBlend.update (t_reversal NAN for None; 0 for None returned, else 1 and *mu_equation). */
+int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, double com_speed, double foot_speed,
+                       double accel, double mu_est, double mu_after, int can_stick, double *mu_equation)
+{
+    double D = p->reversal_duration, w;
+    if (r->direction == 0.0) {
+        if (can_stick || com_speed == 0.0 || foot_speed * com_speed <= 0.0) return 0;
+        if (bs_time_to_stop(com_speed, com_speed > 0.0 ? -accel : accel) >= D) return 0;
+        r->direction = com_speed > 0.0 ? 1.0 : -1.0;
+        r->mu_before_last = mu_est;
+    }
+    if (isnan(r->t_reversal)) {
+        if (foot_speed * r->direction <= 0.0 || com_speed * r->direction <= 0.0) { /* it has turned */
+            r->t_reversal = t;
+            r->mu_before = r->mu_before_last;
+        } else {
+            double T = bs_time_to_stop(com_speed, -accel * r->direction), x;
+            if (can_stick || T > 1.5 * D) { /* it will not reverse after all */
+                bs_reversal_reset(r);
+                return 0;
+            }
+            r->mu_before_last = mu_est;
+            x = T / D;
+            x = 1.0 < x ? 1.0 : x; /* min(T / D, 1.0) */
+            w = 0.5 * (1.0 - x);
+            *mu_equation = (1.0 - w) * mu_est + w * mu_after;
+            return 1;
+        }
+    }
+    w = 0.5 + (t - r->t_reversal) / (2.0 * D);
+    if (w >= 1.0) {
+        bs_reversal_reset(r);
+        return 0;
+    }
+    *mu_equation = (1.0 - w) * r->mu_before + w * mu_est;
+    return 1;
+}
+
 /* torso.torso_recovery_coefficient (Eqs. 21-22). */
 void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_prev, double *beta_E, double *beta_U)
 {
@@ -146,13 +226,27 @@ void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_pre
 
 #define TORSO_SIGN (-1.0) /* torso.TORSO_SIGN */
 
-/* torso.equilibrium_offset (Eqs. 23-25). */
-double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot, double coefficient)
+/* torso.torso_angle_error (Eq. 23). */
+double bs_torso_angle_error(const bs_torso_params *p, double theta)
 {
-    double th = TORSO_SIGN * theta, th_ref = TORSO_SIGN * p->theta_ref, thd = TORSO_SIGN * thetadot;
-    double du_theta = clamp((th_ref - th) / p->delta_theta, -1.0, 1.0);
-    double du_thetadot = clamp(thd / p->delta_thetadot, -1.0, 1.0);
-    return coefficient * (p->beta_theta * du_theta + p->beta_thetadot * du_thetadot);
+    return clamp(TORSO_SIGN * (p->theta_ref - theta) / p->delta_theta, -1.0, 1.0);
+}
+
+/* torso.equilibrium_offset (Eqs. 23-25, with biped_slide's integral term). */
+double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot, double coefficient,
+                             double integral)
+{
+    double du_theta = bs_torso_angle_error(p, theta);
+    double du_thetadot = clamp(TORSO_SIGN * thetadot / p->delta_thetadot, -1.0, 1.0);
+    return coefficient * (p->beta_theta * du_theta + p->beta_thetadot * du_thetadot + integral);
+}
+
+/* torso.torso_integral. */
+double bs_torso_integral(const bs_torso_params *p, double integral, double theta, double coefficient, double dt)
+{
+    if (p->integral_rate == 0.0) return 0.0;
+    integral += dt * coefficient * p->integral_rate * bs_torso_angle_error(p, theta);
+    return clamp(integral, -p->integral_max, p->integral_max);
 }
 
 /* pd.saturated_pd (Eqs. 36-37). */
@@ -228,6 +322,10 @@ int bs_tick_reset(bs_tick *s, int mode, double mu)
     s->contact_seen = 0;
     s->force_last[0] = s->force_last[1] = 0.0;
     s->U_prev = NAN;
+    s->torso_integral = 0.0;
+    s->slope = 0.0; /* GroundEstimate.reset: flat, the friction unknown */
+    s->ground_mu = INFINITY;
+    bs_reversal_reset(&s->reversal);
     for (m = 0; m < BS_N_MODES; ++m) s->qp[m].hot_valid = 0;
     return 0;
 }
@@ -304,7 +402,7 @@ static void fallback_record(const bs_tick *s, double t, const double *tau, bs_ti
 {
     int i;
     r->t = t;
-    r->foot_speed = r->mu_used = r->E = r->U = r->U_dot = r->U_ref = r->delta_U = NAN;
+    r->foot_speed = r->mu_used = r->mu_equation = r->E = r->U = r->U_dot = r->U_ref = r->delta_U = NAN;
     r->beta_E = r->beta_U = r->torso_coefficient = r->U_dot_ref = r->U_ddot_ref = NAN;
     r->mu_est = s->mu;
     for (i = 0; i < BS_NPOSTURE; ++i) {
@@ -326,10 +424,12 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     const bs_mode_params *p;
     const bs_qp_layout *L;
     mode_qp *Q;
-    double foot_speed, com_speed, fx, fy, mu_est, decel, mu_used, E, U, U_dot, beta_E, beta_U, coefficient;
+    double foot_speed, foot_vy, com_speed, fx, fy, mu_est, decel, mu_used, mu_equation, E, U, U_dot, beta_E, beta_U;
+    double coefficient;
     double delta_U, U_ref, U_dot_ref, U_ddot_ref, task_ref, fx_pred, fy_pred, slack_U;
     double posture_dot_ref[BS_NPOSTURE], posture_ddot_ref[BS_NPOSTURE], slack_posture[BS_NPOSTURE];
     int i, j, mode, switched, prepare, flight, in_contact, force_held, first_order, qp_status, iterations, ok;
+    int can_stick;
     if (!s || !q || !v || !force || !tau) {
         if (tau)
             for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
@@ -346,8 +446,11 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     }
     /* model terms: the foot's and the CoM's horizontal speed */
     bs_model_kinematics(q, v, s->J_pc, s->com_rel, s->J_com_rel, s->iw, s->w);
-    foot_speed = 0.0;
-    for (j = 0; j < BS_NQ; ++j) foot_speed += s->J_pc[2 * j] * v[j];
+    foot_speed = foot_vy = 0.0;
+    for (j = 0; j < BS_NQ; ++j) {
+        foot_speed += s->J_pc[2 * j] * v[j];
+        foot_vy += s->J_pc[2 * j + 1] * v[j];
+    }
     com_speed = 0.0;
     for (j = 0; j < BS_NQ - BS_NBASE; ++j) com_speed += s->J_com_rel[2 * j] * v[BS_NBASE + j];
     com_speed = foot_speed + com_speed;
@@ -366,17 +469,34 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     in_contact = fy > par->fy_flight;
     flight = s->contact_seen && !in_contact;
     s->contact_seen = s->contact_seen || in_contact;
-    decel = fabs(mu_est) * par->gravity;
-    prepare = bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed);
-    switched = bs_mode_switch(&par->sw, &s->mode, &s->slow_since, foot_speed, t, prepare);
-    if (switched) s->u_error_prev = INFINITY;
+    /* the signed deceleration (negative: the contact force speeds the robot up), the ground under the foot */
+    decel = foot_speed >= 0.0 ? mu_est * par->gravity : -mu_est * par->gravity;
+    bs_ground_update(&par->ground, &s->slope, &s->ground_mu, foot_speed, foot_vy, mu_est, in_contact);
+    can_stick = bs_ground_can_stick(&par->ground, s->slope, s->ground_mu);
+    prepare = can_stick &&
+              bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed);
+    switched = bs_mode_switch(&par->sw, &s->mode, &s->slow_since, foot_speed, t, prepare, can_stick);
+    if (switched) {
+        s->u_error_prev = INFINITY;
+        s->torso_integral = 0.0;
+    }
     mode = s->mode;
     p = &par->mode[mode];
     L = &p->qp;
     Q = &s->qp[mode];
     mu_used = p->sliding_contact ? mu_est : par->friction.friction_margin * par->friction.mu_0;
-    /* the mode's convergence equation */
-    bs_model_equation(mode, q + BS_NBASE, v + BS_NBASE, mu_used, &E, &U, s->J_U, s->iw, s->w);
+    /* the mode's convergence equation, its friction parameter blended while a slide turns (ReversalBlend) */
+    mu_equation = mu_used;
+    if (mode == BS_SLIDING && p->equation_friction) {
+        double blended, accel = -mu_est * par->gravity; /* the CoM's, F_x / m with F_y ~ m g */
+        double mu_after = bs_ground_mu_star_after(s->slope, s->ground_mu, com_speed);
+        if (bs_reversal_update(&par->stopping, &s->reversal, t, com_speed, foot_speed, accel, mu_est, mu_after,
+                               can_stick, &blended))
+            mu_equation = blended;
+    } else if (s->reversal.direction != 0.0) {
+        bs_reversal_reset(&s->reversal);
+    }
+    bs_model_equation(mode, q + BS_NBASE, v + BS_NBASE, mu_equation, &E, &U, s->J_U, s->iw, s->w);
     first_order = p->first_order;
     if (first_order) {
         U_dot = switched || isnan(s->U_prev) ? 0.0 : (U - s->U_prev) / par->dt;
@@ -388,7 +508,8 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     /* torso recovery and the equilibrium target (Eqs. 21-27), paced while stopping */
     bs_torso_coefficient(&p->torso, E, s->u_error_prev, &beta_E, &beta_U);
     coefficient = beta_E * beta_U;
-    delta_U = bs_equilibrium_offset(&p->torso, q[BS_NBASE], v[BS_NBASE], coefficient);
+    delta_U = bs_equilibrium_offset(&p->torso, q[BS_NBASE], v[BS_NBASE], coefficient, s->torso_integral);
+    s->torso_integral = bs_torso_integral(&p->torso, s->torso_integral, q[BS_NBASE], coefficient, par->dt);
     U_ref = -p->epsilon * E - delta_U;
     if (mode == BS_STOPPING)
         U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel);
@@ -432,7 +553,8 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
     if (record) {
         bs_tick_record *r = record;
-        r->t = t, r->foot_speed = foot_speed, r->mu_est = mu_est, r->mu_used = mu_used, r->E = E, r->U = U;
+        r->t = t, r->foot_speed = foot_speed, r->mu_est = mu_est, r->mu_used = mu_used, r->mu_equation = mu_equation;
+        r->E = E, r->U = U;
         r->U_dot = U_dot, r->U_ref = U_ref, r->delta_U = delta_U, r->beta_E = beta_E, r->beta_U = beta_U;
         r->torso_coefficient = coefficient, r->U_dot_ref = U_dot_ref, r->U_ddot_ref = U_ddot_ref;
         for (i = 0; i < BS_NPOSTURE; ++i) {

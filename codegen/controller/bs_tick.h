@@ -56,7 +56,7 @@ enum {
  * mode is a BS_* mode (TickRecord.mode is its name), qp_status a BS_QP_* code (TickRecord.qp_status its
  * bs_qp_status_name), the int flags are 0/1 (TickRecord's bools).  Not computed values are NAN, as in Python. */
 typedef struct {
-    double t, foot_speed, mu_est, mu_used, E, U, U_dot, U_ref, delta_U, beta_E, beta_U, torso_coefficient;
+    double t, foot_speed, mu_est, mu_used, mu_equation, E, U, U_dot, U_ref, delta_U, beta_E, beta_U, torso_coefficient;
     double U_dot_ref, U_ddot_ref;
     double posture_ref[BS_NPOSTURE], posture_dot_ref[BS_NPOSTURE], posture_ddot_ref[BS_NPOSTURE];
     double slack_U, slack_posture[BS_NPOSTURE];
@@ -67,12 +67,17 @@ typedef struct {
 
 /* ---- parameters (biped_slide.config; one set per mode: Table 2 sliding, Table 3 stopping and standing) ---- */
 typedef struct { double rho_E, delta_rho_E, rho_U, delta_rho_U, delta_theta, delta_thetadot, beta_theta, beta_thetadot,
-                 theta_ref; } bs_torso_params;
+                 theta_ref, integral_rate, integral_max; } bs_torso_params;
 typedef struct { double kp1, delta_x, kd1, kc, kp2, delta_xdot; } bs_pd_params;
 typedef struct { double mu_0, mu_abs_max, friction_margin, fy_min, alpha; } bs_friction_params; /* fy_min [N], alpha
                  the filter's 1 - exp(-dt / T) (1 without a filter), as biped_slide.controller.friction computes them */
-typedef struct { double stop_speed, stop_time, slip_speed; } bs_switch_params;
-typedef struct { int enabled, pace_shift; double duration, pace_speed, exit_duration; } bs_stopping_params;
+typedef struct { double stop_speed, stop_time, slip_speed, stuck_time; } bs_switch_params;
+typedef struct { int enabled, pace_shift; double duration, pace_speed, exit_duration, reversal_duration; }
+    bs_stopping_params;
+typedef struct { double slope_speed, stick_margin, alpha; } bs_ground_params; /* alpha the filter's
+                 1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes it */
+/* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
+typedef struct { double direction, t_reversal, mu_before, mu_before_last; } bs_reversal;
 
 /* One mode's QP (a Formulation of biped_slide.controller.formulation, eliminated-force form). */
 typedef struct {
@@ -89,6 +94,7 @@ typedef struct {
     bs_pd_params pd_U, pd_posture;
     int sliding_contact;           /* 1: the sliding contact (mu_used = mu*), 0: the fixed foot (friction_margin mu_0) */
     int first_order;               /* the equation's U has a velocity term: the task is tracked in velocity */
+    int equation_friction;         /* the equation has a friction parameter (it gets mu_equation each tick) */
     bs_qp_layout qp;
 } bs_mode_params;
 
@@ -101,6 +107,7 @@ typedef struct {
     bs_friction_params friction;
     bs_switch_params sw;
     bs_stopping_params stopping;
+    bs_ground_params ground;
     bs_mode_params mode[BS_N_MODES];
 } bs_tick_params;
 
@@ -117,7 +124,8 @@ bs_tick *bs_tick_create(void);                    /* malloc + bs_tick_init with 
                                                      memory */
 void bs_tick_destroy(bs_tick *s);                 /* free a state of bs_tick_create (NULL is ignored) */
 /* Forget the history: mode (BS_*), friction estimate mu (NAN: mu_0), filters, hysteresis timer, last torque and
- * force, previous U error, the solver's hot start.  Returns 0, or -1 for a bad mode or a NULL state. */
+ * force, previous U error, the ground estimate (flat, friction unknown), the reversal blend, the torso integral,
+ * the solver's hot start.  Returns 0, or -1 for a bad mode or a NULL state. */
 int bs_tick_reset(bs_tick *s, int mode, double mu);
 /* One tick (BalanceController.step).  record may be NULL.  Returns a BS_TICK_* code. */
 int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *force, double t, double *tau,
@@ -141,16 +149,30 @@ int bs_tick_qp_buffers(bs_tick *s, int mode, double **out);
 /* FrictionEstimator.update: *mu, *valid updated in place; returns mu*. */
 double bs_friction_update(const bs_friction_params *p, double *mu, int *valid, double fx, double fy);
 /* ModeSwitch.update: *mode, *slow_since (NAN for None) updated; returns 1 when the mode changed. */
-int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, double foot_speed, double t, int prepare);
+int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, double foot_speed, double t, int prepare,
+                   int can_stick);
+/* GroundEstimate.update: *slope, *mu (INFINITY: unknown) updated in place from the foot centre's velocity. */
+void bs_ground_update(const bs_ground_params *p, double *slope, double *mu, double foot_vx, double foot_vy,
+                      double mu_star, int in_contact);
+int bs_ground_can_stick(const bs_ground_params *p, double slope, double mu);  /* GroundEstimate.can_stick */
+double bs_ground_mu_star_after(double slope, double mu, double direction);     /* GroundEstimate.mu_star_after */
 double bs_time_to_stop(double foot_speed, double decel);                      /* stopping.time_to_stop */
 int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping,
                            double com_speed);                                  /* stopping.should_prepare_stop */
 double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, double y_com, double com_speed,
                        double foot_speed, double decel);                       /* stopping.paced_target */
+/* ReversalBlend.reset and .update: 1 and *mu_equation written when the equation takes a blended friction
+ * parameter this tick, 0 (None) when it takes mu*. */
+void bs_reversal_reset(bs_reversal *r);
+int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, double com_speed, double foot_speed,
+                       double accel, double mu_est, double mu_after, int can_stick, double *mu_equation);
 void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_prev, double *beta_E,
                           double *beta_U);                                     /* torso.torso_recovery_coefficient */
-double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot,
-                             double coefficient);                              /* torso.equilibrium_offset */
+double bs_torso_angle_error(const bs_torso_params *p, double theta);          /* torso.torso_angle_error */
+double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot, double coefficient,
+                             double integral);                                 /* torso.equilibrium_offset */
+double bs_torso_integral(const bs_torso_params *p, double integral, double theta, double coefficient,
+                         double dt);                                           /* torso.torso_integral */
 void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot, double *xdot_ref,
                      double *xddot_ref);                                       /* pd.saturated_pd */
 /* The fallback torque: tau = clip(tau_last, -tau_max, tau_max) (BalanceController._fallback). */
