@@ -22,9 +22,15 @@ from biped_slide.controller.ctick import (
 )
 from biped_slide.controller.formulation import Constraint
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.stopping import paced_target, should_prepare_stop, time_to_stop
-from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
+from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop, time_to_stop
+from biped_slide.controller.torso import (
+    equilibrium_offset,
+    torso_angle_error,
+    torso_integral,
+    torso_recovery_coefficient,
+)
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import BipedModel
 from biped_slide.scenario import load_scenario, run_scenario
@@ -58,6 +64,12 @@ class _Stopping(ctypes.Structure):
                 ("exit_duration", D), ("reversal_duration", D)]  # fmt: skip
 
 
+class _Ground(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("slope_speed", "stick_margin", "alpha")]
+
+
+class _Reversal(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("direction", "t_reversal", "mu_before", "mu_before_last")]
 
 
 def _struct(cls, params):
@@ -84,6 +96,16 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_torso_coefficient.argtypes = [P(_Torso), D, D, P(D), P(D)]
     lib.bs_equilibrium_offset.restype = D
     lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D, D]
+    lib.bs_torso_angle_error.restype = D
+    lib.bs_torso_angle_error.argtypes = [P(_Torso), D]
+    lib.bs_torso_integral.restype = D
+    lib.bs_torso_integral.argtypes = [P(_Torso), D, D, D, D]
+    lib.bs_ground_update.argtypes = [P(_Ground), P(D), P(D), D, D, D, ctypes.c_int]
+    lib.bs_ground_can_stick.argtypes = [P(_Ground), D, D]
+    lib.bs_ground_mu_star_after.restype = D
+    lib.bs_ground_mu_star_after.argtypes = [D, D, D]
+    lib.bs_reversal_reset.argtypes = [P(_Reversal)]
+    lib.bs_reversal_update.argtypes = [P(_Stopping), P(_Reversal), D, D, D, D, D, D, ctypes.c_int, P(D)]
     lib.bs_saturated_pd.argtypes = [P(_PD), D, D, D, P(D), P(D)]
     lib.bs_fallback_torque.argtypes = [P(D), P(D), P(D)]
     return lib
@@ -171,6 +193,98 @@ def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
             tick_lib.bs_saturated_pd(pd, x_ref, x, xd, r, rr)
             want = saturated_pd(x_ref, x, xd, mode_params.pd_U)
             assert _same(r.value, want[0]) and _same(rr.value, want[1])
+
+
+def test_torso_integral_is_the_python_twin(tick_lib, config) -> None:
+    """torso_integral and torso_angle_error, with the paper's law (rate 0), the shipped departures' standing
+    integral, and a tight bound that the integral reaches."""
+    rng = np.random.default_rng(6)
+    standing = config.standing.torso
+    assert standing.integral_rate > 0.0  # the departures are on by default
+    for params in (config.sliding.torso, standing, dataclasses.replace(standing, integral_rate=0.5, integral_max=1e-3)):
+        c = _struct(_Torso, params)
+        integral_py = integral_c = 0.0
+        for _ in range(400):
+            theta, coef = _specials(rng, 2, 0.3)
+            coef = abs(coef) if rng.random() < 0.9 else coef
+            assert _same(tick_lib.bs_torso_angle_error(c, theta), torso_angle_error(theta, params))
+            integral_py = torso_integral(integral_py, theta, coef, params, 1e-3)
+            integral_c = tick_lib.bs_torso_integral(c, integral_c, theta, coef, 1e-3)
+            assert _same(integral_c, integral_py)
+            if not math.isfinite(integral_py):
+                integral_py = integral_c = 0.0
+    assert abs(integral_py) > 0.0
+
+
+def test_ground_estimate_is_the_python_twin(tick_lib, config) -> None:
+    """GroundEstimate.update, can_stick and mu_star_after on random foot velocities (slides up and down
+    slopes, slow and stopped feet, flights, non-finite mu*), for a filtered and an unfiltered estimate."""
+    rng = np.random.default_rng(7)
+    for time_constant in (config.ground.time_constant, 0.0):
+        params = dataclasses.replace(config.ground, time_constant=time_constant)
+        py = GroundEstimate(params, 1e-3)
+        c = _Ground(params.slope_speed, params.stick_margin, py.alpha)
+        slope, mu = D(py.slope), D(py.mu)
+        gamma = 0.0
+        for k in range(1500):
+            if k % 100 == 0:
+                gamma = float(rng.uniform(-0.3, 0.3))  # a new slope
+            speed = float(rng.choice([0.0, 0.1, 0.25, 1.0, -0.5, -3.0]))
+            vx, vy = speed * math.cos(gamma), speed * math.sin(gamma) + float(rng.normal(0.0, 0.01))
+            if rng.random() < 0.05:
+                vx = 0.0 if rng.random() < 0.5 else math.nan
+            mu_star = float(rng.normal(0.15, 0.2)) if rng.random() < 0.95 else float(rng.choice([math.nan, math.inf]))
+            contact = bool(rng.random() < 0.9)
+            py.update(vx, vy, mu_star, contact)
+            tick_lib.bs_ground_update(c, slope, mu, vx, vy, mu_star, contact)
+            assert _same(slope.value, py.slope) and _same(mu.value, py.mu), k
+            assert bool(tick_lib.bs_ground_can_stick(c, slope, mu)) == py.can_stick
+            for direction in (1.0, -2.0, 0.0, -0.0):
+                assert _same(tick_lib.bs_ground_mu_star_after(slope, mu, direction), py.mu_star_after(direction))
+        py.reset()
+        assert math.isinf(py.mu) and py.can_stick and py.mu_star_after(1.0) == math.tan(0.0)
+
+
+def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
+    """ReversalBlend.update on slides that slow down, turn and speed up the other way (the foot and the CoM
+    turning a few ticks apart), on slides that stop where the foot can stay, and on random inputs; its state
+    after every tick too."""
+    rng = np.random.default_rng(8)
+    p = config.stopping
+    c = _struct(_Stopping, p)
+    py, state = ReversalBlend(p), _Reversal()
+    tick_lib.bs_reversal_reset(state)
+    blended = D()
+    n_blended = 0
+    for run in range(60):
+        v0 = float(rng.uniform(0.2, 2.0)) * (1.0 if run % 2 else -1.0)
+        a = -math.copysign(float(rng.uniform(0.5, 3.0)), v0)  # against the motion
+        lag = float(rng.uniform(-0.02, 0.02))
+        stick_after = float(rng.uniform(0.0, 3.0)) if run % 3 == 0 else math.inf
+        noisy = run % 5 == 4
+        for k in range(1500):
+            t = 1e-3 * k
+            com = v0 + a * t
+            foot = v0 + a * (t + lag)
+            mu_est, mu_after = float(rng.normal(0.2, 0.05)), float(rng.normal(-0.1, 0.05))
+            can_stick = t > stick_after
+            if noisy:
+                com, foot = _specials(rng, 2, 1.0)
+                can_stick = bool(rng.random() < 0.3)
+            want = py.update(t, com, foot, -mu_est * 9.81, mu_est, mu_after, can_stick)
+            got = tick_lib.bs_reversal_update(c, state, t, com, foot, -mu_est * 9.81, mu_est, mu_after, can_stick,
+                                              blended)  # fmt: skip
+            assert (want is not None) == bool(got), (run, k)
+            if want is not None:
+                assert _same(blended.value, want), (run, k)
+                n_blended += 1
+            t_rev = math.nan if py.t_reversal is None else py.t_reversal
+            assert (state.direction, state.mu_before, state.mu_before_last) == (
+                py.direction, py.mu_before, py._mu_before_last
+            ) and _same(state.t_reversal, t_rev), (run, k)
+        py.reset()
+        tick_lib.bs_reversal_reset(state)
+    assert n_blended > 1000  # the blend ran, before and after reversals
 
 
 def test_fallback_torque_is_the_clip(tick_lib, model) -> None:
