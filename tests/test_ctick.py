@@ -453,6 +453,52 @@ def test_untraceable_constraint_refuses_the_c_backend(model) -> None:
             BalanceController(model, extra_constraints=[_Opaque()], backend="c")
 
 
+def test_untraceable_configured_constraint_is_named_in_the_refusal(model) -> None:
+    """A researcher's ``module:Class`` in ``sliding.constraints`` that only NumPy can fill: 'auto' runs the
+    Python tick and says which entry, 'c' refuses naming it; the shipped torso task beside it is not blamed."""
+    torso = {"class": "biped_slide.controller.tasks:TorsoTask", "parameters": {"kp": 100.0, "kd": 30.0, "weight": 1.0}}
+    opaque = {"class": "tests.test_ctick:_Opaque", "parameters": {}}
+    config = load_config(overrides={"sliding.constraints": [torso, opaque]})
+    with pytest.warns(RuntimeWarning, match="cannot be compiled"):
+        auto = BalanceController(model, config)
+    assert auto.backend == "python"
+    assert auto.backend_reason.startswith(
+        "the QP assembly is not compiled: sliding.constraints[1] ('tests.test_ctick:_Opaque') cannot be traced"
+    ), auto.backend_reason
+    with pytest.raises(BipedSlideError, match=r"C backend is unavailable: .*sliding\.constraints\[1\] "
+                                              r"\('tests\.test_ctick:_Opaque'\)"):  # fmt: skip
+        with pytest.warns(RuntimeWarning):
+            BalanceController(model, config, backend="c")
+
+
+def test_weighted_tasks_given_as_objects_are_in_the_c_tick(model) -> None:
+    """A torso task of other gains given to the controller as an object (every mode, so the standing and
+    stopping QPs get a variable cost too) is traced into the C tick: the same H, g and torques as Python."""
+    from biped_slide.controller.tasks import TorsoTask
+
+    inputs, mode, mu = _recorded()
+    nq = model.nq
+    extra = [TorsoTask(kp=50.0, kd=10.0, weight=2.0)]
+    py = BalanceController(model, backend="python", extra_constraints=extra)
+    c = BalanceController(model, backend="c", extra_constraints=extra)
+    assert all(f.cost_blocks for f in c.formulations.values())
+    for ctrl in (py, c):
+        ctrl.reset(mode, mu)
+    seen = set()
+    for row in inputs:
+        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        tau_p, _ = py.step(*args)
+        tau_c, rec_c = c.step(*args)
+        assert np.max(np.abs(tau_c - tau_p)) <= 1e-9
+        if rec_c.qp_ok:
+            seen.add(rec_c.mode)
+            np.testing.assert_allclose(c.last_problem.H, py.last_problem.H, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(c.last_problem.g, py.last_problem.g, rtol=0, atol=1e-9)
+    assert seen == {"sliding", "stopping", "standing"}
+    plain = BalanceController(model, backend="c")
+    assert plain._ctick.path != c._ctick.path  # another library: the task is in its QP
+
+
 def _records_agree(a, b, tol: float = 1e-9) -> None:
     for field in dataclasses.fields(a):
         x, y = getattr(a, field.name), getattr(b, field.name)
@@ -483,6 +529,12 @@ def test_c_backend_gives_the_python_records_on_the_recorded_log(model) -> None:
             sol_p, sol_c = py.last_solution, c.last_solution
             np.testing.assert_allclose(sol_c.x, sol_p.x, rtol=0, atol=1e-8)
             np.testing.assert_allclose(c.last_problem.A, py.last_problem.A, rtol=0, atol=1e-9)
+            # the torso task (a departure, on by default) makes the sliding cost vary: C assembles it too
+            np.testing.assert_allclose(c.last_problem.H, py.last_problem.H, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(c.last_problem.g, py.last_problem.g, rtol=0, atol=1e-9)
+            if rec_c.mode == "sliding":
+                H0 = c.formulations[Mode.SLIDING].H0
+                assert np.max(np.abs(c.last_problem.H - H0)) > 0.5 and np.any(c.last_problem.g != 0.0)
     bad, _ = c.step("not a state", np.zeros(nq), np.zeros(2), 0.0)
     assert np.isfinite(bad).all()
 

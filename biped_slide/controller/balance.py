@@ -305,7 +305,13 @@ class BalanceController:
             return "python", "backend 'python' chosen"
         reason = tick_support(self.model, self._config, explicit_force)
         if not reason and not self.compiled_path:
-            reason = f"the QP assembly is not compiled ({self.compiled_path_reason})"
+            origin = self._config_origin(self._untraced)
+            reason = (
+                f"the QP assembly is not compiled: {origin} cannot be traced into it, and the C tick's QP is that "
+                f"assembly ({self.compiled_path_reason})"
+                if origin
+                else f"the QP assembly is not compiled ({self.compiled_path_reason})"
+            )
         if not reason:
             try:
                 self._bind_tick(self._config)
@@ -317,9 +323,17 @@ class BalanceController:
             return "python", reason
         return "c", ""
 
+    def _config_origin(self, constraint: Constraint | None) -> str:
+        """The config key and ``module:Class`` a constraint object was built from ('' if it was given as an object)."""
+        for role, mode_ in (("sliding", Mode.SLIDING), ("standing", Mode.STANDING)):
+            for k, spec in enumerate(getattr(self._config, role).constraints):
+                if constraint is not None and self.extra_constraints[mode_][k] is constraint:
+                    return f"{role}.constraints[{k}] ({spec.reference!r})"
+        return ""
+
     def _bind_tick(self, config: ControllerConfig) -> None:
         """Load (build) the C tick of ``config`` and make it this controller's tick, keeping its history."""
-        path, _ = load_tick(self.model, config, self.equations, self.dt)
+        path, _ = load_tick(self.model, config, self.equations, self.dt, constraints=self.extra_constraints)
         tick = CompiledTick(path, self.model.nq, len(self.tau_max), len(self.posture_joints))
         old = self._ctick
         if old is not None:
@@ -433,6 +447,7 @@ class BalanceController:
         """Trace and compile each mode's QP assembly and attach it when possible; (in use, reason if not)."""
         self._force_maps: dict[Mode, tuple[np.ndarray, np.ndarray]] = {}
         self._qp_inputs: dict[Mode, _QPInputs] = {}
+        self._untraced: Constraint | None = None  # the constraint the assembly could not trace, if one
         if wanted is False:
             return False, "compiled_qp=False"
         reason = ""
@@ -453,6 +468,7 @@ class BalanceController:
                     self._qp_inputs[mode_] = self._qp_slots(names, self._eq_params[mode_])
             except (CodegenError, ValueError) as exc:
                 reason = str(exc)
+                self._untraced = getattr(exc, "constraint", None)
         if reason:
             if wanted:
                 raise BipedSlideError(f"compiled QP assembly requested but unavailable: {reason}")

@@ -244,10 +244,12 @@ def qp_function(
         try:
             c.fill(ctx, layout, rows_A, rows_lo, rows_hi)
         except (RuntimeError, TypeError, ValueError, AttributeError, NotImplementedError, IndexError) as exc:
-            raise CodegenError(
+            error = CodegenError(
                 f"cannot trace constraint {c.name!r} ({type(c).__name__}) of {name!r} symbolically: "
                 f"{type(exc).__name__}: {exc}"
-            ) from None
+            )
+            error.constraint = c  # which one (the controller names its origin)
+            raise error from None
     S, s0 = ctx.force_map(standing)
     outputs = {"A": A, "b": b, "C": C, "l": lo, "u": hi, "S": S, "s0": s0}
     if formulation.cost_blocks:  # the weighted tasks: the objective changes each tick
@@ -257,10 +259,12 @@ def qp_function(
             try:
                 c.fill(ctx, layout, cost_A[rows], cost_b[rows], cost_b[rows])
             except (RuntimeError, TypeError, ValueError, AttributeError, NotImplementedError, IndexError) as exc:
-                raise CodegenError(
+                error = CodegenError(
                     f"cannot trace weighted task {c.name!r} ({type(c).__name__}) of {name!r} symbolically: "
                     f"{type(exc).__name__}: {exc}"
-                ) from None
+                )
+                error.constraint = c
+                raise error from None
         outputs["H"], outputs["g"] = formulation.objective(cost_A, cost_b)
     return ca.Function(name, [q, v, p], [_to_sx(x) for x in outputs.values()], ["q", "v", "p"], list(outputs))
 

@@ -46,7 +46,7 @@ from biped_slide import build
 from biped_slide.codegen import LIBRARY_STEM, generate_sources, term_functions
 from biped_slide.config import ControllerConfig, ModeParams
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
-from biped_slide.controller.formulation import Formulation
+from biped_slide.controller.formulation import Constraint, Formulation
 from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role, torque_limits
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -97,10 +97,9 @@ def _array(name: str, values, kind: str = "double") -> str:
     return f"static const {kind} {name}[] = {{{vals or '0'}}};\n"
 
 
-def tick_support(
-    model: BipedModel, config: ControllerConfig, explicit_force: bool = False, extra_constraints: dict | None = None
-) -> str:
-    """Why this controller cannot run as the C tick ('' when it can)."""
+def tick_support(model: BipedModel, config: ControllerConfig, explicit_force: bool = False) -> str:
+    """Why this controller cannot run as the C tick ('' when it can; a constraint that cannot be traced into the
+    compiled assembly is found when the assembly is traced, :func:`tick_sources`)."""
     if explicit_force:
         return "the explicit-force form has no compiled assembly"
     if config.solver.name != "proxsuite":
@@ -150,9 +149,17 @@ def _mode_block(
 
 
 def tick_sources(
-    model: BipedModel, config: ControllerConfig, equations: ModeEquations | None = None, dt: float = 1e-3
+    model: BipedModel,
+    config: ControllerConfig,
+    equations: ModeEquations | None = None,
+    dt: float = 1e-3,
+    constraints: dict[Mode, list[Constraint]] | None = None,
 ) -> TickSources:
     """Every file of the C tick of this robot, equations and parameters, in memory.
+
+    ``constraints`` are each mode's constraints and weighted tasks beyond the
+    paper's (default the config's, :func:`~biped_slide.controller.modes.mode_constraints`;
+    a controller passes its own, those given to it as objects included).
 
     Raises
     ------
@@ -167,7 +174,9 @@ def tick_sources(
         raise BipedSlideError(f"dt must be a positive number of seconds, got {dt!r}")
     if equations is None:
         equations = resolve_mode_equations(config, model)
-    formulations = mode_formulations(model, config, False, mode_constraints(config))
+    if constraints is None:
+        constraints = mode_constraints(config)
+    formulations = mode_formulations(model, config, False, constraints)
     terms = term_functions(model, equations.unique())
     model_fn = next(fn for fn in terms if fn.name() == MODEL_FUNCTION)
     qps = qp_functions(model, equations, formulations, model_fn)
@@ -526,6 +535,7 @@ def load_tick(
     dt: float = 1e-3,
     cache_dir: str | Path | None = None,
     cc: str | None = None,
+    constraints: dict[Mode, list[Constraint]] | None = None,
 ) -> tuple[Path, TickSources]:
     """The C tick of this controller built into the build cache (once per sources' hash); its library's path.
 
@@ -536,7 +546,7 @@ def load_tick(
     """
     if build.find_compiler(cc) is None:
         raise CodegenError(f"no C compiler found (tried {cc or 'cc'!r}) for the C tick")
-    sources = tick_sources(model, config, equations, dt)
+    sources = tick_sources(model, config, equations, dt, constraints)
     key = build.cache_key([sources.files[k] for k in sorted(sources.files)], CFLAGS)
     directory = (Path(cache_dir) if cache_dir is not None else build.default_cache_dir()) / f"tick-{key}"
     if check_tick(directory, sources):
