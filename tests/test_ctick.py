@@ -588,9 +588,13 @@ def test_example_reproduces_the_recorded_log(tmp_path: Path) -> None:
     assert timing["ticks"] == rows.shape[0] and timing["median_us"] > 0.0
 
 
-def replay_agreement(scenario: str, engine: str, robot: str | None = None, duration: float | None = None) -> dict:
+def replay_agreement(
+    scenario: str, engine: str, robot: str | None = None, duration: float | None = None, departures: bool = True
+) -> dict:
     """Run ``scenario`` with the Python controller, replay its logged inputs through the C tick; the differences."""
     overrides = {"controller.backend": "python", **({"robot.description": robot} if robot else {})}
+    if not departures:
+        overrides["controller.departures"] = False
     sc = load_scenario(scenario, overrides=overrides)
     run = run_scenario(sc, engine, duration=duration)
     py = run.controller
@@ -620,15 +624,22 @@ def test_other_robot_c_tick_agrees() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("departures", [True, False], ids=["departures", "tables-as-printed"])
 @pytest.mark.parametrize("engine", ["reference", "pybullet"])
 @pytest.mark.parametrize("scenario", ["trapezoid", "sine-friction", "stand-recovery"])
-def test_shipped_scenarios_c_tick_agrees_with_python(scenario: str, engine: str) -> None:
-    """The three shipped scenarios, whole: the C tick fed the Python run's logged q, v, force and t gives its
-    torques within 1e-9 N m at every tick, with the same mode sequence, and the same metrics."""
+def test_shipped_scenarios_c_tick_agrees_with_python(scenario: str, engine: str, departures: bool) -> None:
+    """The three shipped scenarios, whole, with the default configuration (the departures on: the torso task
+    in sliding, the standing torso integral) and with the tables as printed: the C tick fed the Python run's
+    logged q, v, force and t gives its torques within 1e-9 N m at every tick, with the same mode sequence, and
+    the same metrics."""
     from biped_slide.analysis.log import log_columns
     from biped_slide.analysis.metrics import compute_metrics
 
-    out = replay_agreement(scenario, engine)
+    out = replay_agreement(scenario, engine, departures=departures)
+    c = out["c"]
+    assert c.backend == "c"
+    assert bool(c.config.sliding.constraints) == departures
+    assert (c.config.standing.torso.integral_rate > 0.0) == departures
     assert out["max_tau_diff"] <= 1e-9, out["max_tau_diff"]
     assert out["mode_differences"] == 0
     run = out["run"]
