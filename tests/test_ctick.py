@@ -589,10 +589,15 @@ def test_example_reproduces_the_recorded_log(tmp_path: Path) -> None:
 
 
 def replay_agreement(
-    scenario: str, engine: str, robot: str | None = None, duration: float | None = None, departures: bool = True
+    scenario: str,
+    engine: str,
+    robot: str | None = None,
+    duration: float | None = None,
+    departures: bool = True,
+    overrides: dict | None = None,
 ) -> dict:
     """Run ``scenario`` with the Python controller, replay its logged inputs through the C tick; the differences."""
-    overrides = {"controller.backend": "python", **({"robot.description": robot} if robot else {})}
+    overrides = {"controller.backend": "python", **({"robot.description": robot} if robot else {}), **(overrides or {})}
     if not departures:
         overrides["controller.departures"] = False
     sc = load_scenario(scenario, overrides=overrides)
@@ -649,6 +654,23 @@ def test_shipped_scenarios_c_tick_agrees_with_python(scenario: str, engine: str,
     want = compute_metrics(run.log, run.scenario, log_columns(run.log, run.scenario, run.model))
     got = compute_metrics(replayed, run.scenario, log_columns(replayed, run.scenario, run.model))
     _metrics_agree(want, got)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+def test_a_slide_that_turns_back_c_tick_agrees(engine: str) -> None:
+    """Too slow for the hill (mu 0.10 < tan 10 degrees at 3 m/s): the foot stops where it cannot stay, slides
+    back down and stops on the run-in; the ground estimate says it cannot stick, the reversal blend turns the
+    equation's friction parameter. The C tick replays the Python run's inputs to 1e-9 N m, every record."""
+    sc = {"friction.mean": 0.10, "release.speed": 3.0}
+    out = replay_agreement("trapezoid", engine, duration=8.0, overrides=sc)
+    records = out["run"].log.records
+    blended = sum(1 for r in records if r.mode == "sliding" and r.mu_equation != r.mu_used)
+    assert blended > 100  # the reversal blend ran (and the C tick gave the same mu_equation)
+    assert min(r.foot_speed for r in records) < -0.5  # it slid back
+    assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
+    for rec_p, rec_c in zip(records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
 
 
 def _metrics_agree(want, got, where: str = "") -> None:
