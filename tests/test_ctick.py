@@ -683,3 +683,19 @@ def _metrics_agree(want, got, where: str = "") -> None:
         assert _same(want, got) or abs(want - got) <= 1e-9 * max(1.0, abs(want)), (where, want, got)
     else:
         assert want == got, (where, want, got)
+
+
+def test_c_backend_keeps_friction_mu_the_estimate(model) -> None:
+    """``controller.friction.mu`` (the gym environment's observed mu*) follows the C tick's estimate."""
+    inputs, mode, _ = _recorded()
+    nq = model.nq
+    mu = 0.3  # away from the log's mu*, so that the estimate moves
+    py, c = BalanceController(model, backend="python"), BalanceController(model, backend="c")
+    for ctrl in (py, c):
+        ctrl.reset(mode, mu)
+    for row in inputs[:60]:
+        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        py.step(*args)
+        _, rec = c.step(*args)
+        assert c.friction.mu == rec.mu_est and abs(c.friction.mu - py.friction.mu) <= 1e-12
+    assert abs(c.friction.mu - mu) > 0.01  # it moved

@@ -220,6 +220,11 @@ class BalanceController:
         ``"c"`` or ``"python"``: where :meth:`step` runs.
     backend_reason : str
         Why the tick is not in C, when it is not.
+    friction : FrictionEstimator
+        The friction estimate; ``friction.mu`` is mu* after the last tick with
+        either backend.  With the C backend the other stages' Python objects
+        (``switch``, ``ground``, ``reversal``) are not stepped: their state is
+        in the C tick (:attr:`mode` reads it).
     last_problem : QPProblem or None
         The QP of the last tick that reached the solver (its arrays are reused by the next tick).
     last_solution : QPSolution or None
@@ -418,6 +423,7 @@ class BalanceController:
         i = ct.record_ints.tolist()  # mode, switched, qp_ok, qp_status, qp_iterations, fallback, flight, force_held
         if i[3] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
             self._c_ints = i
+        self.friction.mu = d[2]  # the record's mu_est is the C estimator's state after the tick: friction.mu reads it
         s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
         rec = TickRecord(
             d[0], _MODE_NAMES[i[0]], i[1] == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
