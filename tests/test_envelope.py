@@ -12,6 +12,9 @@ import numpy as np
 import pytest
 
 from biped_slide.scenario import load_scenario, run_scenario
+from biped_slide.sweep.expand import expand
+from biped_slide.sweep.run import outcome, run_task
+from biped_slide.sweep.spec import load_spec
 
 ENGINES = ("reference", "pybullet")
 
@@ -78,3 +81,22 @@ def test_10_degrees_at_6_m_s_on_mu_0_10_keeps_the_torso_within_60_degrees(engine
     run, torso = _run(engine, **{"friction.mean": 0.10, "release.speed": 6.0, "scenario.duration": 10.0})
     _assert_ends_upright(run, torso)
     assert np.abs(torso).max() < 60.0
+
+
+@pytest.mark.slow
+def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
+    """The envelope's first 12 parameter sets in both engines, those on slopes under 6 degrees: every run succeeds.
+
+    Below 6 degrees every run of the 150 measured parameter sets succeeded (docs/controller.md); steeper
+    slopes are where the remaining failures are.  Runs of the sweep itself (faults, pushes, predicted durations).
+    """
+    spec = load_spec("envelope")
+    tasks = [t for t in expand(spec, samples=12) if abs(t.overrides.get("terrain.slope_deg", 0.0)) < 6.0]
+    assert len(tasks) >= 8 and {t.engine for t in tasks} == {"reference", "pybullet"}
+    failures = []
+    for task in tasks:
+        row = run_task(task)["row"]
+        ok, cause = outcome(row, spec.success)
+        if not ok:
+            failures.append(f"{cause} ({row.get('traceback') or row['command']})")
+    assert not failures, failures
