@@ -59,6 +59,8 @@ _EXPORTS: dict[str, str] = {
     "Engine": "biped_slide.sim",
     "ReferenceSimulator": "biped_slide.sim",
     "PyBulletWorld": "biped_slide.sim.pybullet_world",
+    "MuJoCoWorld": "biped_slide.sim.mujoco_world",
+    "FaultConfig": "biped_slide.sim.faults",
     "RunLog": "biped_slide.sim",
     "run_closed_loop": "biped_slide.sim",
     "Terrain": "biped_slide.sim",
@@ -68,6 +70,8 @@ _EXPORTS: dict[str, str] = {
     "compute_metrics": "biped_slide.analysis.metrics",
     "simulate": "biped_slide.analysis.report",
     "reproduce": "biped_slide.analysis.report",
+    "load_spec": "biped_slide.sweep",
+    "run_sweep": "biped_slide.sweep",
     # errors
     "BipedSlideError": "biped_slide.errors",
 }
