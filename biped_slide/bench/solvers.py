@@ -32,20 +32,21 @@ class RecordedQP:
     mode: str
     problem: QPProblem
     x: np.ndarray
+    flight: bool = False  # the tick was a flight (its torque was not applied)
 
 
 def recorded_qps(
     model: BipedModel, recordings: list[Recording], provider: TermProvider, limit: int
 ) -> list[RecordedQP]:
     """The QPs of the controller's ticks over the recordings (at most ``limit`` per recording)."""
-    ctrl = BalanceController(model, provider=provider)
+    ctrl = BalanceController(model, provider=provider, backend="python")  # ProxSuite's polished answers
     out = []
     for rec in recordings:
         ctrl.reset(mode=rec.mode, mu=rec.mu)
         for q, v, f, t in rec.states()[:limit]:
             _, r = ctrl.step(q, v, f, t)
             if r.qp_ok and ctrl.last_problem is not None:
-                out.append(RecordedQP(r.mode, ctrl.last_problem.copy(), ctrl.last_solution.x.copy()))
+                out.append(RecordedQP(r.mode, ctrl.last_problem.copy(), ctrl.last_solution.x.copy(), r.flight))
     return out
 
 

@@ -183,9 +183,18 @@ class SolverParams:
     name: str = _field(_ANY, "the solver", SOLVER_NAMES)
 
 
+#: Where the controller's tick runs (``controller.backend``): ``auto`` the C tick when it can be built, else Python.
+BACKEND_NAMES: tuple[str, ...] = ("auto", "c", "python")
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Everything :class:`~biped_slide.controller.BalanceController` needs."""
+    """Everything :class:`~biped_slide.controller.BalanceController` needs.
+
+    ``backend`` is ``controller.backend``: ``"c"`` (the whole tick as compiled C,
+    :mod:`biped_slide.controller.ctick`), ``"python"``, or ``"auto"`` (C when the
+    controller can have it, else Python).
+    """
 
     sliding: ModeParams
     standing: ModeParams
@@ -196,6 +205,7 @@ class ControllerConfig:
     ground: GroundParams
     flight: FlightParams
     solver: SolverParams
+    backend: str = "auto"
 
 
 def default_path(name: str) -> Path:
@@ -445,13 +455,16 @@ def load_config(
     apply_overrides(tree, dict(robot_values or {}))
     apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
-    ctrl = tree["controller"]
+    ctrl = {"backend": "auto", **tree["controller"]}
     _check_keys(
         ctrl,
-        ["departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
+        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
         f"controller ({paths['controller']})",
         optional=("departures",),
     )
+    backend = ctrl["backend"]
+    if not isinstance(backend, str) or backend not in BACKEND_NAMES:
+        raise ConfigError(f"controller.backend must be one of {list(BACKEND_NAMES)}, got {backend!r}")
     config = ControllerConfig(
         sliding=_mode(tree["sliding"], "sliding"),
         standing=_mode(tree["standing"], "standing"),
@@ -462,6 +475,7 @@ def load_config(
         ground=_build(GroundParams, ctrl["ground"], "controller.ground"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
+        backend=backend,
     )
     if config.stopping.exit_duration < config.stopping.duration:
         raise ConfigError(

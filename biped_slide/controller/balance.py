@@ -36,6 +36,7 @@ not exist (``docs/controller.md``, "Flight").
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 import warnings
@@ -51,6 +52,9 @@ from biped_slide.controller.compiled_qp import (
     qp_functions,
     qp_parameter_names,
 )
+from biped_slide.controller.ctick import MODES as C_MODES
+from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
+from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
@@ -64,7 +68,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
+from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
 from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
@@ -143,6 +147,7 @@ class _QPInputs:
 
 
 _NAN = float("nan")
+_MODE_NAMES = tuple(mode_.value for mode_ in C_MODES)
 _ns = time.perf_counter_ns
 
 #: What lies between consecutive ``marks`` of :meth:`BalanceController.step`.
@@ -190,6 +195,16 @@ class BalanceController:
     equations : sequence of ConvergenceEquation, optional
         The convergence equations the modes run (by ``sliding.equation``
         and ``standing.equation``); default the shipped two.
+    backend : {"auto", "c", "python"}, optional
+        Where :meth:`step` runs (default ``controller.backend`` of the
+        config, shipped ``"auto"``): ``"c"`` the whole tick as compiled C
+        (:mod:`biped_slide.controller.ctick`, built into the build cache on
+        first use; the same :class:`TickRecord`, its QP solved by the C
+        active-set solver and polished by the same ``kkt.c``), ``"python"``
+        this module's Python tick, ``"auto"`` C whenever the controller can
+        have it (compiled terms and QP assembly, the eliminated-force form,
+        solver ``proxsuite``, a C compiler), else Python.  ``"c"`` when it
+        cannot be had raises a :class:`BipedSlideError` that says why.
 
     Attributes
     ----------
@@ -201,6 +216,15 @@ class BalanceController:
         Whether the compiled QP assembly is in use.
     compiled_path_reason : str
         Why not, when it is not.
+    backend : str
+        ``"c"`` or ``"python"``: where :meth:`step` runs.
+    backend_reason : str
+        Why the tick is not in C, when it is not.
+    friction : FrictionEstimator
+        The friction estimate; ``friction.mu`` is mu* after the last tick with
+        either backend.  With the C backend the other stages' Python objects
+        (``switch``, ``ground``, ``reversal``) are not stepped: their state is
+        in the C tick (:attr:`mode` reads it).
     last_problem : QPProblem or None
         The QP of the last tick that reached the solver (its arrays are reused by the next tick).
     last_solution : QPSolution or None
@@ -218,7 +242,10 @@ class BalanceController:
         extra_constraints: Sequence[Constraint] = (),
         compiled_qp: bool | None = None,
         equations: ModeEquations | None = None,
+        backend: str | None = None,
     ) -> None:
+        self._ctick: CompiledTick | None = None
+        self._c_ints: list[int] | None = None  # the C tick's last record's ints (mode, qp_ok, qp_status ...)
         self.model = model or BipedModel()
         self.config = config or load_config()
         if not (math.isfinite(dt) and dt > 0.0):
@@ -267,7 +294,143 @@ class BalanceController:
         self.switch = ModeSwitch(self.config.switch, mode)
         self.ground = GroundEstimate(self.config.ground, dt)
         self.reversal = ReversalBlend(self.config.stopping)
+        self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
+        self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
+
+    # ------------------------------------------------------------ C backend
+    def _attach_backend(self, wanted: str | None, explicit_force: bool) -> tuple[str, str]:
+        """Build and bind the C tick when asked or possible; (backend, why not C)."""
+        from biped_slide.config import BACKEND_NAMES
+
+        choice = self._config.backend if wanted is None else wanted
+        if choice not in BACKEND_NAMES:
+            raise BipedSlideError(f"backend must be one of {list(BACKEND_NAMES)}, got {choice!r}")
+        if choice == "python":
+            return "python", "backend 'python' chosen"
+        reason = tick_support(self.model, self._config, explicit_force)
+        if not reason and not self.compiled_path:
+            origin = self._config_origin(self._untraced)
+            reason = (
+                f"the QP assembly is not compiled: {origin} cannot be traced into it, and the C tick's QP is that "
+                f"assembly ({self.compiled_path_reason})"
+                if origin
+                else f"the QP assembly is not compiled ({self.compiled_path_reason})"
+            )
+        if not reason:
+            try:
+                self._bind_tick(self._config)
+            except CodegenError as exc:
+                reason = str(exc)
+        if reason:
+            if choice == "c":
+                raise BipedSlideError(f"the C backend is unavailable: {reason}; use backend='python'")
+            return "python", reason
+        return "c", ""
+
+    def _config_origin(self, constraint: Constraint | None) -> str:
+        """The config key and ``module:Class`` a constraint object was built from ('' if it was given as an object)."""
+        for role, mode_ in (("sliding", Mode.SLIDING), ("standing", Mode.STANDING)):
+            for k, spec in enumerate(getattr(self._config, role).constraints):
+                if constraint is not None and self.extra_constraints[mode_][k] is constraint:
+                    return f"{role}.constraints[{k}] ({spec.reference!r})"
+        return ""
+
+    def _bind_tick(self, config: ControllerConfig) -> None:
+        """Load (build) the C tick of ``config`` and make it this controller's tick, keeping its history."""
+        path, _ = load_tick(self.model, config, self.equations, self.dt, constraints=self.extra_constraints)
+        tick = CompiledTick(path, self.model.nq, len(self.tau_max), len(self.posture_joints))
+        old = self._ctick
+        if old is not None:
+            if old._memory.shape != tick._memory.shape:
+                raise BipedSlideError("the new parameters change the C tick's sizes: construct a new controller")
+            tick._memory[:] = old._memory  # the history (the same struct), then the new parameters
+            params = tick.lib.bs_tick_set_params
+            params.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            params(tick.state, ctypes.addressof(ctypes.c_void_p.in_dll(tick.lib, "bs_tick_default_params")))
+        self._ctick = tick
+        self._c_problems = {}
+        for mode_, f in self.formulations.items():
+            arrays = tick.qp_arrays(mode_, f.layout.n, f.n_eq, f.n_in)
+            own = f.problem
+            problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
+            self._c_problems[mode_] = (problem, arrays[9:])
+        n_p, k = len(self.posture_joints), 15  # bs_tick_record's doubles: 15 scalars, then the arrays
+        i_U = k + 3 * n_p
+        i_fx = i_U + 1 + n_p
+        self._c_slices = (
+            slice(k, k + n_p), slice(k + n_p, k + 2 * n_p), slice(k + 2 * n_p, i_U),  # posture refs
+            i_U, slice(i_U + 1, i_fx), i_fx, slice(i_fx + 2, i_fx + 2 + len(self.tau_max)),
+        )  # fmt: skip
+
+    @property
+    def last_problem(self) -> QPProblem | None:
+        """The QP of the last tick that reached the solver (its arrays are reused by the next tick)."""
+        if self._c_ints is not None:
+            return self._c_problems[C_MODES[self._c_ints[0]]][0]
+        return self._last_problem
+
+    @last_problem.setter
+    def last_problem(self, value: QPProblem | None) -> None:
+        self._c_ints = None
+        self._last_problem = value
+
+    @property
+    def last_solution(self) -> QPSolution | None:
+        """The solution of the last tick's QP (with the C backend, read from its buffers when asked)."""
+        ints = self._c_ints
+        if ints is not None:
+            mode_, ok, status, iterations = C_MODES[ints[0]], ints[2] == 1, C_QP_STATUS[ints[3]], ints[4]
+            problem, (x, duals, stats) = self._c_problems[mode_]
+            if ok:
+                n_eq, n_in = problem.n_eq, problem.n_in
+                d = duals.copy()
+                self._last_solution = QPSolution(
+                    True, status, x.copy(), iterations, float(stats[0]), float(stats[1]),
+                    d[:n_eq], d[n_eq : n_eq + n_in], d[n_eq + n_in :], float(stats[2]),
+                )  # fmt: skip
+            else:
+                self._last_solution = failed_solution(problem, status, iterations)
+            return self._last_solution
+        return self._last_solution
+
+    @last_solution.setter
+    def last_solution(self, value: QPSolution | None) -> None:
+        self._last_solution = value
+
+    def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
+        """:meth:`step` in C (bs_tick_step): one foreign call, the record read from its struct."""
+        ct = self._ctick
+        shape = ct.shape
+        try:
+            if type(q) is np.ndarray and q.shape == shape:  # the common case, without conversions
+                ct.q[...] = q
+            else:
+                ct.q[...] = np.asarray(q, dtype=float).reshape(shape)
+            if type(v) is np.ndarray and v.shape == shape:
+                ct.v[...] = v
+            else:
+                ct.v[...] = np.asarray(v, dtype=float).reshape(shape)
+            if type(contact_force) is np.ndarray and contact_force.shape == (2,):
+                ct.force[...] = contact_force
+            else:
+                ct.force[...] = np.asarray(contact_force, dtype=float).reshape(2)
+            ct.inputs[ct.i_t] = t
+        except (TypeError, ValueError):
+            ct.inputs[ct.i_t] = _NAN  # the C tick's fallback
+        ct._step(*ct._args)
+        d = ct.record_doubles.tolist()
+        i = ct.record_ints.tolist()  # mode, switched, qp_ok, qp_status, qp_iterations, fallback, flight, force_held
+        if i[3] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
+            self._c_ints = i
+        self.friction.mu = d[2]  # the record's mu_est is the C estimator's state after the tick: friction.mu reads it
+        s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
+        rec = TickRecord(
+            d[0], _MODE_NAMES[i[0]], i[1] == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
+            d[12], d[13], d[14], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), i[2] == 1, C_QP_STATUS[i[3]], i[4],
+            i[5] == 1, d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), i[6] == 1, i[7] == 1,
+        )  # fmt: skip
+        return ct.tau.copy(), rec
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
         """The parameters the mode's equation is evaluated with (the friction one is refreshed each tick)."""
@@ -290,6 +453,7 @@ class BalanceController:
         """Trace and compile each mode's QP assembly and attach it when possible; (in use, reason if not)."""
         self._force_maps: dict[Mode, tuple[np.ndarray, np.ndarray]] = {}
         self._qp_inputs: dict[Mode, _QPInputs] = {}
+        self._untraced: Constraint | None = None  # the constraint the assembly could not trace, if one
         if wanted is False:
             return False, "compiled_qp=False"
         reason = ""
@@ -310,6 +474,7 @@ class BalanceController:
                     self._qp_inputs[mode_] = self._qp_slots(names, self._eq_params[mode_])
             except (CodegenError, ValueError) as exc:
                 reason = str(exc)
+                self._untraced = getattr(exc, "constraint", None)
         if reason:
             if wanted:
                 raise BipedSlideError(f"compiled QP assembly requested but unavailable: {reason}")
@@ -347,8 +512,24 @@ class BalanceController:
 
     @config.setter
     def config(self, config: ControllerConfig) -> None:
+        if self._ctick is not None:  # the C tick bakes its parameters in: the new ones' tick, the same history
+            self._check_same_rows(config)
+            self._bind_tick(config)
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
+
+    def _check_same_rows(self, config: ControllerConfig) -> None:
+        old = self._config
+        for role in ("sliding", "standing"):
+            a, b = getattr(old, role), getattr(config, role)
+            if (a.equation, a.parameters, a.constraints, a.qp.rho_U, a.qp.rho_q) != (
+                b.equation, b.parameters, b.constraints, b.qp.rho_U, b.qp.rho_q
+            ):
+                raise BipedSlideError(
+                    f"{role}: a new equation, its parameters, constraints or task weights need a new controller"
+                )
+        if (old.limits, old.solver, old.backend) != (config.limits, config.solver, config.backend):
+            raise BipedSlideError("new limits, solver or backend need a new controller")
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
@@ -357,6 +538,8 @@ class BalanceController:
     @property
     def mode(self) -> Mode:
         """The current mode."""
+        if self._ctick is not None:
+            return C_MODES[self._ctick.lib.bs_tick_mode(self._ctick.state)]
         return self.switch.mode
 
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
@@ -371,8 +554,10 @@ class BalanceController:
         self._force_last = np.zeros(2)
         self._torso_integral = 0.0
         self._U_prev: float | None = None
-        self.last_problem: QPProblem | None = None
-        self.last_solution: QPSolution | None = None
+        self.last_problem = None
+        self.last_solution = None
+        if self._ctick is not None:
+            self._ctick.reset(mode, mu)
 
     # ------------------------------------------------------------------ tick
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
@@ -429,6 +614,10 @@ class BalanceController:
             N m (N for a prismatic joint), always finite and within limits.
         record : TickRecord
         """
+        if self._ctick is not None:
+            if marks is not None:
+                raise BipedSlideError("stage marks time the Python tick: use a controller of backend='python'")
+            return self._step_c(q, v, contact_force, t)
         if marks is not None:
             marks.append(_ns())
         try:
