@@ -55,8 +55,13 @@ def test_the_benchmark_runs_every_section_on_a_few_ticks(tmp_path: Path) -> None
     assert result["qp_solvers"]["proxsuite_polished"]["max_torque_diff"] <= 1e-12
     md = (tmp_path / "bench.md").read_text()
     assert "## 5. Scaling" in md and "Skipped: run_bench was called without a `realtime` callable" in md
-    assert {t["key"] for t in result["targets"]} >= {"tick_median_us", "proxsuite_warm_median_us", "c_tick_median_us",
-                                                     "python_c_tick_median_us", "pybullet_c_realtime_factor"}
+    assert {t["key"] for t in result["targets"]} >= {
+        "tick_median_us",
+        "proxsuite_warm_median_us",
+        "c_tick_median_us",
+        "python_c_tick_median_us",
+        "pybullet_c_realtime_factor",
+    }
     assert result["c_tick"]["step"]["n"] == 2 * 50 and result["python_c_tick"]["max_torque_diff_vs_python"] <= 1e-9
     assert result["pybullet_loop"]["floor_realtime_factor"] >= result["pybullet_c_realtime_factor"] > 0.0
     assert "## 6. The whole tick in C" in md

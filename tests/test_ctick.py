@@ -280,7 +280,9 @@ def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
                 n_blended += 1
             t_rev = math.nan if py.t_reversal is None else py.t_reversal
             assert (state.direction, state.mu_before, state.mu_before_last) == (
-                py.direction, py.mu_before, py._mu_before_last
+                py.direction,
+                py.mu_before,
+                py._mu_before_last,
             ) and _same(state.t_reversal, t_rev), (run, k)
         py.reset()
         tick_lib.bs_reversal_reset(state)

@@ -87,8 +87,8 @@ def test_10_degrees_at_6_m_s_on_mu_0_10_keeps_the_torso_within_60_degrees(engine
 def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
     """The envelope's first 12 parameter sets in both engines, those on slopes under 6 degrees: every run succeeds.
 
-    Below 6 degrees every run of the 150 measured parameter sets succeeded (docs/controller.md); steeper
-    slopes are where the remaining failures are.  Runs of the sweep itself (faults, pushes, predicted durations).
+    Under 6 degrees 599 of the whole envelope's 612 runs succeed (docs/controller.md); steeper slopes are
+    where most failures are.  Runs of the sweep itself (faults, pushes, predicted durations).
     """
     spec = load_spec("envelope")
     tasks = [t for t in expand(spec, samples=12) if abs(t.overrides.get("terrain.slope_deg", 0.0)) < 6.0]

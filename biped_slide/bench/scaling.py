@@ -50,8 +50,9 @@ def bench_scaling(
         )
         for variant, compiled, hot in variants:
             t0 = time.perf_counter()
-            ctrl = BalanceController(model, provider=provider, extra_constraints=extra, compiled_qp=compiled,
-                                     backend="python")
+            ctrl = BalanceController(
+                model, provider=provider, extra_constraints=extra, compiled_qp=compiled, backend="python"
+            )
             build[k, variant] = time.perf_counter() - t0
             for solver in ctrl.solvers.values():
                 solver.configure(hot_start=hot)

@@ -523,7 +523,11 @@ class BalanceController:
         for role in ("sliding", "standing"):
             a, b = getattr(old, role), getattr(config, role)
             if (a.equation, a.parameters, a.constraints, a.qp.rho_U, a.qp.rho_q) != (
-                b.equation, b.parameters, b.constraints, b.qp.rho_U, b.qp.rho_q
+                b.equation,
+                b.parameters,
+                b.constraints,
+                b.qp.rho_U,
+                b.qp.rho_q,
             ):
                 raise BipedSlideError(
                     f"{role}: a new equation, its parameters, constraints or task weights need a new controller"

@@ -23,6 +23,7 @@ import json
 import math
 from collections import Counter
 from collections.abc import Sequence
+from importlib import resources
 from pathlib import Path
 from statistics import median
 from typing import Any
@@ -237,6 +238,16 @@ def _present(values) -> list[float]:
     return [v for v in values if v is not None]
 
 
+def _spec_label(spec: SweepSpec) -> str:
+    """The spec's file as a reader finds it: a shipped spec by its place in the package, else its path."""
+    shipped = Path(str(resources.files("biped_slide.config") / "sweeps"))
+    source = Path(spec.source)
+    try:
+        return f"biped_slide/config/sweeps/{source.resolve().relative_to(shipped.resolve())}"
+    except ValueError:
+        return spec.source
+
+
 def summarise(spec: SweepSpec, rows: list[dict[str, Any]], timings: dict[str, dict], maps: list[dict]) -> dict:
     """``summary.json``: rates, causes, worst cases, maps, run times and the stop prediction's error."""
     engines = [e for e in spec.engines if any(r["engine"] == e for r in rows)]
@@ -275,7 +286,7 @@ def summarise(spec: SweepSpec, rows: list[dict[str, Any]], timings: dict[str, di
             }
     return {
         "name": spec.name,
-        "spec": spec.source,
+        "spec": _spec_label(spec),
         "runs": len(rows),
         "rule": {
             "not fallen": True,
