@@ -21,6 +21,7 @@ from biped_slide.controller import Mode
 from biped_slide.scenario import load_scenario, run_scenario
 
 
+@pytest.mark.slow
 def test_a_short_reproduce_writes_the_report_and_every_metric(tmp_path: Path) -> None:
     path = reproduce(tmp_path, engines=("reference",), scenarios=("trapezoid", "stand-recovery"), duration=0.1,
                      progress=False, robots=("biped_with_arm",))  # fmt: skip
@@ -39,6 +40,9 @@ def test_a_short_reproduce_writes_the_report_and_every_metric(tmp_path: Path) ->
     robots = json.loads((tmp_path / "robots.json").read_text())
     assert set(robots["biped_with_arm"]) == {"trapezoid", "stand-recovery"}
     assert (tmp_path / "robots" / "biped_with_arm" / "trapezoid" / "reference" / "torso.png").is_file()
+    assert "## The tables as printed" in report and "| trapezoid | reference | tables as printed |" in report
+    printed = json.loads((tmp_path / "tables-as-printed.json").read_text())
+    assert set(printed) == {"trapezoid", "stand-recovery"} and not printed["trapezoid"]["reference"]["fell"]
 
 
 def _tiny_recording() -> Recording:

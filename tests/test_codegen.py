@@ -133,6 +133,7 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+@pytest.mark.slow
 def test_stale_sources_are_detected(tmp_path: Path, built: Path, model: BipedModel, functions) -> None:
     # Another set of equations (a researcher added one): the library is stale.
     symbols = PostureSymbols(SymbolicModel(model))
@@ -158,6 +159,7 @@ def test_edited_source_is_detected(tmp_path: Path, built: Path, functions: list[
         codegen.load_library(d, functions, rebuild=False)
 
 
+@pytest.mark.slow
 def test_corrupt_library_is_detected_and_rebuilt(tmp_path: Path, built: Path, functions: list[ca.Function]) -> None:
     d = _copy(built, tmp_path / "lib")
     lib_path = d / codegen.library_name()

@@ -51,6 +51,7 @@ def _force(model: BipedModel, mu: float) -> np.ndarray:
     return np.array([-mu * mg, mg])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", [Mode.SLIDING, Mode.STANDING])
 def test_tick_satisfies_dynamics_contact_and_limits(model: BipedModel, controller: BalanceController, mode) -> None:
     mg = model.total_mass * model.gravity

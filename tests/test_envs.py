@@ -156,6 +156,7 @@ def _policy_episode(env: SlidingBipedEnv) -> tuple[np.ndarray, float]:
     return np.array(observations), total
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ENGINES)
 def test_the_torque_mode_baseline_reproduces_the_residual_one(engine: str) -> None:
     """A controller fed only the observations (torque mode) acts as the env's own (residual 0); the env's own
@@ -296,6 +297,7 @@ def test_frame_skip_holds_the_action_over_ticks() -> None:
     assert seven.metadata["render_fps"] == pytest.approx(1000.0 / 7)
 
 
+@pytest.mark.slow
 def test_rgb_array_rendering() -> None:
     with _env("reference", render_mode="rgb_array") as env:
         env.reset()
