@@ -7,6 +7,7 @@ description TOML of their own.
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -289,6 +290,12 @@ def test_bad_descriptions_name_what_is_wrong(tmp_path: Path) -> None:
         bad.write_text(text.replace(old, new))
         with pytest.raises(BipedSlideError, match=message):
             BipedModel.from_description(bad)
+    bad = tmp_path / "bad.toml"
+    assert text.count("\n[departures]") == 1  # the child's, scaled
+    without = re.sub(r"\n\[departures\].*?(?=\n# |\n\[)", "\n", text, flags=re.S)
+    bad.write_text("departures = 3\n" + without)
+    with pytest.raises(BipedSlideError, match=r"\[departures\] must be a table of dotted controller keys, got 3"):
+        BipedModel.from_description(bad)
 
 
 def test_the_arm_robot_has_six_coordinates_and_three_actuators() -> None:
