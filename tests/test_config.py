@@ -42,6 +42,7 @@ def test_shipped_values_are_tables_2_and_3() -> None:
         ({"controller.limits.tau_scale": -1.0}, r"controller.limits.tau_scale must be > 0, got -1.0"),
         ({"controller.limits.tau_scale": [5.0]}, r"tau_scale must be a number"),
         ({"controller.switch.slip_speed": 0.01}, r"slip_speed \(0.01\) must exceed stop_speed"),
+        ({"controller.stopping.exit_duration": 0.3}, r"exit_duration \(0.3\) must exceed duration \(0.3\)"),
         ({"controller.stopping.enabled": 1}, r"controller.stopping.enabled must be true or false, got 1"),
         ({"sliding.torso.rho_X": 1.0}, r"unknown parameter 'sliding.torso.rho_X'"),
         ({"sliding.torso": 1.0}, r"parameter 'sliding.torso' is a table"),

@@ -477,10 +477,10 @@ def load_config(
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
         backend=backend,
     )
-    if config.stopping.exit_duration < config.stopping.duration:
+    if config.stopping.exit_duration <= config.stopping.duration:  # no hysteresis: the mode flips every tick
         raise ConfigError(
-            f"controller.stopping.exit_duration ({config.stopping.exit_duration!r}) must not be below duration "
-            f"({config.stopping.duration!r})"
+            f"controller.stopping.exit_duration ({config.stopping.exit_duration!r}) must exceed duration "
+            f"({config.stopping.duration!r}) for hysteresis"
         )
     if config.switch.slip_speed <= config.switch.stop_speed:
         raise ConfigError(
