@@ -22,46 +22,12 @@
  *         stats[2] = the stationarity residual |H x + g + A^T y + C^T z + z_box|_inf.
  * dims: n, n_eq, n_in. */
 
-/* Solve the KKT system [H Aa^T; Aa 0] [x; lambda] = [-g; ba] of the active set act (equality rows first,
- * then the active inequality rows in order, then the active box rows in order).  The solution is left in
- * rhs (x, then the multipliers in that row order).  Gaussian elimination with partial pivoting.
- * Returns the number of active rows k >= 0, or -1 for a singular matrix. */
-static int solve_active(const int *dims, void *const *p, const int *act)
+/* Solve K y = rhs in place (K m x m, column-major with leading dimension m_max; the solution is left in rhs,
+ * K overwritten) by Gaussian elimination with partial pivoting.  Returns 0, or -1 for a singular K.
+ * The one dense solve of this file and of the C tick's active-set solver (qp_active_set.c). */
+int bs_lu_solve(double *K, double *rhs, int m, int m_max)
 {
-    const int n = dims[0], n_eq = dims[1], n_in = dims[2];
-    const int m_max = 2 * n + n_eq + n_in;
-    const double *H = p[0], *g = p[1], *A = p[2], *b = p[3], *C = p[4], *l = p[5], *u = p[6];
-    const double *lower = p[7], *upper = p[8];
-    double *K = p[12], *rhs = p[13];
-    int i, j, r, k = 0, m, c;
-    for (i = 0; i < m_max * m_max; ++i) K[i] = 0.0;
-    for (j = 0; j < n; ++j)
-        for (i = 0; i < n; ++i) K[i + j * m_max] = H[i + j * n];
-    for (i = 0; i < n; ++i) rhs[i] = -g[i];
-    for (r = 0; r < n_eq; ++r, ++k) {
-        for (j = 0; j < n; ++j) {
-            K[(n + k) + j * m_max] = A[r + j * n_eq];
-            K[j + (n + k) * m_max] = A[r + j * n_eq];
-        }
-        rhs[n + k] = b[r];
-    }
-    for (r = 0; r < n_in; ++r) {
-        if (!act[r]) continue;
-        for (j = 0; j < n; ++j) {
-            K[(n + k) + j * m_max] = C[r + j * n_in];
-            K[j + (n + k) * m_max] = C[r + j * n_in];
-        }
-        rhs[n + k] = act[r] == 1 ? l[r] : u[r];
-        ++k;
-    }
-    for (i = 0; i < n; ++i) {
-        if (!act[n_in + i]) continue;
-        K[(n + k) + i * m_max] = 1.0;
-        K[i + (n + k) * m_max] = 1.0;
-        rhs[n + k] = act[n_in + i] == 1 ? lower[i] : upper[i];
-        ++k;
-    }
-    m = n + k;
+    int i, j, c;
     for (c = 0; c < m; ++c) {
         int piv = c;
         double best = fabs(K[c + c * m_max]);
@@ -96,7 +62,50 @@ static int solve_active(const int *dims, void *const *p, const int *act)
         for (j = i + 1; j < m; ++j) s -= K[i + j * m_max] * rhs[j];
         rhs[i] = s / K[i + i * m_max];
     }
-    return k;
+    return 0;
+}
+
+/* Solve the KKT system [H Aa^T; Aa 0] [x; lambda] = [-g; ba] of the active set act (equality rows first,
+ * then the active inequality rows in order, then the active box rows in order).  The solution is left in
+ * rhs (x, then the multipliers in that row order), by bs_lu_solve.
+ * Returns the number of active rows k >= 0, or -1 for a singular matrix. */
+static int solve_active(const int *dims, void *const *p, const int *act)
+{
+    const int n = dims[0], n_eq = dims[1], n_in = dims[2];
+    const int m_max = 2 * n + n_eq + n_in;
+    const double *H = p[0], *g = p[1], *A = p[2], *b = p[3], *C = p[4], *l = p[5], *u = p[6];
+    const double *lower = p[7], *upper = p[8];
+    double *K = p[12], *rhs = p[13];
+    int i, j, r, k = 0, m;
+    for (i = 0; i < m_max * m_max; ++i) K[i] = 0.0;
+    for (j = 0; j < n; ++j)
+        for (i = 0; i < n; ++i) K[i + j * m_max] = H[i + j * n];
+    for (i = 0; i < n; ++i) rhs[i] = -g[i];
+    for (r = 0; r < n_eq; ++r, ++k) {
+        for (j = 0; j < n; ++j) {
+            K[(n + k) + j * m_max] = A[r + j * n_eq];
+            K[j + (n + k) * m_max] = A[r + j * n_eq];
+        }
+        rhs[n + k] = b[r];
+    }
+    for (r = 0; r < n_in; ++r) {
+        if (!act[r]) continue;
+        for (j = 0; j < n; ++j) {
+            K[(n + k) + j * m_max] = C[r + j * n_in];
+            K[j + (n + k) * m_max] = C[r + j * n_in];
+        }
+        rhs[n + k] = act[r] == 1 ? l[r] : u[r];
+        ++k;
+    }
+    for (i = 0; i < n; ++i) {
+        if (!act[n_in + i]) continue;
+        K[(n + k) + i * m_max] = 1.0;
+        K[i + (n + k) * m_max] = 1.0;
+        rhs[n + k] = act[n_in + i] == 1 ? lower[i] : upper[i];
+        ++k;
+    }
+    m = n + k;
+    return bs_lu_solve(K, rhs, m, m_max) == 0 ? k : -1;
 }
 
 /* Copy the solution to xp and the multipliers to duals, compute the residuals into stats; 0 if finite, 2 if not. */

@@ -18,7 +18,8 @@
  *     [H  A'  N'] [z]   [n_p]
  *     [A  0   0 ] [.] = [ 0 ]
  *     [N  0   0 ] [w]   [ 0 ]
- * gives the primal direction z and the multipliers' direction -w (Gaussian elimination, partial pivoting).
+ * gives the primal direction z and the multipliers' direction -w (kkt.c's bs_lu_solve: Gaussian elimination,
+ * partial pivoting).
  */
 #include <math.h>
 
@@ -59,7 +60,7 @@ static int kkt_solve(const int *dims, const double *const *prob, const int *W, i
     const int n = dims[0], n_eq = dims[1], n_in = dims[2];
     const int m_max = BS_QP_M(n, n_eq, n_in), m = n + n_eq + k;
     const double *H = prob[0], *A = prob[2];
-    int i, j, r, c;
+    int i, j, r;
     for (j = 0; j < m; ++j)
         for (i = 0; i < m; ++i) K[i + j * m_max] = 0.0;
     for (j = 0; j < n; ++j)
@@ -70,38 +71,7 @@ static int kkt_solve(const int *dims, const double *const *prob, const int *W, i
         constraint_row(dims, prob, W[r], nrm);
         for (j = 0; j < n; ++j) K[(n + n_eq + r) + j * m_max] = K[j + (n + n_eq + r) * m_max] = nrm[j];
     }
-    for (c = 0; c < m; ++c) {
-        int piv = c;
-        double best = fabs(K[c + c * m_max]);
-        for (i = c + 1; i < m; ++i)
-            if (fabs(K[i + c * m_max]) > best) {
-                best = fabs(K[i + c * m_max]);
-                piv = i;
-            }
-        if (!(best > 0.0)) return -1;
-        if (piv != c) {
-            double t;
-            for (j = 0; j < m; ++j) {
-                t = K[c + j * m_max];
-                K[c + j * m_max] = K[piv + j * m_max];
-                K[piv + j * m_max] = t;
-            }
-            t = rhs[c];
-            rhs[c] = rhs[piv];
-            rhs[piv] = t;
-        }
-        for (i = c + 1; i < m; ++i) {
-            double f = K[i + c * m_max] / K[c + c * m_max];
-            if (f == 0.0) continue;
-            for (j = c + 1; j < m; ++j) K[i + j * m_max] -= f * K[c + j * m_max];
-            rhs[i] -= f * rhs[c];
-        }
-    }
-    for (i = m - 1; i >= 0; --i) {
-        double s = rhs[i];
-        for (j = i + 1; j < m; ++j) s -= K[i + j * m_max] * rhs[j];
-        rhs[i] = s / K[i + i * m_max];
-    }
+    if (bs_lu_solve(K, rhs, m, m_max) != 0) return -1;
     for (i = 0; i < m; ++i)
         if (!isfinite(rhs[i])) return -1;
     return 0;

@@ -189,7 +189,9 @@ void bs_fallback_torque(const double *tau_last, const double *tau_max, double *t
 int bs_qp_solve(const int *dims, const double *const *prob, int max_iter, int *act, double *x, double *work,
                 int *iwork, int *iterations);
 
-/* kkt.c (shared with the Python controller): the polish, the hot start and the stack check. */
+/* kkt.c (shared with the Python controller): the polish, the hot start, the stack check, and the dense solve
+ * both kkt.c and qp_active_set.c use (K m x m, leading dimension m_max, solution left in rhs; 0 or -1). */
+int bs_lu_solve(double *K, double *rhs, int m, int m_max);
 int bs_kkt_polish(const int *dims, void *const *p, double tol);
 int bs_kkt_hot(const int *dims, void *const *p, double tol);
 int bs_stacks_ok(const int *dims, void *const *p);
