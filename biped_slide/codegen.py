@@ -165,19 +165,32 @@ def generate(
         "compiler": None,
     }
     if compile:
-        compiler = build.find_compiler(cc)
-        if compiler is None:
-            raise CodegenError(f"no C compiler found (tried {cc or os.environ.get('CC') or 'cc'!r}); use --no-compile")
-        lib = out / library_name()
-        build.compile_shared([f"{LIBRARY_STEM}.c"], lib, cwd=out, cc=compiler, cflags=cflags)
-        manifest["library"] = {"file": lib.name, "sha256": build.sha256(lib.read_bytes())}
-        manifest["compiler"] = {
-            "command": Path(compiler).name,
-            "version": build.compiler_version(compiler),
-            "flags": list(cflags),
-        }
+        compile_into_manifest(manifest, out, [f"{LIBRARY_STEM}.c"], library_name(), cc, cflags)
     write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
     return manifest
+
+
+def compile_into_manifest(
+    manifest: dict, out: Path, sources: Sequence[str], library: str, cc: str | None, cflags: Sequence[str]
+) -> None:
+    """Build ``out/library`` from ``sources`` (in ``out``) and record it and the compiler in ``manifest``.
+
+    Raises
+    ------
+    CodegenError
+        If no compiler is found or the build fails.
+    """
+    compiler = build.find_compiler(cc)
+    if compiler is None:
+        raise CodegenError(f"no C compiler found (tried {cc or os.environ.get('CC') or 'cc'!r}); use --no-compile")
+    lib = out / library
+    build.compile_shared(list(sources), lib, cwd=out, cc=compiler, cflags=cflags)
+    manifest["library"] = {"file": lib.name, "sha256": build.sha256(lib.read_bytes())}
+    manifest["compiler"] = {
+        "command": Path(compiler).name,
+        "version": build.compiler_version(compiler),
+        "flags": list(cflags),
+    }
 
 
 # ---------------------------------------------------------------- runtime

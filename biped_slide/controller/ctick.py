@@ -43,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from biped_slide import build
-from biped_slide.codegen import LIBRARY_STEM, generate_sources, term_functions
+from biped_slide.codegen import LIBRARY_STEM, compile_into_manifest, generate_sources, term_functions
 from biped_slide.config import ControllerConfig, ModeParams
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
@@ -392,17 +392,7 @@ def generate_tick(
         write_bytes_atomic(out / name, data)
     manifest = _manifest(sources, build.sha256(model.urdf_path.read_bytes()))
     if compile:
-        compiler = build.find_compiler(cc)
-        if compiler is None:
-            raise CodegenError(f"no C compiler found (tried {cc or 'cc'!r}); use --no-compile")
-        lib = out / build.shared_library_name(TICK_STEM)
-        build.compile_shared(list(LIBRARY_SOURCES), lib, cwd=out, cc=compiler, cflags=cflags)
-        manifest["library"] = {"file": lib.name, "sha256": build.sha256(lib.read_bytes())}
-        manifest["compiler"] = {
-            "command": Path(compiler).name,
-            "version": build.compiler_version(compiler),
-            "flags": list(cflags),
-        }
+        compile_into_manifest(manifest, out, LIBRARY_SOURCES, build.shared_library_name(TICK_STEM), cc, cflags)
     write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
     return manifest
 
