@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from biped_slide.config import ConfigError, default_path, load_config
+from biped_slide.config import ConfigError, default_path, load_config, read_departures
 
 
 def test_shipped_values_are_tables_2_and_3() -> None:
@@ -76,8 +76,6 @@ def test_bad_files(tmp_path: Path) -> None:
 
 
 def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -> None:
-    from biped_slide.config import read_departures
-
     named = read_departures()
     assert named and all(k.split(".")[0] in ("sliding", "standing", "controller") for k in named)
     paper, default = load_config(departures=False), load_config()
@@ -122,24 +120,12 @@ def test_a_robots_own_values_and_departures() -> None:
     off = load_config(robot_values=values, robot_departures=own, overrides={"controller.departures": False})
     assert off.standing.torso.beta_theta == 0.0014  # its tables' value, as printed at its size
     shipped = load_config(robot_values=values)  # no departures of its own: the shipped ones over its values
-    assert shipped.standing.torso.beta_theta == read_departures_value("standing.torso.beta_theta")
+    assert shipped.standing.torso.beta_theta == read_departures()["standing.torso.beta_theta"]
     assert (
         load_config(robot_values=values, overrides={"standing.torso.beta_theta": 0.005}).standing.torso.beta_theta
         == 0.005
     )
     child = load_description("child_biped")
-    assert child.departures is not None and set(child.departures) == set(read_departures_keys())
+    assert child.departures is not None and set(child.departures) == set(read_departures())
     with pytest.raises(ConfigError, match=r"departure 'beta_theta'"):
         load_config(robot_departures={"beta_theta": 0.003})
-
-
-def read_departures_value(key: str):
-    from biped_slide.config import read_departures
-
-    return read_departures()[key]
-
-
-def read_departures_keys():
-    from biped_slide.config import read_departures
-
-    return read_departures().keys()
