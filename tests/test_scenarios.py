@@ -190,3 +190,23 @@ def test_coulomb_friction_along_the_slope(tmp_path, engine: str) -> None:
     J = np.array([run.model.contact_point_jacobian(qk) for qk in q])
     vel = np.einsum("kij,kj->ki", J, v)
     np.testing.assert_allclose(np.degrees(np.arctan2(vel[:, 1], vel[:, 0])), 10.0, atol=0.5)
+
+
+def test_terrain_queries_are_the_piecewise_linear_profile() -> None:
+    """height, slope_angle and arc_length against NumPy's interpolation of the vertices, beyond the ends too."""
+    terrain = Terrain.trapezoid(1.0, 2.0, 0.5, 1.5, 3.0, 11.0)
+    v = terrain.vertices
+    x = np.concatenate([np.linspace(v[0, 0] - 5.0, v[-1, 0] + 5.0, 2001), v[:, 0]])
+    inside = (x >= v[0, 0]) & (x <= v[-1, 0])
+    np.testing.assert_allclose([terrain.height(float(xi)) for xi in x[inside]], np.interp(x[inside], v[:, 0], v[:, 1]),
+                               atol=1e-12)  # fmt: skip
+    assert terrain.height(v[0, 0] - 1.0) == pytest.approx(v[0, 1] - terrain.slopes[0])  # the end slopes continue
+    assert terrain.height(v[-1, 0] + 1.0) == pytest.approx(v[-1, 1] + terrain.slopes[-1])
+    for xi in x:
+        k = min(max(int(np.searchsorted(v[:, 0], xi, side="right")) - 1, 0), len(terrain.slopes) - 1)
+        assert terrain.slope_angle(float(xi)) == math.atan(terrain.slopes[k])
+    s = np.array([terrain.arc_length(float(xi)) for xi in np.sort(x)])
+    assert terrain.arc_length(0.0) == 0.0 and np.all(np.diff(s) >= 0.0)
+    ds = np.diff(s)[np.diff(np.sort(x)) > 0]
+    dx = np.diff(np.sort(x))[np.diff(np.sort(x)) > 0]
+    assert np.all(ds >= dx - 1e-12)  # an arc is never shorter than its chord's x

@@ -26,6 +26,7 @@ kink meets the new slope with an impact, as a rigid sphere would.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,9 @@ class Terrain:
         self._lengths = np.hypot(d[:, 0], d[:, 1])
         self._dirs = d / self._lengths[:, None]
         self.slopes = d[:, 1] / d[:, 0]
+        # the same numbers as Python floats: the per-tick queries below avoid NumPy's call overhead
+        self._x, self._z, self._slope = v[:, 0].tolist(), v[:, 1].tolist(), self.slopes.tolist()
+        self._last = len(self._slope) - 1
         self._pieces = [
             ((float(a[0]), float(a[1])), (float(u[0]), float(u[1])), float(n))
             for a, u, n in zip(v[:-1], self._dirs, self._lengths, strict=True)
@@ -145,23 +149,22 @@ class Terrain:
 
     # ----------------------------------------------------------------- queries
     def _segment(self, x: float) -> int:
-        k = int(np.searchsorted(self.vertices[:, 0], x, side="right")) - 1
-        return min(max(k, 0), len(self.slopes) - 1)
+        """The piece under x: the last vertex at or before x (the end pieces continue beyond the ends)."""
+        k = bisect_right(self._x, x) - 1
+        return 0 if k < 0 else (self._last if k > self._last else k)
 
     def height(self, x: float) -> float:
         """Ground height h(x), m."""
         k = self._segment(x)
-        x0, z0 = self.vertices[k]
-        return float(z0 + self.slopes[k] * (x - x0))
+        return float(self._z[k] + self._slope[k] * (x - self._x[k]))
 
     def slope_angle(self, x: float) -> float:
         """Ground angle at x, rad (positive uphill)."""
-        return math.atan(self.slopes[self._segment(x)])
+        return math.atan(self._slope[self._segment(x)])
 
     def _arc_raw(self, x: float, s_vertex: np.ndarray) -> float:
         k = self._segment(x)
-        x0 = self.vertices[k, 0]
-        return float(s_vertex[k] + (x - x0) * math.hypot(1.0, self.slopes[k]))
+        return float(s_vertex[k] + (x - self._x[k]) * math.hypot(1.0, self._slope[k]))
 
     def arc_length(self, x: float) -> float:
         """Distance along the ground from x = 0 to x, m (negative behind the release point)."""
