@@ -68,6 +68,7 @@ longer than ``max_airborne``.
 from __future__ import annotations
 
 import math
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -76,8 +77,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from biped_slide import build
 from biped_slide.conventions import N_BASE, PLANE
-from biped_slide.errors import BipedSlideError, ModelError
+from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
 from biped_slide.sim.terrain import Terrain
 
@@ -90,6 +92,8 @@ CONTACT_MARGIN = 1e-6
 #: A pair's margin that turns it off (no contact is that deep), m.
 _OFF_MARGIN = -1.0
 
+#: The backends: ``auto`` is ``compiled`` when possible, else ``python``.
+BACKENDS = ("auto", "compiled", "python")
 _INTEGRATORS = {"euler": "Euler", "implicitfast": "implicitfast"}  # the two mj_step1/mj_step2 supports
 _CONES = ("elliptic", "pyramidal")
 
@@ -444,6 +448,18 @@ class MuJoCoWorld:
         Longest time the foot may be off the ground before the run counts as a fall, s.
     settings : ContactSettings, optional
         Solver and contact settings (default: :class:`ContactSettings`'s).
+    backend : str, optional
+        ``"compiled"`` (MuJoCo's stages and this world's glue in one or two
+        foreign calls a step, :mod:`biped_slide.sim.mujoco_compiled`; the same
+        bits as the Python methods), ``"python"``, or ``"auto"`` (the default:
+        compiled when a C compiler and MuJoCo's headers are found).  When
+        ``compiled`` is asked for and cannot be built, the Python backend
+        runs, with a warning.
+
+    Attributes
+    ----------
+    backend : str
+        The backend in use, ``"compiled"`` or ``"python"``.
     """
 
     def __init__(
@@ -454,7 +470,11 @@ class MuJoCoWorld:
         terrain: Terrain | None = None,
         max_airborne: float = 0.3,
         settings: ContactSettings | None = None,
+        backend: str | None = None,
     ) -> None:
+        requested = "auto" if backend is None else backend
+        if requested not in BACKENDS:
+            raise BipedSlideError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
         if not (math.isfinite(dt) and dt > 0):
             raise BipedSlideError(f"dt must be positive, got {dt!r}")
         if not (math.isfinite(max_airborne) and max_airborne > 0):
@@ -507,7 +527,34 @@ class MuJoCoWorld:
         self.airborne_time = 0.0
         self._others: list[int] = []
         self._foot_contact = False
+        self._c = None if requested == "python" else self._compiled_step(requested)
+        self.backend = "python" if self._c is None else "compiled"
+        if self._c is not None:
+            self._q, self._v = self._c.q, self._c.v  # the buffers the compiled step writes
         self.reset(np.zeros(model.nq), np.zeros(model.nq))
+
+    def _compiled_step(self, requested: str):
+        """The compiled step, or None (with a warning when it was asked for or its build failed)."""
+        if build.find_compiler() is None:
+            if requested == "compiled":
+                warnings.warn("MuJoCo world: no C compiler found; using the Python backend (slower)", RuntimeWarning, 3)
+            return None
+        from biped_slide.sim.mujoco_compiled import CompiledMuJoCoStep
+
+        s = self.settings
+        try:
+            return CompiledMuJoCoStep(
+                self.mj_model, self.mj_data, foot=self.foot_geom, ground_geoms=self.ground_geoms,
+                qpos_adr=self.qpos_adr, dof_adr=self.dof_adr, actuators=self.actuator_ids, kinks=self._kinks,
+                passes=self._passes, elliptic=self._elliptic, implicit=self._implicit, excess=s.slip_excess,
+                stick=s.stick_damping, margin=s.carry_margin, near_kink=self._near_kink,
+                contact_margin=CONTACT_MARGIN, off_margin=_OFF_MARGIN, variable_mu=self._mu_const is None,
+            )  # fmt: skip
+        except CodegenError as exc:
+            warnings.warn(
+                f"MuJoCo world: the compiled step cannot be built ({exc}); using the Python backend", RuntimeWarning, 3
+            )
+            return None
 
     # ------------------------------------------------------------------ state
     def reset(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -526,7 +573,18 @@ class MuJoCoWorld:
         self._foot_contact = False
         self._push: tuple[int, int, np.ndarray, np.ndarray] | None = None
         self._slid: dict[int, tuple[float, float]] = {}  # ground -> the foot's slip (deceleration, speed), last step
-        self._prepare()
+        if self._c is None:
+            self._prepare()
+            return
+        self._c.reset()
+        if self._mu_const is None or self._kinks:
+            mujoco.mj_kinematics(m, d)
+        self._mu = (
+            self._mu_const
+            if self._mu_const is not None
+            else float(self.mu_fn(float(self._geom_xpos[self.foot_geom, 0])))
+        )
+        self._c.prepare(self._mu)
 
     def _prepare(self) -> None:
         """The position and velocity half of a MuJoCo step at the current state (``mj_step1``)."""
@@ -577,8 +635,9 @@ class MuJoCoWorld:
         cx, _, cz = self._geom_xpos[self.foot_geom].tolist()
         off = []
         for px, pz, ux, uz, before, after in self._kinks:
-            if math.hypot(cx - px, cz - pz) < self._near_kink:
-                off.append(after if (cx - px) * ux + (cz - pz) * uz < 0.0 else before)
+            dx, dz = cx - px, cz - pz
+            if math.sqrt(dx * dx + dz * dz) < self._near_kink:
+                off.append(after if dx * ux + dz * uz < 0.0 else before)
         off_t = tuple(off)
         if off_t != self._pairs_off:
             margin = self._pair_margin
@@ -619,7 +678,8 @@ class MuJoCoWorld:
             decel = carried[ground][0] if ground in carried else other
             b = stick
             if decel is not None:
-                speed = math.hypot(*vel[adr + 1 : adr + 3].tolist())
+                v1, v2 = vel[adr + 1 : adr + 3].tolist()
+                speed = math.sqrt(v1 * v1 + v2 * v2)  # not math.hypot: the compiled step's sqrt gives the same bits
                 if speed > 0.0:
                     b = min(stick, (decel + margin) / speed)
             kbip[adr + 1 : adr + 3, 1] = b
@@ -635,7 +695,7 @@ class MuJoCoWorld:
                 b_now = float(kbip[adr + 1, 1])
                 if fn > 0.0 and f1 * f1 + f2 * f2 >= (mu * fn) ** 2:  # on the cone: sliding
                     v1, v2 = vel[adr + 1 : adr + 3].tolist()
-                    speed = math.hypot(v1, v2)
+                    speed = math.sqrt(v1 * v1 + v2 * v2)
                     if speed == 0.0:
                         continue
                     if not jacobian_done:  # every row's acceleration J qacc in this solve
@@ -765,6 +825,8 @@ class MuJoCoWorld:
         if tau.shape != self._tau_shape or not all(map(math.isfinite, tau.tolist())):
             raise BipedSlideError(f"torque must be {len(self.actuator_ids)} finite numbers, got {tau.tolist()}")
         m, d = self.mj_model, self.mj_data
+        if self._c is not None:
+            return self._step_compiled(tau)
         self._ctrl[self.actuator_ids] = tau
         if self._push is not None:
             self._apply_push()
@@ -782,6 +844,26 @@ class MuJoCoWorld:
         self.t = self._ticks * self.dt
         self.airborne_time = 0.0 if self._foot_contact else self.airborne_time + self.dt
         self._prepare()
+        return self.force.copy()
+
+    def _step_compiled(self, tau: np.ndarray) -> np.ndarray:
+        """:meth:`step` in C: bs_mj_step, or bs_mj_advance and bs_mj_prepare around the friction at the foot."""
+        c = self._c
+        c.tau[...] = tau
+        if self._push is not None:
+            self._apply_push()
+        if self._mu_const is not None:
+            c.step(self._mu_const)
+        else:
+            c.advance()
+            self._mu = float(self.mu_fn(c.foot_x))
+            c.prepare(self._mu)
+        self._ticks += 1
+        self.t = self._ticks * self.dt
+        self._foot_contact = c.foot_contact
+        self.airborne_time = 0.0 if self._foot_contact else self.airborne_time + self.dt
+        self._others = c.others
+        self.force = np.array(c.force)
         return self.force.copy()
 
     def fall_reason(self) -> str | None:
