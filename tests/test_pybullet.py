@@ -72,3 +72,13 @@ def test_flat_slide_stops_and_stands_in_pybullet(slide: RunLog) -> None:
     assert 3.0 < slide.t[i_stand] < 3.8
     assert np.all(mode[i_stand:] == "standing")
     assert np.max(np.abs(np.degrees(slide.theta))) < 60.0
+
+
+def test_the_sensed_force_selects_the_paper_plane_exactly() -> None:
+    """contact_force picks [F_x, F_y] out of the world force by index: the same bits as PLANE @ f."""
+    from biped_slide.conventions import PLANE
+    from biped_slide.sim.pybullet_world import _AXES
+
+    rng = np.random.default_rng(3)
+    for f in rng.normal(scale=300.0, size=(200, 3)):
+        np.testing.assert_array_equal(PLANE @ f, f[list(_AXES)])

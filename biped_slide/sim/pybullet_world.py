@@ -57,6 +57,9 @@ from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.sim.terrain import Terrain
 
+#: The world axes of the paper's plane (PLANE's rows select them): [F_x, F_y] = f[_AXES] of a world force f.
+_AXES = tuple(int(np.flatnonzero(row)[0]) for row in PLANE)
+
 #: Depth of the terrain boxes and their extension past a concave kink, m.
 BOX_DEPTH = 1.0
 CONCAVE_OVERLAP = 0.25
@@ -284,7 +287,8 @@ class PyBulletWorld:
                 fx += cp[9] * n[0] + f1 * d1[0] + f2 * d2[0]
                 fy += cp[9] * n[1] + f1 * d1[1] + f2 * d2[1]
                 fz += cp[9] * n[2] + f1 * d1[2] + f2 * d2[2]
-        return PLANE @ np.array([fx, fy, fz])
+        f = (fx, fy, fz)
+        return np.array((f[_AXES[0]], f[_AXES[1]]))  # PLANE @ f, without a matrix product per step
 
     def other_link_contacts(self, points: list[tuple] | None = None) -> list[int]:
         """Links other than the foot that touch the ground."""
@@ -294,7 +298,7 @@ class PyBulletWorld:
     def step(self, tau: np.ndarray) -> np.ndarray:
         """Apply joint torques for one period and return the sensed contact force."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (len(self.actuated),) or not np.all(np.isfinite(tau)):
+        if tau.shape != (len(self.actuated),) or not all(map(math.isfinite, tau.tolist())):
             raise BipedSlideError(f"torque must be {len(self.actuated)} finite numbers, got {tau.tolist()}")
         self._set_friction()
         if self._push is not None:
