@@ -22,6 +22,7 @@ KEYS = (
     "realtime_factor",
     "pybullet_realtime_factor",
     "reference_realtime_factor",
+    "mujoco_realtime_factor",
     "reference_step_median_us",
     "machine",
     "tick",
@@ -64,6 +65,8 @@ def test_writes_json_and_markdown_with_the_keys(bench) -> None:
     ref = next(t for t in data["targets"] if t["key"] == "reference_realtime_factor")
     assert data["reference_realtime_factor"] == ref["value"] == 3.0 and ref["met"] is False
     assert ref["limit"] == 20.0 and "the controller's step alone has median" in ref["note"]
+    mj = next(t for t in data["targets"] if t["key"] == "mujoco_realtime_factor")
+    assert data["mujoco_realtime_factor"] is None and mj["value"] is None and mj["note"] == "not measured"
     md = (out / "bench.md").read_text()
     for heading in ("## Targets", "## 1. A tick", "## 2. Code paths", "## 3. QP solvers", "## 4.", "## 5. Scaling"):
         assert heading in md

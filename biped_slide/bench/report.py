@@ -16,6 +16,7 @@ TARGETS = {
     "qp_solve_median_us": 15.0,
     "pybullet_realtime_factor": 10.0,
     "reference_realtime_factor": 20.0,
+    "mujoco_realtime_factor": 30.0,
     "c_tick_median_us": 5.0,
     "c_tick_p99_us": 15.0,
     "python_c_tick_median_us": 10.0,
@@ -130,6 +131,13 @@ def targets(result: dict) -> list[dict]:
             slowest_realtime(rt, "reference"),
             ">=",
             ref_profile,
+        ),
+        (
+            "MuJoCo with BalanceController, simulated s per wall s (slowest scenario)",
+            "mujoco_realtime_factor",
+            slowest_realtime(rt, "mujoco"),
+            ">=",
+            "see section 4 (the controller's tick, section 7, plus MuJoCo's step, compiled backend)",
         ),
     ]
     ct = result.get("c_tick") or {}

@@ -50,9 +50,9 @@ def run_bench(
         ``realtime(quick) -> {scenario: {engine: {"realtime_factor": simulated s per wall s,
         "peak_memory_MiB": ..., ...}}}`` (any nesting; a leaf is a dict with ``realtime_factor``,
         see :func:`realtime_rows`); stored as is under ``realtime_factor``; the slowest leaf whose key
-        path names ``pybullet`` (``reference``) is ``pybullet_realtime_factor``
-        (``reference_realtime_factor``), each checked against its target.  When None the section is
-        skipped (those keys are None).
+        path names ``pybullet`` (``reference``, ``mujoco``) is ``pybullet_realtime_factor``
+        (``reference_realtime_factor``, ``mujoco_realtime_factor``), each checked against its target.
+        When None the section is skipped (those keys are None).
     recordings : list of Recording, optional
         The inputs (default :func:`~biped_slide.bench.inputs.recorded_inputs`, quick or full).
     extra_rows : tuple of int
@@ -63,7 +63,7 @@ def run_bench(
     dict
         What ``bench.json`` holds; among others ``tick_median_us``, ``tick_p99_us``,
         ``compiled_call_median_us``, ``casadi_call_median_us``, ``qp_solve_median_us``,
-        ``proxsuite_warm_median_us``, ``realtime_factor``, ``reference_realtime_factor``,
+        ``proxsuite_warm_median_us``, ``realtime_factor``, ``reference_realtime_factor``, ``mujoco_realtime_factor``,
         ``reference_step_median_us`` (the reference engine's own step, compiled backend), ``c_tick_median_us``,
         ``c_tick_p99_us`` (the C tick timed from C by the generated example), ``python_c_tick_median_us``
         (``BalanceController(backend="c").step``), ``pybullet_c_realtime_factor`` (a PyBullet closed loop with
@@ -110,6 +110,7 @@ def run_bench(
     result["realtime_factor"] = realtime(quick) if realtime is not None else None
     result["pybullet_realtime_factor"] = slowest_realtime(result["realtime_factor"], "pybullet")
     result["reference_realtime_factor"] = slowest_realtime(result["realtime_factor"], "reference")
+    result["mujoco_realtime_factor"] = slowest_realtime(result["realtime_factor"], "mujoco")
     say("5/7 the reference engine's step")
     result["reference_step"] = bench_reference_step(model, recordings, provider, n_python=50 if quick else 300)
     result["reference_step_median_us"] = result["reference_step"]["compiled"]["median_us"]
