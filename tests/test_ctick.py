@@ -701,3 +701,33 @@ def test_c_backend_keeps_friction_mu_the_estimate(model) -> None:
         _, rec = c.step(*args)
         assert c.friction.mu == rec.mu_est and abs(c.friction.mu - py.friction.mu) <= 1e-12
     assert abs(c.friction.mu - mu) > 0.01  # it moved
+
+
+def test_the_extension_gives_the_ctypes_bits(model) -> None:
+    """The CPython extension (tick_python.c) against its plain twin, the ctypes call: every field, bit for bit."""
+    inputs, mode, mu = _recorded()
+    nq = model.nq
+    ext, plain = BalanceController(model, backend="c"), BalanceController(model, backend="c")
+    assert ext.c_binding == "extension"
+    for ctrl in (ext, plain):
+        ctrl.reset(mode, mu)
+    rows = [tuple(r) for r in inputs[:300]]
+    rows[100] = (rows[100][0], *([math.nan] * nq), *rows[100][1 + nq :])  # an invalid state: the fallback torque
+    for k, row in enumerate(rows):
+        r = np.array(row)
+        args = (r[1 : 1 + nq], r[1 + nq : 1 + 2 * nq], r[1 + 2 * nq :], float(r[0]))
+        if k % 7 == 3:  # lists and integer times take the ctypes path inside step: the same answer
+            args = (list(args[0]), list(args[1]), list(args[2]), args[3])
+        tau_e, rec_e = ext.step(*args)
+        tau_p, rec_p = plain._step_ctypes(*args)
+        np.testing.assert_array_equal(tau_e, tau_p)
+        for field in dataclasses.fields(rec_p):
+            x, y = getattr(rec_e, field.name), getattr(rec_p, field.name)
+            if isinstance(y, tuple):
+                assert type(x) is tuple and len(x) == len(y) and all(map(_same, x, y)), (k, field.name, x, y)
+            else:
+                assert type(x) is type(y) and (x == y or _same(x, y)), (k, field.name, x, y)
+        assert ext.friction.mu == plain.friction.mu and ext.mode is plain.mode
+        if rec_p.qp_status != "invalid_input":
+            np.testing.assert_array_equal(ext.last_solution.x, plain.last_solution.x)
+    assert rows and tau_e is not ext._ctick.tau  # a copy, not the buffer the next tick overwrites

@@ -245,6 +245,9 @@ class BalanceController:
         backend: str | None = None,
     ) -> None:
         self._ctick: CompiledTick | None = None
+        self._c_python = None  # the C tick through the CPython extension (tick_python.c), when it could be built
+        #: How the C tick is called: "extension" (tick_python.c), or "ctypes (why not the extension)".
+        self.c_binding = ""
         self._c_ints: list[int] | None = None  # the C tick's last record's ints (mode, qp_ok, qp_status ...)
         self.model = model or BipedModel()
         self.config = config or load_config()
@@ -349,6 +352,11 @@ class BalanceController:
             params.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
             params(tick.state, ctypes.addressof(ctypes.c_void_p.in_dll(tick.lib, "bs_tick_default_params")))
         self._ctick = tick
+        try:  # the same tick without ctypes' per-call cost (tick_python.c)
+            self._c_python = tick.python_step(TickRecord, _MODE_NAMES, C_QP_STATUS)
+            self.c_binding = "extension"
+        except CodegenError as exc:
+            self._c_python, self.c_binding = None, f"ctypes ({exc})"
         self._c_problems = {}
         for mode_, f in self.formulations.items():
             arrays = tick.qp_arrays(mode_, f.layout.n, f.n_eq, f.n_in)
@@ -399,7 +407,19 @@ class BalanceController:
         self._last_solution = value
 
     def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
-        """:meth:`step` in C (bs_tick_step): one foreign call, the record read from its struct."""
+        """:meth:`step` in C: through the CPython extension when it takes the inputs as they are, else ctypes."""
+        if self._c_python is not None:
+            out = self._c_python(q, v, contact_force, t)
+            if out is not None:
+                tau, rec, ints = out
+                if ints is not None:  # a QP was assembled (not an invalid input): last_problem, last_solution
+                    self._c_ints = ints
+                self.friction.mu = rec.mu_est  # the C estimator's state after the tick: friction.mu reads it
+                return tau, rec
+        return self._step_ctypes(q, v, contact_force, t)
+
+    def _step_ctypes(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
+        """:meth:`step` in C (bs_tick_step) through ctypes: one foreign call, the record read from its struct."""
         ct = self._ctick
         shape = ct.shape
         try:

@@ -33,8 +33,12 @@ uses it.  :func:`tick_support` says why a controller cannot have a C tick
 from __future__ import annotations
 
 import ctypes
+import importlib.machinery
+import importlib.util
 import json
 import math
+import sys
+import sysconfig
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -70,6 +74,9 @@ QP_STATUS = ("HOT_START", "ACTIVE_SET_SOLVED", "non_finite_qp", "invalid_input",
              "ACTIVE_SET_INFEASIBLE", "ACTIVE_SET_MAX_ITER", "ACTIVE_SET_INACCURATE")  # fmt: skip
 #: The modes by their C code (BS_SLIDING ...).
 MODES = tuple(Mode)
+#: The CPython extension that calls a C tick without ctypes (``tick_python.c``).
+PYTHON_SOURCE = HERE / "tick_python.c"
+PYTHON_MODULE = "_bs_tick_python"
 
 
 def input_columns(nq: int) -> list[str]:
@@ -441,6 +448,33 @@ class _Record:
 
 
 @cache
+def python_extension():
+    """``tick_python.c`` built for this interpreter (once per source and ABI) and imported.
+
+    Raises
+    ------
+    CodegenError
+        Without a C compiler or Python's headers, or for a failed build.
+    """
+    include = Path(sysconfig.get_paths()["include"])
+    if not (include / "Python.h").is_file():
+        raise CodegenError(f"Python's headers are not installed ({include / 'Python.h'} is missing)")
+    abi = (sysconfig.get_config_var("EXT_SUFFIX") or sys.implementation.cache_tag).strip(".").replace(".", "_")
+    cflags = (*build.DEFAULT_CFLAGS, f"-DBS_PYTHON_ABI={abi}")
+    if sys.platform == "darwin":
+        cflags += ("-undefined", "dynamic_lookup")
+    path = build.cached_library("bs_tick_python", PYTHON_SOURCE, cflags=cflags, include_dirs=[include], libraries=())
+    loader = importlib.machinery.ExtensionFileLoader(PYTHON_MODULE, str(path))
+    spec = importlib.util.spec_from_loader(PYTHON_MODULE, loader)
+    try:
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except ImportError as exc:
+        raise CodegenError(f"cannot import {path}: {exc}") from None
+    return module
+
+
+@cache
 def _bind(path: str) -> ctypes.CDLL:
     lib = build.load_library(Path(path))
     vp, d = ctypes.c_void_p, ctypes.c_double
@@ -494,6 +528,24 @@ class CompiledTick:
                       vp(self._rec_bytes.ctypes.data))  # fmt: skip
         self.i_t = 2 * nq + 2
         self.shape = (nq,)
+
+    def python_step(self, record_type: type, mode_names: tuple[str, ...], status_names: tuple[str, ...]):
+        """``step(q, v, force, t) -> (tau, record, ints) or None``: a tick through :func:`python_extension`.
+
+        It fills :attr:`inputs` and runs ``bs_tick_step_packed`` on this state as :meth:`step` does,
+        and builds ``record_type(...)`` from the record struct; it returns None, doing nothing, for
+        inputs that are not float64 vectors of the right sizes and a float t.
+
+        Raises
+        ------
+        CodegenError
+            When the extension cannot be built (:func:`python_extension`).
+        """
+        fn = ctypes.cast(self._step, ctypes.c_void_p).value
+        return python_extension().bind(
+            fn, self.state, self.inputs.ctypes.data, self.tau.ctypes.data, self._rec_bytes.ctypes.data, self.nq,
+            self.n_act, self.n_posture, self.record_doubles.size, record_type, mode_names, status_names, self.tau,
+        )  # fmt: skip
 
     def reset(self, mode: Mode, mu: float | None) -> None:
         """bs_tick_reset."""

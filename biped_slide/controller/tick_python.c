@@ -1,0 +1,207 @@
+/* The C tick called from Python without ctypes: a CPython extension of one function, bind().
+ *
+ * bind() takes the address of a C tick's bs_tick_step_packed and of its state, the addresses of the
+ * packed input, torque and record buffers (NumPy arrays the caller keeps alive), the sizes, the
+ * TickRecord class and the names of the modes and QP statuses, and returns a function
+ *
+ *     step(q, v, force, t) -> (tau, record, ints) or None
+ *
+ * that copies q, v and force (float64 vectors of nq, nq and 2 values, read through the buffer
+ * protocol) and t (a float) into the input, runs one tick, and builds the TickRecord from the
+ * record struct (bs_tick_record of tick.h: the doubles, then 8 ints) exactly as the ctypes path of
+ * BalanceController._step_c does; tau is a copy of the torque buffer; ints is the record's 8 ints
+ * as a tuple, or None when the tick assembled no QP (an invalid input).  It returns None, doing
+ * nothing, for inputs it does not take as they are (lists, other dtypes or shapes, a t that is
+ * not a float): the caller then converts them on the ctypes path, whose checks name the bad value.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <string.h>
+
+typedef int (*packed_step)(void *state, const double *in, double *tau, void *record);
+
+typedef struct {
+    packed_step fn;
+    void *state;
+    double *inputs, *tau, *doubles;
+    int *ints;
+    Py_ssize_t nq, n_act, n_posture, n_double;
+    PyObject *record_type, *mode_names, *status_names, *tau_copy;
+} binding;
+
+static void binding_free(PyObject *capsule) {
+    binding *b = (binding *)PyCapsule_GetPointer(capsule, "bs_tick_binding");
+    if (b == NULL) return;
+    Py_XDECREF(b->record_type);
+    Py_XDECREF(b->mode_names);
+    Py_XDECREF(b->status_names);
+    Py_XDECREF(b->tau_copy);
+    PyMem_Free(b);
+}
+
+/* Copy a C-contiguous float64 vector of n values into dst: 1, else 0 (nothing copied, no error set). */
+static int read_vector(PyObject *o, double *dst, Py_ssize_t n) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(o, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    int ok = view.ndim == 1 && view.shape != NULL && view.shape[0] == n && view.itemsize == 8 &&
+             view.format != NULL && strcmp(view.format, "d") == 0;
+    if (ok) memcpy(dst, view.buf, (size_t)n * sizeof(double));
+    PyBuffer_Release(&view);
+    return ok;
+}
+
+static PyObject *float_tuple(const double *x, Py_ssize_t n) {
+    PyObject *t = PyTuple_New(n);
+    if (t == NULL) return NULL;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *f = PyFloat_FromDouble(x[k]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, k, f);
+    }
+    return t;
+}
+
+static PyObject *name_at(PyObject *names, int i) {
+    if (i < 0 || i >= PyTuple_GET_SIZE(names)) {
+        PyErr_Format(PyExc_IndexError, "the C tick's record holds code %d, which has no name", i);
+        return NULL;
+    }
+    PyObject *o = PyTuple_GET_ITEM(names, i);
+    Py_INCREF(o);
+    return o;
+}
+
+#define N_FIELDS 31
+
+static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "step(q, v, force, t) takes 4 arguments, got %zd", nargs);
+        return NULL;
+    }
+    binding *b = (binding *)PyCapsule_GetPointer(capsule, "bs_tick_binding");
+    if (b == NULL) return NULL;
+    Py_ssize_t nq = b->nq;
+    if (!PyFloat_Check(args[3]) || !read_vector(args[0], b->inputs, nq) ||
+        !read_vector(args[1], b->inputs + nq, nq) || !read_vector(args[2], b->inputs + 2 * nq, 2))
+        Py_RETURN_NONE;
+    b->inputs[2 * nq + 2] = PyFloat_AS_DOUBLE(args[3]);
+    b->fn(b->state, b->inputs, b->tau, b->doubles);
+
+    const double *d = b->doubles;
+    const int *i = b->ints;
+    Py_ssize_t np_ = b->n_posture, k = 15, i_U = k + 3 * np_, i_fx = i_U + 1 + np_;
+    PyObject *f[N_FIELDS];
+    int n = 0;
+    f[n++] = PyFloat_FromDouble(d[0]);
+    f[n++] = name_at(b->mode_names, i[0]);
+    f[n++] = PyBool_FromLong(i[1] == 1);
+    for (int j = 1; j <= 14; j++) f[n++] = PyFloat_FromDouble(d[j]);
+    f[n++] = float_tuple(d + k, np_);
+    f[n++] = float_tuple(d + k + np_, np_);
+    f[n++] = float_tuple(d + k + 2 * np_, np_);
+    f[n++] = PyBool_FromLong(i[2] == 1);
+    f[n++] = name_at(b->status_names, i[3]);
+    f[n++] = PyLong_FromLong(i[4]);
+    f[n++] = PyBool_FromLong(i[5] == 1);
+    f[n++] = PyFloat_FromDouble(d[i_U]);
+    f[n++] = float_tuple(d + i_U + 1, np_);
+    f[n++] = PyFloat_FromDouble(d[i_fx]);
+    f[n++] = PyFloat_FromDouble(d[i_fx + 1]);
+    f[n++] = float_tuple(d + i_fx + 2, b->n_act);
+    f[n++] = PyBool_FromLong(i[6] == 1);
+    f[n++] = PyBool_FromLong(i[7] == 1);
+    PyObject *record = NULL, *tau = NULL, *ints = NULL, *out = NULL;
+    int failed = 0;
+    for (int j = 0; j < n; j++) failed |= f[j] == NULL;
+    if (!failed) record = PyObject_Vectorcall(b->record_type, f, (size_t)n, NULL);
+    for (int j = 0; j < n; j++) Py_XDECREF(f[j]);
+    if (record == NULL) return NULL;
+    tau = PyObject_CallNoArgs(b->tau_copy);
+    if (i[3] != 3) { /* a QP was assembled (not an invalid input) */
+        ints = Py_BuildValue("(iiiiiiii)", i[0], i[1], i[2], i[3], i[4], i[5], i[6], i[7]);
+    } else {
+        ints = Py_None;
+        Py_INCREF(ints);
+    }
+    if (tau != NULL && ints != NULL) out = PyTuple_Pack(3, tau, record, ints);
+    Py_DECREF(record);
+    Py_XDECREF(tau);
+    Py_XDECREF(ints);
+    return out;
+}
+
+static PyMethodDef step_def = {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
+                               "step(q, v, force, t) -> (tau, record, ints) or None (see the module)"};
+
+static void *address(PyObject *o, const char *what) {
+    void *p = PyLong_AsVoidPtr(o);
+    if (p == NULL && !PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "bind: %s is a null address", what);
+    return p;
+}
+
+static PyObject *bind(PyObject *self, PyObject *args) {
+    PyObject *fn, *state, *inputs, *tau, *record, *record_type, *mode_names, *status_names, *tau_array;
+    Py_ssize_t nq, n_act, n_posture, n_double;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOnnnnOO!O!O", &fn, &state, &inputs, &tau, &record, &nq, &n_act, &n_posture,
+                          &n_double, &record_type, &PyTuple_Type, &mode_names, &PyTuple_Type, &status_names,
+                          &tau_array))
+        return NULL;
+    binding *b = (binding *)PyMem_Calloc(1, sizeof(binding));
+    if (b == NULL) return PyErr_NoMemory();
+    b->fn = (packed_step)address(fn, "the step function");
+    b->state = address(state, "the state");
+    b->inputs = (double *)address(inputs, "the input buffer");
+    b->tau = (double *)address(tau, "the torque buffer");
+    b->doubles = (double *)address(record, "the record buffer");
+    if (PyErr_Occurred()) {
+        PyMem_Free(b);
+        return NULL;
+    }
+    b->ints = (int *)(b->doubles + n_double);
+    b->nq = nq;
+    b->n_act = n_act;
+    b->n_posture = n_posture;
+    b->n_double = n_double;
+    b->tau_copy = PyObject_GetAttrString(tau_array, "copy");
+    if (b->tau_copy == NULL) {
+        PyMem_Free(b);
+        return NULL;
+    }
+    Py_INCREF(record_type);
+    Py_INCREF(mode_names);
+    Py_INCREF(status_names);
+    b->record_type = record_type;
+    b->mode_names = mode_names;
+    b->status_names = status_names;
+    PyObject *capsule = PyCapsule_New(b, "bs_tick_binding", binding_free);
+    if (capsule == NULL) {
+        Py_DECREF(record_type);
+        Py_DECREF(mode_names);
+        Py_DECREF(status_names);
+        Py_DECREF(b->tau_copy);
+        PyMem_Free(b);
+        return NULL;
+    }
+    PyObject *function = PyCFunction_New(&step_def, capsule);
+    Py_DECREF(capsule);
+    return function;
+}
+
+static PyMethodDef methods[] = {
+    {"bind", bind, METH_VARARGS,
+     "bind(fn, state, inputs, tau, record, nq, n_act, n_posture, n_double, record_type, mode_names, "
+     "status_names, tau_array) -> step"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_bs_tick_python",
+                                    "The C tick called from Python without ctypes.", -1, methods};
+
+PyMODINIT_FUNC PyInit__bs_tick_python(void) { return PyModule_Create(&module); }
