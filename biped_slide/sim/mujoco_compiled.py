@@ -29,6 +29,7 @@ import numpy as np
 
 from biped_slide import build
 from biped_slide.errors import CodegenError
+from biped_slide.sim.terrain import Terrain
 
 SOURCE = Path(__file__).with_name("mujoco_step.c")
 STEM = "bs_mujoco_step"
@@ -47,7 +48,8 @@ class _World(ctypes.Structure):
         ("excess", _D), ("stick", _D), ("margin", _D), ("near_kink", _D), ("contact_margin", _D),
         ("off_margin", _D),
         ("is_ground", _P), ("qpos_adr", _P), ("dof_adr", _P), ("actuators", _P), ("kinks", _P),
-        ("mu_set_valid", _I), ("noff", _I), ("nrows", _I), ("nothers", _I), ("foot_contact", _I),
+        ("nvert", _I), ("nabove", _I), ("vert_x", _P), ("vert_z", _P), ("slope", _P), ("above", _P),
+        ("mu_set_valid", _I), ("noff", _I), ("nrows", _I), ("nothers", _I), ("foot_contact", _I), ("below", _I),
         ("mu", _D), ("mu_set", _D), ("foot_x", _D),
         ("off", _P), ("row_adr", _P), ("row_ground", _P), ("slid", _P), ("slid_decel", _P), ("slid_speed", _P),
         ("others", _P), ("q", _P), ("v", _P), ("force", _D * 2),
@@ -106,6 +108,10 @@ class CompiledMuJoCoStep:
         The model's coordinates' addresses in qpos and qvel, and the actuated joints' actuators.
     kinks : list of tuple
         :func:`~biped_slide.sim.mujoco_world._kinks` of the terrain.
+    terrain : Terrain
+        The ground profile (its vertices and slopes: the height under a joint).
+    above_ground : sequence of int
+        The MuJoCo joints that must stay above the ground (:attr:`below` names the first one that is not).
     passes, elliptic, implicit, excess, stick, margin : see ``ContactSettings``.
     near_kink, contact_margin, off_margin : float
         The distances of ``MuJoCoWorld._one_face_at_kinks``, m.
@@ -129,6 +135,8 @@ class CompiledMuJoCoStep:
         dof_adr,
         actuators,
         kinks: list[tuple[float, float, float, float, int, int]],
+        terrain: Terrain,
+        above_ground,
         passes: int,
         elliptic: bool,
         implicit: bool,
@@ -164,12 +172,17 @@ class CompiledMuJoCoStep:
             "others": np.zeros(CAPACITY, dtype=np.intc),
             "q": np.zeros(nq),
             "v": np.zeros(nq),
+            "vert_x": np.ascontiguousarray(terrain.vertices[:, 0], dtype=float),
+            "vert_z": np.ascontiguousarray(terrain.vertices[:, 1], dtype=float),
+            "slope": np.ascontiguousarray(terrain.slopes, dtype=float),
+            "above": _ints(above_ground),
         }
         w = _World(
             foot=foot, ngeom=m.ngeom, npair=m.npair, nq=nq, nu=len(actuators), nkinks=len(kinks), passes=passes,
             elliptic=int(elliptic), implicit=int(implicit), identity=int(identity),
             kinematics=int(variable_mu or bool(kinks)), capacity=CAPACITY, excess=excess, stick=stick,
             margin=margin, near_kink=near_kink, contact_margin=contact_margin, off_margin=off_margin,
+            nvert=0 if terrain.is_flat else len(terrain.vertices), nabove=len(above_ground), below=-1,
         )  # fmt: skip
         for name, array in self._keep.items():
             setattr(w, name, array.ctypes.data)
@@ -221,6 +234,11 @@ class CompiledMuJoCoStep:
     @property
     def foot_contact(self) -> bool:
         return bool(self.world.foot_contact)
+
+    @property
+    def below(self) -> int:
+        """The first of the above-ground joints below the ground at the current state, or -1."""
+        return self.world.below
 
     @property
     def others(self) -> list[int]:

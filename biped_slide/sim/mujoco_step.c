@@ -34,8 +34,12 @@ typedef struct {
     const int *qpos_adr, *dof_adr;  /* nq */
     const int *actuators;  /* nu */
     const double *kinks;   /* nkinks x 6: x, z, bisector normal x, z, pair before, pair after */
+    int nvert, nabove;     /* the terrain's vertices (0: flat ground, z = 0); the joints kept above the ground */
+    const double *vert_x, *vert_z, *slope;  /* nvert, nvert, nvert - 1 (Terrain.height) */
+    const int *above;      /* nabove joint ids */
     /* state */
     int mu_set_valid, noff, nrows, nothers, foot_contact;
+    int below;             /* after bs_mj_prepare: the first joint of `above` below the ground, else -1 */
     double mu, mu_set, foot_x;
     int *off;              /* nkinks: the pairs switched off */
     int *row_adr, *row_ground;  /* capacity: the foot's contacts' first constraint row, and their ground */
@@ -201,6 +205,22 @@ static void one_face_at_kinks(mjModel *m, const mjData *d, bs_mj_world *w) {
     w->noff = noff;
 }
 
+/* Terrain.height: the piece of the last vertex at or before x (bisect_right), the end pieces continued. */
+static double height(const bs_mj_world *w, double x) {
+    if (w->nvert == 0) return 0.0;
+    int lo = 0, hi = w->nvert;
+    while (lo < hi) {
+        int mid = (lo + hi) / 2;
+        if (x < w->vert_x[mid])
+            hi = mid;
+        else
+            lo = mid + 1;
+    }
+    int k = lo - 1, last = w->nvert - 2;
+    k = k < 0 ? 0 : (k > last ? last : k);
+    return w->vert_z[k] + w->slope[k] * (x - w->vert_x[k]);
+}
+
 /* MuJoCoWorld._prepare after the friction at the foot is known: 0, or -1 when the foot has more
  * contacts than the rows can hold. */
 int bs_mj_prepare(mjModel *m, mjData *d, bs_mj_world *w, double mu) {
@@ -231,6 +251,14 @@ int bs_mj_prepare(mjModel *m, mjData *d, bs_mj_world *w, double mu) {
         }
     }
     w->nrows = nrows;
+    w->below = -1; /* MuJoCoWorld.fall_reason's joints below the ground, at this state */
+    for (int k = 0; k < w->nabove; k++) {
+        const mjtNum *a = d->xanchor + 3 * w->above[k];
+        if (a[2] < height(w, a[0])) {
+            w->below = w->above[k];
+            break;
+        }
+    }
     return 0;
 }
 

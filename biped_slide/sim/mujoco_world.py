@@ -546,6 +546,7 @@ class MuJoCoWorld:
             return CompiledMuJoCoStep(
                 self.mj_model, self.mj_data, foot=self.foot_geom, ground_geoms=self.ground_geoms,
                 qpos_adr=self.qpos_adr, dof_adr=self.dof_adr, actuators=self.actuator_ids, kinks=self._kinks,
+                terrain=self.terrain, above_ground=self._above_ground_joints,
                 passes=self._passes, elliptic=self._elliptic, implicit=self._implicit, excess=s.slip_excess,
                 stick=s.stick_damping, margin=s.carry_margin, near_kink=self._near_kink,
                 contact_margin=CONTACT_MARGIN, off_margin=_OFF_MARGIN, variable_mu=self._mu_const is None,
@@ -878,12 +879,19 @@ class MuJoCoWorld:
         if self._others:
             names = sorted({self._geom_names[g] for g in self._others})
             return f"geom(s) {names} touching the ground"
-        anchors = self._xanchor
-        flat = self._flat
-        for jid in self._above_ground_joints:
-            x, _, z = anchors[jid].tolist()
-            if z < (0.0 if flat else self.terrain.height(x)):
-                return f"joint {mujoco.mj_id2name(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, jid)} below the ground"
+        if self._c is not None:  # the compiled step checked the joints (the same test, in C)
+            below = self._c.below
+        else:
+            below = -1
+            anchors = self._xanchor
+            flat = self._flat
+            for jid in self._above_ground_joints:
+                x, _, z = anchors[jid].tolist()
+                if z < (0.0 if flat else self.terrain.height(x)):
+                    below = jid
+                    break
+        if below >= 0:
+            return f"joint {mujoco.mj_id2name(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, below)} below the ground"
         if self.airborne_time > self.max_airborne + 1e-12:
             return f"foot off the ground for more than {self.max_airborne} s"
         return None
