@@ -84,8 +84,9 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backe
     """A closed-loop PyBullet run with the C controller (or ``backend``'s), its and PyBullet's time per tick apart.
 
     ``floor_realtime_factor`` is what the loop would reach with a controller that took no time
-    (PyBullet's step and the reading of its state alone); ``realtime_factor`` what it reaches with the
-    C controller.
+    (PyBullet's step and the reading of its state alone), ``physics_floor_realtime_factor`` what
+    PyBullet's physics alone (``stepSimulation`` inside each step) allows; ``realtime_factor`` what the
+    loop reaches with the C controller.
     """
     sc = load_scenario(scenario)
     config = sc.controller_config()
@@ -97,6 +98,7 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backe
     try:
         q0, v0 = release(sc, model)
         sim.reset(q0, v0)
+        sim.physics_ns = []  # stepSimulation alone, inside each step
         n = round(duration / sc["scenario.dt"])
         ctrl_ns, sim_ns, read_ns = [], [], []
         pc = time.perf_counter_ns
@@ -119,7 +121,10 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backe
         sim.close()
     simulated = len(sim_ns) * sc["scenario.dt"]
     sim_s = (sum(sim_ns) + sum(read_ns)) * 1e-9
+    physics = sim.physics_ns
     return {
+        "physics_floor_realtime_factor": simulated / (sum(physics) * 1e-9),
+        "pybullet_physics": stats(physics),
         "scenario": scenario,
         "backend": backend,
         "simulated_s": simulated,

@@ -150,10 +150,11 @@ def targets(result: dict) -> list[dict]:
          f"noise: load average {result['machine']['load_average']}"),
         ("BalanceController(backend='c').step, median", "python_c_tick_median_us",
          result.get("python_c_tick_median_us"), "<=",
-         f"the C tick {ct.get('step', {}).get('median_us', math.nan):.1f} us, the rest is ctypes, copies, TickRecord"),
+         f"the C tick {ct.get('step', {}).get('median_us', math.nan):.1f} us, the rest the call and the TickRecord"),
         ("PyBullet closed loop with the C controller, simulated s per wall s", "pybullet_c_realtime_factor",
          result.get("pybullet_c_realtime_factor"), ">=",
-         f"PyBullet's step alone allows {floor:.1f}x (the floor); controller median "
+         f"PyBullet's step alone allows {floor:.1f}x, its physics (stepSimulation) alone "
+         f"{loop.get('physics_floor_realtime_factor', math.nan):.1f}x; controller median "
          f"{loop.get('controller', {}).get('median_us', math.nan):.1f} us, PyBullet step "
          f"{loop.get('pybullet_step', {}).get('median_us', math.nan):.1f} us"),
     ]  # fmt: skip
@@ -355,6 +356,7 @@ def markdown(r: dict) -> str:
                          ("BalanceController(backend='c').step", pc.get("step")),
                          ("closed loop: the C controller's step", loop.get("controller")),
                          ("closed loop: PyBullet's step", loop.get("pybullet_step")),
+                         ("closed loop: PyBullet's stepSimulation inside it", loop.get("pybullet_physics")),
                          ("closed loop: reading PyBullet's q, v", loop.get("pybullet_state_read"))):  # fmt: skip
             if e:
                 lines.append(f"| {label} | {_fmt(e['median_us'], 2)} | {_fmt(e['p99_us'], 2)} "
@@ -364,7 +366,9 @@ def markdown(r: dict) -> str:
         if loop:
             lines += ["", f"PyBullet closed loop ({loop['scenario']}, {loop['simulated_s']:.1f} s): "
                       f"{loop['realtime_factor']:.1f}x real time with the C controller; PyBullet's step and state "
-                      f"alone {loop['floor_realtime_factor']:.1f}x (the floor). Torques of the C backend against the "
-                      f"Python backend: largest difference {pc.get('max_torque_diff_vs_python', math.nan):.1e} N m.",
+                      f"alone {loop['floor_realtime_factor']:.1f}x, its physics (stepSimulation) alone "
+                      f"{loop.get('physics_floor_realtime_factor', math.nan):.1f}x. Torques of the C backend "
+                      f"against the Python backend: largest difference "
+                      f"{pc.get('max_torque_diff_vs_python', math.nan):.1e} N m.",
                       ""]  # fmt: skip
     return "\n".join(lines)

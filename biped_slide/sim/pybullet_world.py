@@ -47,6 +47,7 @@ kinks last about 0.1 s).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -131,6 +132,8 @@ class PyBulletWorld:
         self.force = np.zeros(2)
         self.airborne_time = 0.0
         self._points: list[tuple] = []
+        #: Set to a list to have each step's ``stepSimulation`` time appended, ns (the benchmarks' physics floor).
+        self.physics_ns: list[int] | None = None
         self._push: tuple[int, np.ndarray, np.ndarray] | None = None
         self._read_state()
 
@@ -306,7 +309,12 @@ class PyBulletWorld:
         pb.setJointMotorControlArray(
             self.robot, self.actuated, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
         )
-        pb.stepSimulation(physicsClientId=self.client)
+        if self.physics_ns is None:
+            pb.stepSimulation(physicsClientId=self.client)
+        else:
+            start = time.perf_counter_ns()
+            pb.stepSimulation(physicsClientId=self.client)
+            self.physics_ns.append(time.perf_counter_ns() - start)
         self._ticks += 1
         self.t = self._ticks * self.dt
         self._read_state()
