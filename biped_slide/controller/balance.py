@@ -67,9 +67,9 @@ from biped_slide.controller.modes import (
     standing_contact,
     torque_limits,
 )
-from biped_slide.controller.pd import saturated_pd
+from biped_slide.controller.pd import saturated_pd, saturated_rate
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
-from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop
+from biped_slide.controller.stopping import ReversalBlend, paced_target, planned_duration, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
@@ -517,6 +517,8 @@ class BalanceController:
             self._bind_tick(config)
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
+        # the stopping phase runs the standing PD: its fastest U rate plans the shift
+        self._stop_rate = saturated_rate(self._mode_params[Mode.STOPPING].pd_U)
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
         old = self._config
@@ -662,7 +664,9 @@ class BalanceController:
         self.ground.update(foot_speed, float(terms.J_pc[1] @ v), mu_est, in_contact)
         can_stick = self.ground.can_stick
         stopping = self.switch.mode is Mode.STOPPING
-        prepare = can_stick and should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed)
+        y_com = float(terms.com_rel[1])
+        duration = planned_duration(cfg.stopping, mu_est, y_com, m.gravity, self._stop_rate)
+        prepare = can_stick and should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed, duration)
         switched = self.switch.update(foot_speed, t, prepare, can_stick)
         if switched:
             self._u_error_prev = math.inf
@@ -707,7 +711,7 @@ class BalanceController:
         self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt)
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
-            U_ref = paced_target(cfg.stopping, U_ref, mu_est, float(terms.com_rel[1]), com_speed, foot_speed, decel)
+            U_ref = paced_target(cfg.stopping, U_ref, mu_est, y_com, com_speed, foot_speed, decel, duration)
         self._u_error_prev = U_ref - U
         if marks is not None:
             marks.append(_ns())

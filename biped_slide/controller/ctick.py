@@ -106,6 +106,8 @@ def tick_support(model: BipedModel, config: ControllerConfig, explicit_force: bo
         return f"the C tick solves with its own active-set solver, the twin of 'proxsuite', not {config.solver.name!r}"
     if not model.posture_joints:
         return "the robot has no posture joint"
+    if config.stopping.plan_shift:
+        return "controller.stopping.plan_shift is not in the C tick"
     return ""
 
 

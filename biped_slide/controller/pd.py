@@ -19,3 +19,15 @@ def saturated_pd(x_ref: float, x: float, xdot: float, params: PDParams) -> tuple
     )
     xddot_ref = params.kp2 * clamp((xdot_ref - xdot) / params.delta_xdot, -1.0, 1.0)
     return xdot_ref, xddot_ref
+
+
+def saturated_rate(params: PDParams) -> float:
+    """The steady rate |Xdot| of Eq. (36) with the position error saturated: the fastest the PD carries X.
+
+    Xdot_ref = Kp1 - Kd1 clamp(k_c Xdot, -1, 1) has the fixed point
+    Xdot = Kp1 / (1 + Kd1 k_c) while k_c Xdot < 1, else Kp1 - Kd1 (0 when Kd1 >= Kp1: no steady rate).
+    """
+    rate = params.kp1 / (1.0 + params.kd1 * params.kc)
+    if params.kc * rate <= 1.0:
+        return rate
+    return max(params.kp1 - params.kd1, 0.0)

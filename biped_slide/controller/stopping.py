@@ -28,7 +28,7 @@ import math
 
 from biped_slide.config import StoppingParams
 
-__all__ = ["ReversalBlend", "paced_target", "should_prepare_stop", "time_to_stop"]
+__all__ = ["ReversalBlend", "paced_target", "planned_duration", "shift_time", "should_prepare_stop", "time_to_stop"]
 
 
 def time_to_stop(foot_speed: float, decel: float) -> float:
@@ -38,21 +38,80 @@ def time_to_stop(foot_speed: float, decel: float) -> float:
     return abs(foot_speed) / decel
 
 
+def shift_time(mu: float, y_com: float, gravity: float, rate: float) -> float:
+    """How long the CoM must shift forward at ``rate`` before the foot stops for the stop to be captured.
+
+    Sliding balance holds the CoM at x = -|mu*| y behind the foot (U_sl = 0,
+    Eq. 11) with the robot at rest relative to it and no angular momentum
+    about the contact point (H = 0).  A shift of the CoM towards the foot at
+    the rate c (relative to the foot) for a time T, the foot still sliding,
+    gives at the stop
+
+    * x = -|mu*| y + c T;
+    * H = L_c - m y c: the CoM's relative motion about the contact point
+      (forward: negative) and the centroidal angular momentum L_c, which
+      changes at -F_y U_sl while the foot slides (the contact force passes
+      U_sl = c T in front of the CoM, F_y ~ m g): L_c = -m g c T^2 / 2.
+
+    Once the foot stands, H changes at -m g x only (a point foot), and a
+    pendulum of height y, omega = sqrt(g / y), is captured over the foot
+    (its divergent component of motion x - H / (m y omega) is zero, the
+    capture point on the contact) when H = m y omega x:
+
+        c (1 + omega T + omega^2 T^2 / 2) = omega |mu*| y,
+
+    whose positive root is returned, omega T = sqrt(2 omega |mu*| y / c - 1) - 1
+    (0 when omega |mu*| y <= c: the shift's own momentum already captures it).
+    """
+    if not (rate > 0.0 and gravity > 0.0 and y_com > 0.0 and math.isfinite(mu)):
+        return 0.0
+    omega = math.sqrt(gravity / y_com)
+    k = omega * abs(mu) * y_com / rate
+    if k <= 1.0:
+        return 0.0
+    return (math.sqrt(2.0 * k - 1.0) - 1.0) / omega
+
+
+def planned_duration(params: StoppingParams, mu: float, y_com: float, gravity: float, rate: float) -> float:
+    """The stopping phase's length: ``params.duration``, or with ``params.plan_shift`` the planned shift's if longer.
+
+    The CoM decelerates at |mu*| g whatever the joints do; the foot moves at
+    v_com - c while the CoM shifts towards it at c, so it stops when v_com has
+    come down to c.  A shift of :func:`shift_time` T before that needs the
+    phase to begin T + c / (|mu*| g) before the CoM would stop.  Only a
+    shift that is needed (T > 0) plans; the phase is never shorter than
+    ``params.duration``.
+    """
+    if not params.plan_shift or not (abs(mu) > 0.0 and gravity > 0.0):
+        return params.duration
+    T = shift_time(mu, y_com, gravity, rate)
+    if T <= 0.0:
+        return params.duration
+    return max(params.duration, T + rate / (abs(mu) * gravity))
+
+
 def should_prepare_stop(
-    params: StoppingParams, foot_speed: float, decel: float, stopping: bool = False, com_speed: float = math.nan
+    params: StoppingParams,
+    foot_speed: float,
+    decel: float,
+    stopping: bool = False,
+    com_speed: float = math.nan,
+    duration: float | None = None,
 ) -> bool:
-    """True when the slide is predicted to end within ``params.duration``.
+    """True when the slide is predicted to end within ``duration`` (default ``params.duration``).
 
     With ``params.pace_shift``, a stopping phase already under way (``stopping``)
     lasts while the CoM is predicted to stop within ``params.exit_duration``
-    (|com_speed| / decel): the paced target holds sliding balance anyway, and
+    (|com_speed| / decel), lengthened by as much as ``duration`` exceeds
+    ``params.duration``: the paced target holds sliding balance anyway, and
     the foot's speed, which the shift itself changes, no longer decides.
     """
     if not params.enabled:
         return False
+    duration = params.duration if duration is None else duration
     if stopping and params.pace_shift:
-        return time_to_stop(com_speed, decel) <= params.exit_duration
-    return time_to_stop(foot_speed, decel) <= params.duration
+        return time_to_stop(com_speed, decel) <= params.exit_duration + max(duration - params.duration, 0.0)
+    return time_to_stop(foot_speed, decel) <= duration
 
 
 def paced_target(
@@ -63,6 +122,7 @@ def paced_target(
     com_speed: float,
     foot_speed: float,
     decel: float,
+    duration: float | None = None,
 ) -> float:
     """The stopping phase's U target: no further forward than the slide allows.
 
@@ -73,7 +133,8 @@ def paced_target(
 
         s = clamp(T_com / duration, 0, 1),   T_com = |v_com| / a_c,
 
-    the time until the CoM stops (it decelerates at a_c whatever the joints
+    ``duration`` the phase's length (default ``params.duration``, see
+    :func:`planned_duration`) and T_com the time until the CoM stops (it decelerates at a_c whatever the joints
     do, unlike the foot, whose speed the shift itself changes), the target
     U_st may not pass s U_bal, U_bal = mu y_com being U_st at sliding balance
     (U_sl = 0): the target is max(U_ref, s U_bal) for mu > 0 (min for a
@@ -87,7 +148,7 @@ def paced_target(
         return U_ref
     if not (mu * foot_speed > 0.0 and abs(foot_speed) > params.pace_speed):  # not sliding
         return U_ref
-    s = min(time_to_stop(com_speed, decel) / params.duration, 1.0)
+    s = min(time_to_stop(com_speed, decel) / (params.duration if duration is None else duration), 1.0)
     floor = s * mu * y_com
     return max(U_ref, floor) if mu > 0.0 else min(U_ref, floor)
 
