@@ -4,10 +4,11 @@
 Python between MuJoCo's own stages: the friction reference's repeated
 constraint solve, the sensed contact force, the one face at a kink and the
 foot's constraint rows.  ``mujoco_step.c`` runs those stages and that glue
-in one or two foreign calls per step (two when the friction varies along the
-ground: the friction at the foot is computed in Python between them, so any
-function of x works), mirroring the Python methods operation for operation
-so that both backends give the same bits (``tests/test_mujoco_compiled.py``).
+in one foreign call per step, a friction along the ground
+(:class:`~biped_slide.sim.terrain.FrictionAlong`) evaluated in C too; any
+other function of x is called in Python between two calls.  It mirrors the
+Python methods operation for operation so that both backends give the same
+bits (``tests/test_mujoco_compiled.py``).
 
 It is compiled with the headers of the installed ``mujoco`` package and
 linked to that package's ``libmujoco`` (the library the Python bindings
@@ -21,6 +22,7 @@ checked against the ``ctypes`` mirror on loading.
 from __future__ import annotations
 
 import ctypes
+import math
 from functools import cache
 from pathlib import Path
 
@@ -29,7 +31,7 @@ import numpy as np
 
 from biped_slide import build
 from biped_slide.errors import CodegenError
-from biped_slide.sim.terrain import Terrain
+from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 SOURCE = Path(__file__).with_name("mujoco_step.c")
 STEM = "bs_mujoco_step"
@@ -49,6 +51,8 @@ class _World(ctypes.Structure):
         ("off_margin", _D),
         ("is_ground", _P), ("qpos_adr", _P), ("dof_adr", _P), ("actuators", _P), ("kinks", _P),
         ("nvert", _I), ("nabove", _I), ("vert_x", _P), ("vert_z", _P), ("slope", _P), ("above", _P),
+        ("friction_kind", _I), ("nfric", _I), ("mean", _D), ("amplitude", _D), ("wavelength", _D), ("phase", _D),
+        ("fric_x", _P), ("fric_s", _P), ("fric_h", _P),
         ("mu_set_valid", _I), ("noff", _I), ("nrows", _I), ("nothers", _I), ("foot_contact", _I), ("below", _I),
         ("mu", _D), ("mu_set", _D), ("foot_x", _D),
         ("off", _P), ("row_adr", _P), ("row_ground", _P), ("slid", _P), ("slid_decel", _P), ("slid_speed", _P),
@@ -86,6 +90,8 @@ def _library() -> ctypes.CDLL:
     lib.bs_mj_advance.argtypes = [_P, _P, _P, _P]
     lib.bs_mj_prepare.argtypes = [_P, _P, _P, _D]
     lib.bs_mj_step.argtypes = [_P, _P, _P, _P, _D]
+    lib.bs_mj_friction_at.argtypes = [_P, _D]
+    lib.bs_mj_friction_at.restype = _D
     return lib
 
 
@@ -117,6 +123,9 @@ class CompiledMuJoCoStep:
         The distances of ``MuJoCoWorld._one_face_at_kinks``, m.
     variable_mu : bool
         The friction varies along the ground (the foot's x is read after each step).
+    friction : FrictionAlong, optional
+        The friction along ``terrain`` evaluated in C (:meth:`step` then takes no friction);
+        without it a varying friction is the caller's, between :meth:`advance` and :meth:`prepare`.
 
     Raises
     ------
@@ -147,6 +156,7 @@ class CompiledMuJoCoStep:
         contact_margin: float,
         off_margin: float,
         variable_mu: bool,
+        friction: FrictionAlong | None = None,
     ) -> None:
         if build.find_compiler() is None:
             raise CodegenError("no C compiler found for the MuJoCo world's compiled step")
@@ -177,6 +187,12 @@ class CompiledMuJoCoStep:
             "slope": np.ascontiguousarray(terrain.slopes, dtype=float),
             "above": _ints(above_ground),
         }
+        if friction is not None:
+            along = friction.terrain
+            self._keep["fric_x"] = np.array(along._x, dtype=float)
+            self._keep["fric_s"] = np.ascontiguousarray(along._s_vertex, dtype=float)
+            # hypot(1, slope) of each piece as Python computes it (C's hypot may differ in the last bit)
+            self._keep["fric_h"] = np.array([math.hypot(1.0, k) for k in along._slope], dtype=float)
         w = _World(
             foot=foot, ngeom=m.ngeom, npair=m.npair, nq=nq, nu=len(actuators), nkinks=len(kinks), passes=passes,
             elliptic=int(elliptic), implicit=int(implicit), identity=int(identity),
@@ -184,7 +200,11 @@ class CompiledMuJoCoStep:
             margin=margin, near_kink=near_kink, contact_margin=contact_margin, off_margin=off_margin,
             nvert=0 if terrain.is_flat else len(terrain.vertices), nabove=len(above_ground), below=-1,
         )  # fmt: skip
-        for name, array in self._keep.items():
+        if friction is not None:
+            f = friction.friction
+            w.friction_kind, w.nfric = 1, len(friction.terrain.vertices)
+            w.mean, w.amplitude, w.wavelength, w.phase = f.mean, f.amplitude, f.wavelength, f.phase
+        for name, array in self._keep.items():  # (fric_* only with a friction along the ground)
             setattr(w, name, array.ctypes.data)
         self.world = w
         #: The state after the last step, in the model's coordinates (buffers the C step overwrites).
@@ -219,6 +239,10 @@ class CompiledMuJoCoStep:
             raise CodegenError(f"the compiled MuJoCo step refused the torque {self.tau.tolist()}")
         if status != 0:
             raise CodegenError(f"the foot has more than {CAPACITY} contacts with the ground")
+
+    def friction_at(self, x: float) -> float:
+        """The friction along the ground at x, computed in C (with ``friction`` given)."""
+        return self.lib.bs_mj_friction_at(self._w, x)
 
     @property
     def foot_x(self) -> float:

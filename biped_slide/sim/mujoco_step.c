@@ -7,7 +7,8 @@
  * force; the integration; the kinematics when the friction or a kink needs the foot's position)
  * then      bs_mj_prepare (the friction at the foot, one face at each kink, mj_step1, the state
  * read out and the foot's constraint rows),
- * the friction at the foot being computed between the two by the caller (any function of x).
+ * the friction at the foot being computed between the two by the caller (any function of x), or by
+ * bs_mj_step itself for a friction along the ground (FrictionAlong: the sine of the arc length).
  * Nothing is allocated: the solve's scratch is taken from MuJoCo's own stack in mjData.
  *
  * Built against the headers and the libmujoco of the installed `mujoco` package (the same
@@ -37,6 +38,11 @@ typedef struct {
     int nvert, nabove;     /* the terrain's vertices (0: flat ground, z = 0); the joints kept above the ground */
     const double *vert_x, *vert_z, *slope;  /* nvert, nvert, nvert - 1 (Terrain.height) */
     const int *above;      /* nabove joint ids */
+    /* friction along the ground (Friction.on(terrain)) when friction_kind is 1: mu = mean + amplitude
+     * sin(2 pi s / wavelength + phase), s the arc length at the foot's x (Terrain.arc_length) */
+    int friction_kind, nfric;
+    double mean, amplitude, wavelength, phase;
+    const double *fric_x, *fric_s, *fric_h;  /* nfric vertices' x and arc length; nfric - 1 pieces' hypot(1, slope) */
     /* state */
     int mu_set_valid, noff, nrows, nothers, foot_contact;
     int below;             /* after bs_mj_prepare: the first joint of `above` below the ground, else -1 */
@@ -205,20 +211,33 @@ static void one_face_at_kinks(mjModel *m, const mjData *d, bs_mj_world *w) {
     w->noff = noff;
 }
 
-/* Terrain.height: the piece of the last vertex at or before x (bisect_right), the end pieces continued. */
-static double height(const bs_mj_world *w, double x) {
-    if (w->nvert == 0) return 0.0;
-    int lo = 0, hi = w->nvert;
+/* Terrain._segment: the piece of the last of the n vertices xs at or before x (bisect_right), the end pieces
+ * continued. */
+static int piece(const double *xs, int n, double x) {
+    int lo = 0, hi = n;
     while (lo < hi) {
         int mid = (lo + hi) / 2;
-        if (x < w->vert_x[mid])
+        if (x < xs[mid])
             hi = mid;
         else
             lo = mid + 1;
     }
-    int k = lo - 1, last = w->nvert - 2;
-    k = k < 0 ? 0 : (k > last ? last : k);
+    int k = lo - 1, last = n - 2;
+    return k < 0 ? 0 : (k > last ? last : k);
+}
+
+/* Terrain.height */
+static double height(const bs_mj_world *w, double x) {
+    if (w->nvert == 0) return 0.0;
+    int k = piece(w->vert_x, w->nvert, x);
     return w->vert_z[k] + w->slope[k] * (x - w->vert_x[k]);
+}
+
+/* FrictionAlong.__call__ (Friction of Terrain.arc_length) */
+static double friction_at(const bs_mj_world *w, double x) {
+    int k = piece(w->fric_x, w->nfric, x);
+    double s = w->fric_s[k] + (x - w->fric_x[k]) * w->fric_h[k];
+    return w->mean + w->amplitude * sin(2.0 * 3.141592653589793 * s / w->wavelength + w->phase);
 }
 
 /* MuJoCoWorld._prepare after the friction at the foot is known: 0, or -1 when the foot has more
@@ -262,8 +281,13 @@ int bs_mj_prepare(mjModel *m, mjData *d, bs_mj_world *w, double mu) {
     return 0;
 }
 
-/* A whole step with a constant friction: bs_mj_advance then bs_mj_prepare(mu). */
+/* A whole step: bs_mj_advance then bs_mj_prepare(mu), mu the friction along the ground at the foot when
+ * friction_kind is 1 (else the constant given). */
 int bs_mj_step(mjModel *m, mjData *d, bs_mj_world *w, const double *tau, double mu) {
     int status = bs_mj_advance(m, d, w, tau);
-    return status ? status : bs_mj_prepare(m, d, w, mu);
+    if (status) return status;
+    return bs_mj_prepare(m, d, w, w->friction_kind == 1 ? friction_at(w, w->foot_x) : mu);
 }
+
+/* The friction along the ground at x (friction_kind 1), for a reset. */
+double bs_mj_friction_at(const bs_mj_world *w, double x) { return friction_at(w, x); }

@@ -81,7 +81,7 @@ from biped_slide import build
 from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
-from biped_slide.sim.terrain import Terrain
+from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 #: Depth of the terrain boxes, their half width across the plane and their extension past a concave kink, m.
 BOX_DEPTH = 1.0
@@ -529,6 +529,7 @@ class MuJoCoWorld:
         self._foot_contact = False
         self._c = None if requested == "python" else self._compiled_step(requested)
         self.backend = "python" if self._c is None else "compiled"
+        self._c_friction = self._c is not None and isinstance(self.mu_fn, FrictionAlong)
         if self._c is not None:
             self._q, self._v = self._c.q, self._c.v  # the buffers the compiled step writes
         self.reset(np.zeros(model.nq), np.zeros(model.nq))
@@ -550,6 +551,7 @@ class MuJoCoWorld:
                 passes=self._passes, elliptic=self._elliptic, implicit=self._implicit, excess=s.slip_excess,
                 stick=s.stick_damping, margin=s.carry_margin, near_kink=self._near_kink,
                 contact_margin=CONTACT_MARGIN, off_margin=_OFF_MARGIN, variable_mu=self._mu_const is None,
+                friction=self.mu_fn if isinstance(self.mu_fn, FrictionAlong) else None,
             )  # fmt: skip
         except CodegenError as exc:
             warnings.warn(
@@ -580,6 +582,10 @@ class MuJoCoWorld:
         self._c.reset()
         if self._mu_const is None or self._kinks:
             mujoco.mj_kinematics(m, d)
+        if self._c_friction:
+            self._mu = self._c.friction_at(float(self._geom_xpos[self.foot_geom, 0]))
+            self._c.prepare(self._mu)
+            return
         self._mu = (
             self._mu_const
             if self._mu_const is not None
@@ -855,6 +861,9 @@ class MuJoCoWorld:
             self._apply_push()
         if self._mu_const is not None:
             c.step(self._mu_const)
+        elif self._c_friction:  # the friction along the ground, in C
+            c.step(0.0)
+            self._mu = c.world.mu
         else:
             c.advance()
             self._mu = float(self.mu_fn(c.foot_x))
