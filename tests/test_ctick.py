@@ -23,8 +23,15 @@ from biped_slide.controller.ctick import (
 from biped_slide.controller.formulation import Constraint
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
-from biped_slide.controller.pd import saturated_pd
-from biped_slide.controller.stopping import ReversalBlend, paced_target, should_prepare_stop, time_to_stop
+from biped_slide.controller.pd import saturated_pd, saturated_rate
+from biped_slide.controller.stopping import (
+    ReversalBlend,
+    paced_target,
+    planned_duration,
+    shift_time,
+    should_prepare_stop,
+    time_to_stop,
+)
 from biped_slide.controller.torso import (
     equilibrium_offset,
     torso_angle_error,
@@ -60,8 +67,9 @@ class _Switch(ctypes.Structure):
 
 
 class _Stopping(ctypes.Structure):
-    _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("duration", D), ("pace_speed", D),
-                ("exit_duration", D), ("reversal_duration", D)]  # fmt: skip
+    _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("plan_shift", ctypes.c_int),
+                ("duration", D), ("pace_speed", D), ("exit_duration", D), ("reversal_duration", D),
+                ("plan_rate", D)]  # fmt: skip
 
 
 class _Ground(ctypes.Structure):
@@ -72,8 +80,8 @@ class _Reversal(ctypes.Structure):
     _fields_ = [(k, D) for k in ("direction", "t_reversal", "mu_before", "mu_before_last")]
 
 
-def _struct(cls, params):
-    return cls(*(getattr(params, name) for name, _ in cls._fields_))
+def _struct(cls, params, **extra):
+    return cls(*(extra[name] if name in extra else getattr(params, name) for name, _ in cls._fields_))
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +98,13 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_mode_switch.argtypes = [P(_Switch), P(ctypes.c_int), P(D), D, D, ctypes.c_int, ctypes.c_int]
     lib.bs_time_to_stop.restype = D
     lib.bs_time_to_stop.argtypes = [D, D]
-    lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D]
+    lib.bs_shift_time.restype = D
+    lib.bs_shift_time.argtypes = [D, D, D, D]
+    lib.bs_planned_duration.restype = D
+    lib.bs_planned_duration.argtypes = [P(_Stopping), D, D, D]
+    lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D, D]
     lib.bs_paced_target.restype = D
-    lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D]
+    lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D, D]
     lib.bs_torso_coefficient.argtypes = [P(_Torso), D, D, P(D), P(D)]
     lib.bs_equilibrium_offset.restype = D
     lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D, D]
@@ -160,20 +172,27 @@ def test_mode_switch_is_the_python_twin(tick_lib, config) -> None:
 
 def test_stopping_is_the_python_twin(tick_lib, config) -> None:
     rng = np.random.default_rng(3)
+    rate = saturated_rate(config.standing.pd_U)  # the stopping phase runs the standing PD
     for enabled in (True, False):
         for pace_shift in (True, False):
-            p = dataclasses.replace(config.stopping, enabled=enabled, pace_shift=pace_shift)
-            c = _struct(_Stopping, p)
-            for _ in range(300):
-                foot, decel, com, mu, y, u_ref = _specials(rng, 6, 1.0)
-                decel = abs(decel) if rng.random() < 0.8 else decel
-                stopping = bool(rng.integers(0, 2))
-                assert _same(tick_lib.bs_time_to_stop(foot, decel), time_to_stop(foot, decel))
-                assert bool(tick_lib.bs_should_prepare_stop(c, foot, decel, stopping, com)) == should_prepare_stop(
-                    p, foot, decel, stopping, com
-                )
-                assert _same(tick_lib.bs_paced_target(c, u_ref, mu, y, com, foot, decel),
-                             paced_target(p, u_ref, mu, y, com, foot, decel))  # fmt: skip
+            for plan_shift in (True, False):
+                p = dataclasses.replace(config.stopping, enabled=enabled, pace_shift=pace_shift, plan_shift=plan_shift)
+                c = _struct(_Stopping, p, plan_rate=rate)
+                for _ in range(300):
+                    foot, decel, com, mu, y, u_ref = _specials(rng, 6, 1.0)
+                    decel = abs(decel) if rng.random() < 0.8 else decel
+                    y = abs(y) if rng.random() < 0.8 else y
+                    stopping = bool(rng.integers(0, 2))
+                    g = 9.81 if rng.random() < 0.9 else float(_specials(rng, 1, 10.0)[0])
+                    assert _same(tick_lib.bs_time_to_stop(foot, decel), time_to_stop(foot, decel))
+                    assert _same(tick_lib.bs_shift_time(mu, y, g, rate), shift_time(mu, y, g, rate))
+                    d = planned_duration(p, mu, y, g, rate)
+                    assert _same(tick_lib.bs_planned_duration(c, mu, y, g), d)
+                    assert bool(tick_lib.bs_should_prepare_stop(c, foot, decel, stopping, com, d)) == (
+                        should_prepare_stop(p, foot, decel, stopping, com, d)
+                    )
+                    assert _same(tick_lib.bs_paced_target(c, u_ref, mu, y, com, foot, decel, d),
+                                 paced_target(p, u_ref, mu, y, com, foot, decel, d))  # fmt: skip
 
 
 def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
@@ -251,7 +270,7 @@ def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
     after every tick too."""
     rng = np.random.default_rng(8)
     p = config.stopping
-    c = _struct(_Stopping, p)
+    c = _struct(_Stopping, p, plan_rate=saturated_rate(config.standing.pd_U))
     py, state = ReversalBlend(p), _Reversal()
     tick_lib.bs_reversal_reset(state)
     blended = D()

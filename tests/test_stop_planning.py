@@ -100,27 +100,32 @@ def test_the_saturated_rate_is_the_fixed_point_of_the_pd() -> None:
     assert _settled_rate(fast) == pytest.approx(saturated_rate(fast), rel=1e-6)
 
 
-def test_plan_shift_is_off_by_default_and_not_in_the_c_tick() -> None:
+def test_plan_shift_is_on_by_default_and_in_the_c_tick() -> None:
     config = load_config()
-    assert config.stopping.plan_shift is False
-    on = dataclasses.replace(config, stopping=dataclasses.replace(config.stopping, plan_shift=True))
-    assert "plan_shift" in tick_support(BipedModel(), on)
-    assert tick_support(BipedModel(), config) == ""
+    assert config.stopping.plan_shift is True
+    off = dataclasses.replace(config, stopping=dataclasses.replace(config.stopping, plan_shift=False))
+    assert tick_support(BipedModel(), config) == "" and tick_support(BipedModel(), off) == ""
 
 
 @pytest.mark.slow
 def test_a_stop_at_mu_042_on_flat_ground_stands_with_the_plan_and_falls_without() -> None:
-    """The envelope's failure: flat ground, mu 0.42, released at 4 m/s (reference engine, Python tick)."""
+    """The envelope's failure: flat ground, mu 0.42, released at 4 m/s (reference engine); the C tick agrees."""
     from biped_slide.scenario import load_scenario, run_scenario
 
     base = {"terrain.kind": "flat", "friction.mean": 0.42, "release.speed": 4.0, "scenario.duration": 5.3}
-    base["controller.backend"] = "python"
-    without = run_scenario(load_scenario("trapezoid", overrides=base), "reference")
+    without = run_scenario(load_scenario("trapezoid", overrides={**base, "controller.stopping.plan_shift": False}),
+                           "reference")  # fmt: skip
     assert without.log.fall_reason is not None
-    run = run_scenario(load_scenario("trapezoid", overrides={**base, "controller.stopping.plan_shift": True}),
-                       "reference")  # fmt: skip
+    runs = {}
+    for backend in ("python", "c"):
+        scenario = load_scenario("trapezoid", overrides={**base, "controller.backend": backend})
+        runs[backend] = run_scenario(scenario, "reference")
+    run = runs["python"]
     torso = np.degrees(run.log.theta)
     assert run.log.fall_reason is None, run.log.fall_reason
     assert run.log.records[-1].mode == "standing"
     assert abs(torso[-1]) < 5.0
     assert np.max(np.abs(torso)) < 70.0
+    c = runs["c"].log.records
+    assert [r.mode for r in c] == [r.mode for r in run.log.records]
+    assert max(np.max(np.abs(np.subtract(a.tau, b.tau))) for a, b in zip(c, run.log.records, strict=True)) <= 1e-9

@@ -154,7 +154,7 @@ class StoppingParams:
     exit_duration: float = _field(doc="s")
     pace_speed: float = _field(_NONNEGATIVE, "m/s")
     reversal_duration: float = _field(doc="s: a slide that turns blends its balance line over this on each side")
-    plan_shift: bool = _field(doc="start the stopping phase early enough for the CoM's shift", default=False)
+    plan_shift: bool = _field(doc="start the stopping phase early enough for the CoM's shift", default=True)
 
 
 @dataclass(frozen=True)

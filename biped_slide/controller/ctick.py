@@ -52,6 +52,7 @@ from biped_slide.config import ControllerConfig, ModeParams
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
 from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role, torque_limits
+from biped_slide.controller.pd import saturated_rate
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -113,8 +114,6 @@ def tick_support(model: BipedModel, config: ControllerConfig, explicit_force: bo
         return f"the C tick solves with its own active-set solver, the twin of 'proxsuite', not {config.solver.name!r}"
     if not model.posture_joints:
         return "the robot has no posture joint"
-    if config.stopping.plan_shift:
-        return "controller.stopping.plan_shift is not in the C tick"
     return ""
 
 
@@ -247,8 +246,9 @@ def tick_sources(
         f"    {_c(config.flight.fy_max)},\n"
         f"    {{{_c(fr.mu_0)}, {_c(fr.mu_abs_max)}, {_c(fr.friction_margin)}, {_c(fy_min)}, {_c(alpha)}}},\n"
         f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
-        f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {_c(st.duration)}, {_c(st.pace_speed)}, "
-        f"{_c(st.exit_duration)}, {_c(st.reversal_duration)}}},\n"
+        f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {_c(st.duration)}, "
+        f"{_c(st.pace_speed)}, {_c(st.exit_duration)}, {_c(st.reversal_duration)}, "
+        f"{_c(saturated_rate(_mode_params(config, Mode.STOPPING).pd_U))}}},\n"
         f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}}},\n"
         "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
     )

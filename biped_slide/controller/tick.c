@@ -148,22 +148,50 @@ double bs_time_to_stop(double foot_speed, double decel)
     return fabs(foot_speed) / decel;
 }
 
-/* stopping.should_prepare_stop. */
-int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping, double com_speed)
+/* stopping.shift_time. */
+double bs_shift_time(double mu, double y_com, double gravity, double rate)
 {
+    double omega, k;
+    if (!(rate > 0.0 && gravity > 0.0 && y_com > 0.0 && isfinite(mu))) return 0.0;
+    omega = sqrt(gravity / y_com);
+    k = omega * fabs(mu) * y_com / rate;
+    if (k <= 1.0) return 0.0;
+    return (sqrt(2.0 * k - 1.0) - 1.0) / omega;
+}
+
+/* stopping.planned_duration (rate: p->plan_rate). */
+double bs_planned_duration(const bs_stopping_params *p, double mu, double y_com, double gravity)
+{
+    double T, d;
+    if (!p->plan_shift || !(fabs(mu) > 0.0 && gravity > 0.0)) return p->duration;
+    T = bs_shift_time(mu, y_com, gravity, p->plan_rate);
+    if (T <= 0.0) return p->duration;
+    d = T + p->plan_rate / (fabs(mu) * gravity);
+    return d > p->duration ? d : p->duration; /* max(duration, d) */
+}
+
+/* stopping.should_prepare_stop. */
+int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping, double com_speed,
+                           double duration)
+{
+    double extra;
     if (!p->enabled) return 0;
-    if (stopping && p->pace_shift) return bs_time_to_stop(com_speed, decel) <= p->exit_duration;
-    return bs_time_to_stop(foot_speed, decel) <= p->duration;
+    if (stopping && p->pace_shift) {
+        extra = duration - p->duration;
+        extra = 0.0 > extra ? 0.0 : extra; /* max(extra, 0.0) */
+        return bs_time_to_stop(com_speed, decel) <= p->exit_duration + extra;
+    }
+    return bs_time_to_stop(foot_speed, decel) <= duration;
 }
 
 /* stopping.paced_target. */
 double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, double y_com, double com_speed,
-                       double foot_speed, double decel)
+                       double foot_speed, double decel, double duration)
 {
     double s, floor_;
     if (!p->pace_shift) return U_ref;
     if (!(mu * foot_speed > 0.0 && fabs(foot_speed) > p->pace_speed)) return U_ref;
-    s = bs_time_to_stop(com_speed, decel) / p->duration;
+    s = bs_time_to_stop(com_speed, decel) / duration;
     s = 1.0 < s ? 1.0 : s; /* min(s, 1.0) */
     floor_ = s * mu * y_com;
     if (mu > 0.0) return floor_ > U_ref ? floor_ : U_ref; /* max(U_ref, floor) */
@@ -425,7 +453,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     const bs_qp_layout *L;
     mode_qp *Q;
     double foot_speed, foot_vy, com_speed, fx, fy, mu_est, decel, mu_used, mu_equation, E, U, U_dot, beta_E, beta_U;
-    double coefficient;
+    double coefficient, duration;
     double delta_U, U_ref, U_dot_ref, U_ddot_ref, task_ref, fx_pred, fy_pred, slack_U;
     double posture_dot_ref[BS_NPOSTURE], posture_ddot_ref[BS_NPOSTURE], slack_posture[BS_NPOSTURE];
     int i, j, mode, switched, prepare, flight, in_contact, force_held, first_order, qp_status, iterations, ok;
@@ -473,8 +501,9 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     decel = foot_speed >= 0.0 ? mu_est * par->gravity : -mu_est * par->gravity;
     bs_ground_update(&par->ground, &s->slope, &s->ground_mu, foot_speed, foot_vy, mu_est, in_contact);
     can_stick = bs_ground_can_stick(&par->ground, s->slope, s->ground_mu);
-    prepare = can_stick &&
-              bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed);
+    duration = bs_planned_duration(&par->stopping, mu_est, s->com_rel[1], par->gravity);
+    prepare = can_stick && bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING,
+                                                  com_speed, duration);
     switched = bs_mode_switch(&par->sw, &s->mode, &s->slow_since, foot_speed, t, prepare, can_stick);
     if (switched) {
         s->u_error_prev = INFINITY;
@@ -512,7 +541,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     s->torso_integral = bs_torso_integral(&p->torso, s->torso_integral, q[BS_NBASE], coefficient, par->dt);
     U_ref = -p->epsilon * E - delta_U;
     if (mode == BS_STOPPING)
-        U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel);
+        U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel, duration);
     s->u_error_prev = U_ref - U;
     /* the saturated PDs (Eqs. 36-37) */
     bs_saturated_pd(&p->pd_U, U_ref, U, U_dot, &U_dot_ref, &U_ddot_ref);

@@ -72,8 +72,8 @@ typedef struct { double kp1, delta_x, kd1, kc, kp2, delta_xdot; } bs_pd_params;
 typedef struct { double mu_0, mu_abs_max, friction_margin, fy_min, alpha; } bs_friction_params; /* fy_min [N], alpha
                  the filter's 1 - exp(-dt / T) (1 without a filter), as biped_slide.controller.friction computes them */
 typedef struct { double stop_speed, stop_time, slip_speed, stuck_time; } bs_switch_params;
-typedef struct { int enabled, pace_shift; double duration, pace_speed, exit_duration, reversal_duration; }
-    bs_stopping_params;
+typedef struct { int enabled, pace_shift, plan_shift; double duration, pace_speed, exit_duration, reversal_duration,
+                 plan_rate; } bs_stopping_params; /* plan_rate: the stopping PD's saturated U rate (pd.saturated_rate) */
 typedef struct { double slope_speed, stick_margin, alpha; } bs_ground_params; /* alpha the filter's
                  1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes it */
 /* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
@@ -157,10 +157,12 @@ void bs_ground_update(const bs_ground_params *p, double *slope, double *mu, doub
 int bs_ground_can_stick(const bs_ground_params *p, double slope, double mu);  /* GroundEstimate.can_stick */
 double bs_ground_mu_star_after(double slope, double mu, double direction);     /* GroundEstimate.mu_star_after */
 double bs_time_to_stop(double foot_speed, double decel);                      /* stopping.time_to_stop */
+double bs_shift_time(double mu, double y_com, double gravity, double rate);  /* stopping.shift_time */
+double bs_planned_duration(const bs_stopping_params *p, double mu, double y_com, double gravity); /* planned_duration */
 int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping,
-                           double com_speed);                                  /* stopping.should_prepare_stop */
+                           double com_speed, double duration);                 /* stopping.should_prepare_stop */
 double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, double y_com, double com_speed,
-                       double foot_speed, double decel);                       /* stopping.paced_target */
+                       double foot_speed, double decel, double duration);                       /* stopping.paced_target */
 /* ReversalBlend.reset and .update: 1 and *mu_equation written when the equation takes a blended friction
  * parameter this tick, 0 (None) when it takes mu*. */
 void bs_reversal_reset(bs_reversal *r);
