@@ -248,7 +248,7 @@ class BalanceController:
         self._c_python = None  # the C tick through the CPython extension (tick_python.c), when it could be built
         #: How the C tick is called: "extension" (tick_python.c), or "ctypes (why not the extension)".
         self.c_binding = ""
-        self._c_ints: list[int] | None = None  # the C tick's last record's ints (mode, qp_ok, qp_status ...)
+        self._c_ints: tuple[int, ...] | list[int] | None = None  # the C tick's last record's ints (mode, qp_ok ...)
         self.model = model or BipedModel()
         self.config = config or load_config()
         if not (math.isfinite(dt) and dt > 0.0):

@@ -547,6 +547,7 @@ class CompiledTick:
         return python_extension().bind(
             fn, self.state, self.inputs.ctypes.data, self.tau.ctypes.data, self._rec_bytes.ctypes.data, self.nq,
             self.n_act, self.n_posture, self.record_doubles.size, record_type, mode_names, status_names, self.tau,
+            self,
         )  # fmt: skip
 
     def reset(self, mode: Mode, mu: float | None) -> None:

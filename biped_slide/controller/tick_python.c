@@ -1,8 +1,8 @@
 /* The C tick called from Python without ctypes: a CPython extension of one function, bind().
  *
  * bind() takes the address of a C tick's bs_tick_step_packed and of its state, the addresses of the
- * packed input, torque and record buffers (NumPy arrays the caller keeps alive), the sizes, the
- * TickRecord class and the names of the modes and QP statuses, and returns a function
+ * packed input, torque and record buffers (NumPy arrays of `owner`, which the function keeps alive), the
+ * sizes, the TickRecord class and the names of the modes and QP statuses, and returns a function
  *
  *     step(q, v, force, t) -> (tau, record, ints) or None
  *
@@ -26,7 +26,7 @@ typedef struct {
     double *inputs, *tau, *doubles;
     int *ints;
     Py_ssize_t nq, n_act, n_posture, n_double;
-    PyObject *record_type, *mode_names, *status_names, *tau_copy;
+    PyObject *record_type, *mode_names, *status_names, *tau_copy, *owner; /* owner: keeps the buffers alive */
 } binding;
 
 static void binding_free(PyObject *capsule) {
@@ -36,6 +36,7 @@ static void binding_free(PyObject *capsule) {
     Py_XDECREF(b->mode_names);
     Py_XDECREF(b->status_names);
     Py_XDECREF(b->tau_copy);
+    Py_XDECREF(b->owner);
     PyMem_Free(b);
 }
 
@@ -146,12 +147,12 @@ static void *address(PyObject *o, const char *what) {
 }
 
 static PyObject *bind(PyObject *self, PyObject *args) {
-    PyObject *fn, *state, *inputs, *tau, *record, *record_type, *mode_names, *status_names, *tau_array;
+    PyObject *fn, *state, *inputs, *tau, *record, *record_type, *mode_names, *status_names, *tau_array, *owner;
     Py_ssize_t nq, n_act, n_posture, n_double;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOnnnnOO!O!O", &fn, &state, &inputs, &tau, &record, &nq, &n_act, &n_posture,
+    if (!PyArg_ParseTuple(args, "OOOOOnnnnOO!O!OO", &fn, &state, &inputs, &tau, &record, &nq, &n_act, &n_posture,
                           &n_double, &record_type, &PyTuple_Type, &mode_names, &PyTuple_Type, &status_names,
-                          &tau_array))
+                          &tau_array, &owner))
         return NULL;
     binding *b = (binding *)PyMem_Calloc(1, sizeof(binding));
     if (b == NULL) return PyErr_NoMemory();
@@ -177,6 +178,8 @@ static PyObject *bind(PyObject *self, PyObject *args) {
     Py_INCREF(record_type);
     Py_INCREF(mode_names);
     Py_INCREF(status_names);
+    Py_INCREF(owner);
+    b->owner = owner;
     b->record_type = record_type;
     b->mode_names = mode_names;
     b->status_names = status_names;
@@ -185,6 +188,7 @@ static PyObject *bind(PyObject *self, PyObject *args) {
         Py_DECREF(record_type);
         Py_DECREF(mode_names);
         Py_DECREF(status_names);
+        Py_DECREF(owner);
         Py_DECREF(b->tau_copy);
         PyMem_Free(b);
         return NULL;
@@ -197,7 +201,7 @@ static PyObject *bind(PyObject *self, PyObject *args) {
 static PyMethodDef methods[] = {
     {"bind", bind, METH_VARARGS,
      "bind(fn, state, inputs, tau, record, nq, n_act, n_posture, n_double, record_type, mode_names, "
-     "status_names, tau_array) -> step"},
+     "status_names, tau_array, owner) -> step"},
     {NULL, NULL, 0, NULL},
 };
 
