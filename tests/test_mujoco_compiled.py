@@ -82,6 +82,32 @@ def test_scenarios_give_the_same_bits(model: BipedModel, scenario: str, ticks: i
         assert max(a["airborne"]) > 0.05  # a flight over a kink
 
 
+def test_a_reset_after_a_kink_gives_the_same_bits(model: BipedModel) -> None:
+    """A reset keeps the model's pairs as the last state left them: a face switched off at a kink is restored
+    by the next step's one-face rule in both backends."""
+    sc = load_scenario("trapezoid")
+    terrain = sc.terrain()
+    q0, v0 = release(sc, model)
+    out = {}
+    for backend in ("python", "compiled"):
+        w = MuJoCoWorld(model, 0.15, terrain=terrain, backend=backend)
+        w.reset(q0, v0)
+        q = q0.copy()
+        q[0] += terrain.kinks_x[0] - w.foot_centre()[0] + 0.001  # the foot just past the first kink
+        w.reset(q, v0)
+        off_at_kink = w.mj_model.pair_margin.copy()
+        w.reset(q0, v0)
+        margins = w.mj_model.pair_margin.copy()
+        states = []
+        for _ in range(20):
+            w.step(np.zeros(2))
+            states.append(np.r_[w.q, w.v, w.force])
+        out[backend] = (off_at_kink, margins, np.array(states))
+    assert np.any(out["python"][0] < 0.0)  # a face was switched off at the kink
+    for a, b in zip(out["python"], out["compiled"], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_other_settings_give_the_same_bits(model: BipedModel) -> None:
     """The implicit integrator, the pyramidal cone (MuJoCo's own friction reference), one friction pass."""
     for settings in (ContactSettings(integrator="implicitfast"), ContactSettings(cone="pyramidal"),

@@ -217,9 +217,14 @@ class CompiledMuJoCoStep:
         self._advance, self._prepare, self._step = self.lib.bs_mj_advance, self.lib.bs_mj_prepare, self.lib.bs_mj_step
 
     def reset(self) -> None:
-        """Forget the carried state (the last step's slip, the friction set, the pairs switched off)."""
+        """Forget the last step's slip and contacts.
+
+        The friction set and the pairs switched off stay known: they are the
+        model's (its ``pair_friction`` and ``pair_margin``), which a reset of
+        the state does not change, as in ``MuJoCoWorld.reset``'s Python methods.
+        """
         w = self.world
-        w.mu_set_valid = w.noff = w.nrows = w.nothers = w.foot_contact = 0
+        w.nrows = w.nothers = w.foot_contact = 0
         self._keep["slid"][:] = 0
 
     def advance(self) -> None:
