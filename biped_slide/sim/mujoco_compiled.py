@@ -55,7 +55,7 @@ class _World(ctypes.Structure):
         ("fric_x", _P), ("fric_s", _P), ("fric_h", _P),
         ("mu_set_valid", _I), ("noff", _I), ("nrows", _I), ("nothers", _I), ("foot_contact", _I), ("below", _I),
         ("mu", _D), ("mu_set", _D), ("foot_x", _D),
-        ("off", _P), ("row_adr", _P), ("row_ground", _P), ("slid", _P), ("slid_decel", _P), ("slid_speed", _P),
+        ("off", _P), ("row_adr", _P), ("row_ground", _P), ("slid", _P), ("slid_decel", _P),
         ("others", _P), ("q", _P), ("v", _P), ("force", _D * 2),
     ]  # fmt: skip
 
@@ -158,9 +158,7 @@ class CompiledMuJoCoStep:
         variable_mu: bool,
         friction: FrictionAlong | None = None,
     ) -> None:
-        if build.find_compiler() is None:
-            raise CodegenError("no C compiler found for the MuJoCo world's compiled step")
-        self.lib = _library()
+        self.lib = _library()  # without a compiler and a cached build: CodegenError (build.compile_shared)
         m = mj_model
         nq = len(qpos_adr)
         ground = np.zeros(m.ngeom, dtype=np.intc)
@@ -178,7 +176,6 @@ class CompiledMuJoCoStep:
             "row_ground": np.zeros(CAPACITY, dtype=np.intc),
             "slid": np.zeros(m.ngeom, dtype=np.intc),
             "slid_decel": np.zeros(m.ngeom),
-            "slid_speed": np.zeros(m.ngeom),
             "others": np.zeros(CAPACITY, dtype=np.intc),
             "q": np.zeros(nq),
             "v": np.zeros(nq),
@@ -227,23 +224,24 @@ class CompiledMuJoCoStep:
         w.nrows = w.nothers = w.foot_contact = 0
         self._keep["slid"][:] = 0
 
-    def advance(self) -> None:
-        """``bs_mj_advance`` with :attr:`tau`: the step up to the friction at the foot (see :meth:`foot_x`)."""
-        if self._advance(self._m, self._d, self._w, self._tau_p) != 0:
-            raise CodegenError(f"the compiled MuJoCo step refused the torque {self.tau.tolist()}")
-
-    def prepare(self, mu: float) -> None:
-        """``bs_mj_prepare``: the friction at the foot set, ``mj_step1`` and the foot's rows."""
-        if self._prepare(self._m, self._d, self._w, mu) != 0:
-            raise CodegenError(f"the foot has more than {CAPACITY} contacts with the ground")
-
-    def step(self, mu: float) -> None:
-        """``bs_mj_step`` with :attr:`tau`: a whole step at a constant friction."""
-        status = self._step(self._m, self._d, self._w, self._tau_p, mu)
-        if status == -1 and not np.all(np.isfinite(self.tau)):
+    def _check(self, status: int) -> None:
+        """Raise for a status of mujoco_step.c: -1 a torque that is not finite, -2 too many foot contacts."""
+        if status == -1:
             raise CodegenError(f"the compiled MuJoCo step refused the torque {self.tau.tolist()}")
         if status != 0:
             raise CodegenError(f"the foot has more than {CAPACITY} contacts with the ground")
+
+    def advance(self) -> None:
+        """``bs_mj_advance`` with :attr:`tau`: the step up to the friction at the foot (see :meth:`foot_x`)."""
+        self._check(self._advance(self._m, self._d, self._w, self._tau_p))
+
+    def prepare(self, mu: float) -> None:
+        """``bs_mj_prepare``: the friction at the foot set, ``mj_step1`` and the foot's rows."""
+        self._check(self._prepare(self._m, self._d, self._w, mu))
+
+    def step(self, mu: float) -> None:
+        """``bs_mj_step`` with :attr:`tau`: a whole step (``mu`` the friction, unless it varies along the ground)."""
+        self._check(self._step(self._m, self._d, self._w, self._tau_p, mu))
 
     def friction_at(self, x: float) -> float:
         """The friction along the ground at x, computed in C (with ``friction`` given)."""

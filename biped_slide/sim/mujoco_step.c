@@ -50,7 +50,7 @@ typedef struct {
     int *off;              /* nkinks: the pairs switched off */
     int *row_adr, *row_ground;  /* capacity: the foot's contacts' first constraint row, and their ground */
     int *slid;             /* ngeom: the foot slid on that ground in the last step */
-    double *slid_decel, *slid_speed;  /* ngeom */
+    double *slid_decel;    /* ngeom: that slip's deceleration (the largest serves a ground not slid on) */
     int *others;           /* capacity: robot geoms other than the foot touching the ground */
     double *q, *v;         /* nq */
     double force[2];       /* [F_x, F_y] on the foot, the paper's plane */
@@ -115,7 +115,6 @@ static void solve(const mjModel *m, mjData *d, bs_mj_world *w) {
                 double decel = -(a1 * v1 + a2 * v2) / speed;
                 w->slid[ground] = 1;
                 w->slid_decel[ground] = decel;
-                w->slid_speed[ground] = speed;
                 double gap = b_now * speed - decel;
                 if (0.0 <= gap && gap <= 2.0 * excess) continue;
                 b = min_of(stick, (decel + excess) / speed);
@@ -240,7 +239,7 @@ static double friction_at(const bs_mj_world *w, double x) {
     return w->mean + w->amplitude * sin(2.0 * 3.141592653589793 * s / w->wavelength + w->phase);
 }
 
-/* MuJoCoWorld._prepare after the friction at the foot is known: 0, or -1 when the foot has more
+/* MuJoCoWorld._prepare after the friction at the foot is known: 0, or -2 when the foot has more
  * contacts than the rows can hold. */
 int bs_mj_prepare(mjModel *m, mjData *d, bs_mj_world *w, double mu) {
     w->mu = mu;
@@ -263,7 +262,7 @@ int bs_mj_prepare(mjModel *m, mjData *d, bs_mj_world *w, double mu) {
         const mjContact *c = d->contact + i;
         int g1 = c->geom[0], g2 = c->geom[1], adr = c->efc_address;
         if (adr >= 0 && (g1 == w->foot || g2 == w->foot)) {
-            if (nrows == w->capacity) return -1;
+            if (nrows == w->capacity) return -2;
             w->row_adr[nrows] = adr;
             w->row_ground[nrows] = g2 == w->foot ? g1 : g2;
             nrows++;

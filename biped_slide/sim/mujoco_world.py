@@ -582,26 +582,22 @@ class MuJoCoWorld:
         self._c.reset()
         if self._mu_const is None or self._kinks:
             mujoco.mj_kinematics(m, d)
-        if self._c_friction:
-            self._mu = self._c.friction_at(float(self._geom_xpos[self.foot_geom, 0]))
-            self._c.prepare(self._mu)
-            return
-        self._mu = (
-            self._mu_const
-            if self._mu_const is not None
-            else float(self.mu_fn(float(self._geom_xpos[self.foot_geom, 0])))
-        )
+        self._mu = self._friction_at_foot()
         self._c.prepare(self._mu)
+
+    def _friction_at_foot(self) -> float:
+        """mu at the foot's x, the engine's own foot position (after the kinematics when it varies)."""
+        if self._mu_const is not None:
+            return self._mu_const
+        x = float(self._geom_xpos[self.foot_geom, 0])
+        return self._c.friction_at(x) if self._c_friction else float(self.mu_fn(x))
 
     def _prepare(self) -> None:
         """The position and velocity half of a MuJoCo step at the current state (``mj_step1``)."""
         m, d = self.mj_model, self.mj_data
         if self._mu_const is None or self._kinks:
             mujoco.mj_kinematics(m, d)  # the foot's position, before the collision
-        if self._mu_const is None:  # friction at the foot's x, the engine's own foot position
-            self._mu = float(self.mu_fn(float(self._geom_xpos[self.foot_geom, 0])))
-        else:
-            self._mu = self._mu_const
+        self._mu = self._friction_at_foot()
         if self._mu != self._mu_set:  # only when it changes (the collision copies it into the contact)
             self._pair_friction[:, :2] = self._mu
             self._mu_set = self._mu
