@@ -51,7 +51,14 @@ from biped_slide.codegen import LIBRARY_STEM, compile_into_manifest, generate_so
 from biped_slide.config import ControllerConfig, ModeParams
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
-from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role, torque_limits
+from biped_slide.controller.modes import (
+    Mode,
+    mode_constraints,
+    mode_formulations,
+    mode_params,
+    mode_role,
+    torque_limits,
+)
 from biped_slide.controller.pd import saturated_rate
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -228,7 +235,7 @@ def tick_sources(
     friction_parameter = {mode: equations.role(mode_role(mode)).friction_parameter is not None for mode in Mode}
     blocks = []
     for mode in Mode:
-        arrays, block = _mode_block(mode, _mode_params(config, mode), formulations[mode], first_order[mode],
+        arrays, block = _mode_block(mode, mode_params(config, mode), formulations[mode], first_order[mode],
                                     friction_parameter[mode])  # fmt: skip
         c.append(arrays)
         blocks.append(block)
@@ -248,7 +255,7 @@ def tick_sources(
         f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
         f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {_c(st.duration)}, "
         f"{_c(st.pace_speed)}, {_c(st.exit_duration)}, {_c(st.reversal_duration)}, "
-        f"{_c(saturated_rate(_mode_params(config, Mode.STOPPING).pd_U))}}},\n"
+        f"{_c(saturated_rate(mode_params(config, Mode.STOPPING).pd_U))}}},\n"
         f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}}},\n"
         "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
     )
@@ -273,7 +280,7 @@ def tick_sources(
     for k, mode in enumerate(Mode):
         eq = equations.role(mode_role(mode))
         fn = by_name[eq.function().name()]
-        values = dict(_mode_params(config, mode).parameters)
+        values = dict(mode_params(config, mode).parameters)
         missing = [n for n in eq.parameters if n != eq.friction_parameter and n not in values]
         if missing:
             raise BipedSlideError(f"equation {eq.name!r} needs {mode_role(mode)}.parameters {missing}")
@@ -307,7 +314,7 @@ def tick_sources(
         fn = by_name[qp_function_name(mode.value)]
         names = qp_parameter_names(n_posture, eq)
         slot = {n: i for i, n in enumerate(names)}
-        values = dict(_mode_params(config, mode).parameters)
+        values = dict(mode_params(config, mode).parameters)
         idx = out_index(fn)
         c.append(
             f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n"
@@ -337,10 +344,6 @@ def tick_sources(
         files[name] = (HERE / src).read_bytes()
     files["Makefile"] = _makefile().encode()
     return TickSources(files, nq, n_act, n_posture)
-
-
-def _mode_params(config: ControllerConfig, mode: Mode) -> ModeParams:
-    return config.sliding if mode is Mode.SLIDING else config.standing
 
 
 def _makefile() -> str:
