@@ -332,12 +332,17 @@ def _recorded():
     return inputs, Mode(mode), float(mu)
 
 
+def _step_args(row: np.ndarray, nq: int) -> tuple:
+    """(q, v, force, t) of a recorded row [t, q, v, fx, fy], as views of the row (no copy)."""
+    return row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0]
+
+
 def _replay(tick: CompiledTick, inputs: np.ndarray, mode: Mode, mu: float) -> tuple[np.ndarray, list[int]]:
     nq = tick.nq
     tick.reset(mode, mu)
     taus, codes = [], []
     for row in inputs:
-        tick.q[:], tick.v[:], tick.force[:] = row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :]
+        tick.q[:], tick.v[:], tick.force[:], _ = _step_args(row, nq)
         codes.append(tick.step(row[0]))
         taus.append(tick.tau.copy())
     return np.array(taus), codes
@@ -372,7 +377,7 @@ def test_non_finite_inputs_give_the_last_good_torque_and_change_nothing(tick, mo
     ctrl.reset(mode, mu)
     got, codes = _replay(tick, held, mode, mu)
     for k, row in enumerate(held):
-        tau, rec = ctrl.step(row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        tau, rec = ctrl.step(*_step_args(row, nq))
         assert rec.force_held == (k == 60)
         assert np.max(np.abs(got[k] - tau)) <= 1e-9
 
@@ -507,7 +512,7 @@ def test_weighted_tasks_given_as_objects_are_in_the_c_tick(model) -> None:
         ctrl.reset(mode, mu)
     seen = set()
     for row in inputs:
-        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        args = _step_args(row, nq)
         tau_p, _ = py.step(*args)
         tau_c, rec_c = c.step(*args)
         assert np.max(np.abs(tau_c - tau_p)) <= 1e-9
@@ -540,7 +545,7 @@ def test_c_backend_gives_the_python_records_on_the_recorded_log(model) -> None:
     for ctrl in (py, c):
         ctrl.reset(mode, mu)
     for row in inputs:
-        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        args = _step_args(row, nq)
         tau_p, rec_p = py.step(*args)
         tau_c, rec_c = c.step(*args)
         assert np.max(np.abs(tau_c - tau_p)) <= 1e-9
@@ -572,7 +577,7 @@ def test_c_backend_takes_new_parameters_keeping_its_history(model) -> None:
             for ctrl in (py, c):
                 cfg = ctrl.config
                 ctrl.config = dataclasses.replace(cfg, sliding=dataclasses.replace(cfg.sliding, epsilon=0.05))
-        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        args = _step_args(row, nq)
         assert np.max(np.abs(c.step(*args)[0] - py.step(*args)[0])) <= 1e-9
     with pytest.raises(BipedSlideError, match="need a new controller"):
         c.config = dataclasses.replace(c.config, sliding=dataclasses.replace(c.config.sliding, equation="standing"))
@@ -715,7 +720,7 @@ def test_c_backend_keeps_friction_mu_the_estimate(model) -> None:
     for ctrl in (py, c):
         ctrl.reset(mode, mu)
     for row in inputs[:60]:
-        args = (row[1 : 1 + nq], row[1 + nq : 1 + 2 * nq], row[1 + 2 * nq :], row[0])
+        args = _step_args(row, nq)
         py.step(*args)
         _, rec = c.step(*args)
         assert c.friction.mu == rec.mu_est and abs(c.friction.mu - py.friction.mu) <= 1e-12
@@ -734,7 +739,8 @@ def test_the_extension_gives_the_ctypes_bits(model) -> None:
     rows[100] = (rows[100][0], *([math.nan] * nq), *rows[100][1 + nq :])  # an invalid state: the fallback torque
     for k, row in enumerate(rows):
         r = np.array(row)
-        args = (r[1 : 1 + nq], r[1 + nq : 1 + 2 * nq], r[1 + 2 * nq :], float(r[0]))
+        q_, v_, f_, t_ = _step_args(r, nq)
+        args = (q_, v_, f_, float(t_))
         if k % 7 == 3:  # lists and integer times take the ctypes path inside step: the same answer
             args = (list(args[0]), list(args[1]), list(args[2]), args[3])
         tau_e, rec_e = ext.step(*args)
