@@ -24,6 +24,7 @@ from biped_slide.controller.formulation import Constraint
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.pd import saturated_pd, saturated_rate
+from biped_slide.controller.rate import ParameterRate
 from biped_slide.controller.stopping import (
     ReversalBlend,
     paced_target,
@@ -80,6 +81,10 @@ class _Reversal(ctypes.Structure):
     _fields_ = [(k, D) for k in ("direction", "t_reversal", "mu_before", "mu_before_last")]
 
 
+class _ParameterRate(ctypes.Structure):
+    _fields_ = [(k, D) for k in ("U_prev", "U_dot_prev", "stage1", "value")]
+
+
 def _struct(cls, params, **extra):
     return cls(*(extra[name] if name in extra else getattr(params, name) for name, _ in cls._fields_))
 
@@ -118,6 +123,9 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_ground_mu_star_after.argtypes = [D, D, D]
     lib.bs_reversal_reset.argtypes = [P(_Reversal)]
     lib.bs_reversal_update.argtypes = [P(_Stopping), P(_Reversal), D, D, D, D, D, D, ctypes.c_int, P(D)]
+    lib.bs_parameter_rate_reset.argtypes = [P(_ParameterRate)]
+    lib.bs_parameter_rate_update.restype = D
+    lib.bs_parameter_rate_update.argtypes = [P(_ParameterRate), D, D, D, D, ctypes.c_int]
     lib.bs_saturated_pd.argtypes = [P(_PD), D, D, D, P(D), P(D)]
     lib.bs_fallback_torque.argtypes = [P(D), P(D), P(D)]
     return lib
@@ -306,6 +314,29 @@ def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
         py.reset()
         tick_lib.bs_reversal_reset(state)
     assert n_blended > 1000  # the blend ran, before and after reversals
+
+
+def test_parameter_rate_is_the_python_twin(tick_lib) -> None:
+    """ParameterRate.update on smooth signals, jumps, flight restarts and random inputs with infinities and NaNs;
+    its state after every tick too."""
+    rng = np.random.default_rng(11)
+    py, state = ParameterRate(1e-3), _ParameterRate()
+    tick_lib.bs_parameter_rate_reset(state)
+    for run in range(20):
+        T = float(rng.uniform(0.002, 0.05))
+        alpha = py.alpha(T)
+        for k in range(500):
+            U, U_dot = 0.3 * math.sin(0.01 * k * (run + 1)) + (0.1 if k > 250 else 0.0), float(rng.normal(0.0, 1.0))
+            if run % 4 == 3:
+                U, U_dot = _specials(rng, 2, 1.0)
+            restart = bool(rng.random() < 0.1)
+            want = py.update(U, U_dot, T, restart)
+            got = tick_lib.bs_parameter_rate_update(state, alpha, 1e-3, U, U_dot, restart)
+            assert _same(got, want), (run, k)
+            assert _same(state.U_prev, py._U_prev) and _same(state.U_dot_prev, py._U_dot_prev), (run, k)
+            assert _same(state.stage1, py._stage1) and _same(state.value, py.value), (run, k)
+        py.reset()
+        tick_lib.bs_parameter_rate_reset(state)
 
 
 def test_fallback_torque_is_the_clip(tick_lib, model) -> None:

@@ -101,7 +101,11 @@ class ModeParams:
     to a ``ConvergenceEquation`` or a factory of one (resolved by
     :mod:`biped_slide.equations`).  ``parameters`` are the values of the
     equation's parameters other than the friction coefficient;
-    ``constraints`` the extra rows of the mode's QP.
+    ``constraints`` the extra rows of the mode's QP.  ``parameter_rate_time_constant``
+    [s] adds to the rate of U that the PD damps (Eqs. 36-37) the part that
+    comes from the equation's friction parameter following mu*, low-passed
+    with this time constant (:mod:`biped_slide.controller.rate`); 0 is the
+    paper's rate J_U qdot.
     """
 
     equation: str
@@ -112,6 +116,7 @@ class ModeParams:
     qp: QPParams
     parameters: dict[str, float] = field(default_factory=dict)
     constraints: tuple[ConstraintSpec, ...] = ()
+    parameter_rate_time_constant: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -307,7 +312,7 @@ def _constraints(raw: Any, where: str) -> tuple[ConstraintSpec, ...]:
 
 
 def _mode(data: dict, where: str) -> ModeParams:
-    optional = {"parameters": {}, "constraints": []}
+    optional = {"parameters": {}, "constraints": [], "parameter_rate_time_constant": 0.0}
     data = {**optional, **data}
     _check_keys(data, ["equation", "epsilon", "torso", "pd_U", "pd_posture", "qp", *optional], where)
     equation = data["equation"]
@@ -317,6 +322,8 @@ def _mode(data: dict, where: str) -> ModeParams:
         )
     epsilon = _number(f"{where}.epsilon", data["epsilon"])
     _check(f"{where}.epsilon", _POSITIVE, epsilon)
+    rate_tc = _number(f"{where}.parameter_rate_time_constant", data["parameter_rate_time_constant"])
+    _check(f"{where}.parameter_rate_time_constant", _NONNEGATIVE, rate_tc)
     params = data["parameters"]
     if not isinstance(params, dict):
         raise ConfigError(f"{where}.parameters must be a table of numbers, got {params!r}")
@@ -329,6 +336,7 @@ def _mode(data: dict, where: str) -> ModeParams:
         qp=_build(QPParams, data["qp"], f"{where}.qp"),
         parameters={str(k): _number(f"{where}.parameters.{k}", v) for k, v in params.items()},
         constraints=_constraints(data["constraints"], f"{where}.constraints"),
+        parameter_rate_time_constant=rate_tc,
     )
     qp = mode.qp
     if not qp.alpha_min < qp.alpha_max:

@@ -68,6 +68,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_pd, saturated_rate
+from biped_slide.controller.rate import ParameterRate
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
 from biped_slide.controller.stopping import ReversalBlend, paced_target, planned_duration, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
@@ -278,6 +279,11 @@ class BalanceController:
         # each mode's equation's parameters by name: the friction parameter gets mu* (mu_0 standing), the
         # others the values of sliding.parameters / standing.parameters
         self._friction_parameter = {mode_: eq.friction_parameter for mode_, eq in mode_eqs.items()}
+        # U's rate from its friction parameter (controller.rate): where the equation has one, tracked in position
+        self._parameter_rate = ParameterRate(dt)
+        self._rate_applies = {
+            mode_: eq.friction_parameter is not None and eq.order != 1 for mode_, eq in mode_eqs.items()
+        }
         self._first_order = {mode_: eq.order == 1 for mode_, eq in mode_eqs.items()}
         self._eq_params: dict[Mode, dict[str, float] | None] = {
             mode_: self._equation_parameters(mode_, eq) for mode_, eq in mode_eqs.items()
@@ -580,6 +586,7 @@ class BalanceController:
         self._force_last = np.zeros(2)
         self._torso_integral = 0.0
         self._U_prev: float | None = None
+        self._parameter_rate.reset()
         self.last_problem = None
         self.last_solution = None
         if self._ctick is not None:
@@ -691,6 +698,7 @@ class BalanceController:
         if switched:
             self._u_error_prev = math.inf
             self._torso_integral = 0.0
+            self._parameter_rate.reset()
         mode = self.switch.mode
         p = self._mode_params[mode]
         fr = cfg.friction
@@ -721,6 +729,8 @@ class BalanceController:
             self._U_prev = U
         else:
             U_dot = float(eq.J_U @ dqp)
+            if self._rate_applies[mode]:  # + the part from the friction parameter (time constant 0: the paper's)
+                U_dot += self._parameter_rate.update(U, U_dot, p.parameter_rate_time_constant, flight)
         if marks is not None:
             marks.append(_ns())
 

@@ -60,6 +60,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_rate
+from biped_slide.controller.rate import ParameterRate
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -135,7 +136,7 @@ class TickSources:
 
 
 def _mode_block(
-    mode: Mode, p: ModeParams, f: Formulation, first_order: bool, equation_friction: bool
+    mode: Mode, p: ModeParams, f: Formulation, first_order: bool, equation_friction: bool, dt: float
 ) -> tuple[str, str]:
     """The constant arrays of one mode's QP and its bs_mode_params initialiser."""
     lay = f.layout
@@ -149,13 +150,14 @@ def _mode_block(
     torso = ", ".join(_c(getattr(t, k)) for k in names)
     pd = [", ".join(_c(getattr(x, k)) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")) for x in (pu, pp)]
     sliding_contact = 0 if mode is Mode.STANDING else 1
+    rate_alpha = ParameterRate(dt).alpha(p.parameter_rate_time_constant)  # as the Python tick computes it
     block = (
         f"        {{ /* {key} */\n"
         f"            {_c(p.epsilon)}, {_c(p.qp.alpha_min)}, {_c(p.qp.alpha_max)},\n"
         f"            {{{torso}}},\n"
         f"            {{{pd[0]}}},\n"
         f"            {{{pd[1]}}},\n"
-        f"            {sliding_contact}, {int(first_order)}, {int(equation_friction)},\n"
+        f"            {sliding_contact}, {int(first_order)}, {int(equation_friction)}, {_c(rate_alpha)},\n"
         f"            {{{lay.n}, {f.n_eq}, {f.n_in}, {lay.tau.start}, {lay.blocks['delta_U'].start}, "
         f"{lay.blocks['delta_q'].start}, {int(bool(f.cost_blocks))}, H0_{key}, g0_{key}, lower_{key}, upper_{key}}},\n"
         f"        }}"
@@ -236,7 +238,7 @@ def tick_sources(
     blocks = []
     for mode in Mode:
         arrays, block = _mode_block(mode, mode_params(config, mode), formulations[mode], first_order[mode],
-                                    friction_parameter[mode])  # fmt: skip
+                                    friction_parameter[mode], dt)  # fmt: skip
         c.append(arrays)
         blocks.append(block)
     fr, sw, st, gr = config.friction, config.switch, config.stopping, config.ground

@@ -42,6 +42,7 @@ struct bs_tick {
     /* BalanceController */
     double u_error_prev, tau_last[BS_NACT], force_last[2], U_prev; /* U_prev NAN: None */
     double torso_integral;
+    bs_parameter_rate rate; /* ParameterRate */
     int contact_seen;
     mode_qp qp[BS_N_MODES];
     /* work */
@@ -245,6 +246,32 @@ int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, do
     return 1;
 }
 
+/* rate.ParameterRate.reset. */
+void bs_parameter_rate_reset(bs_parameter_rate *r)
+{
+    r->U_prev = NAN;
+    r->U_dot_prev = NAN;
+    r->stage1 = 0.0;
+    r->value = 0.0;
+}
+
+/* rate.ParameterRate.update with a = alpha > 0: the change of U less the trapezoid rule's from q, two stages;
+ * restart (in flight) forgets the filter and starts U's history at this tick. */
+double bs_parameter_rate_update(bs_parameter_rate *r, double alpha, double dt, double U, double U_dot, int restart)
+{
+    if (restart) {
+        bs_parameter_rate_reset(r);
+    } else if (!isnan(r->U_prev)) {
+        double raw = (U - r->U_prev) / dt - 0.5 * (U_dot + r->U_dot_prev);
+        if (isfinite(raw)) {
+            r->stage1 += alpha * (raw - r->stage1);
+            r->value += alpha * (r->stage1 - r->value);
+        }
+    }
+    r->U_prev = U, r->U_dot_prev = U_dot;
+    return r->value;
+}
+
 /* torso.torso_recovery_coefficient (Eqs. 21-22). */
 void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_prev, double *beta_E, double *beta_U)
 {
@@ -351,6 +378,7 @@ int bs_tick_reset(bs_tick *s, int mode, double mu)
     s->force_last[0] = s->force_last[1] = 0.0;
     s->U_prev = NAN;
     s->torso_integral = 0.0;
+    bs_parameter_rate_reset(&s->rate);
     s->slope = 0.0; /* GroundEstimate.reset: flat, the friction unknown */
     s->ground_mu = INFINITY;
     bs_reversal_reset(&s->reversal);
@@ -508,6 +536,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     if (switched) {
         s->u_error_prev = INFINITY;
         s->torso_integral = 0.0;
+        bs_parameter_rate_reset(&s->rate);
     }
     mode = s->mode;
     p = &par->mode[mode];
@@ -533,6 +562,9 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     } else {
         U_dot = 0.0;
         for (j = 0; j < BS_NQ - BS_NBASE; ++j) U_dot += s->J_U[j] * v[BS_NBASE + j];
+        /* + the part from the friction parameter (ParameterRate; alpha 0: the paper's J_U qdot) */
+        if (p->equation_friction && p->parameter_rate_alpha != 0.0)
+            U_dot += bs_parameter_rate_update(&s->rate, p->parameter_rate_alpha, par->dt, U, U_dot, flight);
     }
     /* torso recovery and the equilibrium target (Eqs. 21-27), paced while stopping */
     bs_torso_coefficient(&p->torso, E, s->u_error_prev, &beta_E, &beta_U);

@@ -78,6 +78,8 @@ typedef struct { double slope_speed, stick_margin, alpha; } bs_ground_params; /*
                  1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes it */
 /* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
 typedef struct { double direction, t_reversal, mu_before, mu_before_last; } bs_reversal;
+/* The state of rate.ParameterRate: U_prev NAN before a tick of the mode. */
+typedef struct { double U_prev, U_dot_prev, stage1, value; } bs_parameter_rate;
 
 /* One mode's QP (a Formulation of biped_slide.controller.formulation, eliminated-force form). */
 typedef struct {
@@ -95,6 +97,8 @@ typedef struct {
     int sliding_contact;           /* 1: the sliding contact (mu_used = mu*), 0: the fixed foot (friction_margin mu_0) */
     int first_order;               /* the equation's U has a velocity term: the task is tracked in velocity */
     int equation_friction;         /* the equation has a friction parameter (it gets mu_equation each tick) */
+    double parameter_rate_alpha;   /* 1 - exp(-dt / parameter_rate_time_constant), 0 when that is 0: the gain of
+                                      each stage of rate.ParameterRate (the paper's U rate J_U qdot at 0) */
     bs_qp_layout qp;
 } bs_mode_params;
 
@@ -168,6 +172,9 @@ double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, dou
 void bs_reversal_reset(bs_reversal *r);
 int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, double com_speed, double foot_speed,
                        double accel, double mu_est, double mu_after, int can_stick, double *mu_equation);
+/* ParameterRate.reset and .update (alpha > 0): r after this tick, the part of U's rate from its parameters. */
+void bs_parameter_rate_reset(bs_parameter_rate *r);
+double bs_parameter_rate_update(bs_parameter_rate *r, double alpha, double dt, double U, double U_dot, int restart);
 void bs_torso_coefficient(const bs_torso_params *p, double E, double u_error_prev, double *beta_E,
                           double *beta_U);                                     /* torso.torso_recovery_coefficient */
 double bs_torso_angle_error(const bs_torso_params *p, double theta);          /* torso.torso_angle_error */
