@@ -24,7 +24,7 @@ from biped_slide.controller.formulation import Constraint
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.pd import saturated_pd, saturated_rate
-from biped_slide.controller.rate import ParameterRate
+from biped_slide.controller.rate import ParameterRate, stage_gain
 from biped_slide.controller.stopping import (
     ReversalBlend,
     paced_target,
@@ -324,7 +324,7 @@ def test_parameter_rate_is_the_python_twin(tick_lib) -> None:
     tick_lib.bs_parameter_rate_reset(state)
     for run in range(20):
         T = float(rng.uniform(0.002, 0.05))
-        alpha = py.alpha(T)
+        alpha = stage_gain(T, 1e-3)
         for k in range(500):
             U, U_dot = 0.3 * math.sin(0.01 * k * (run + 1)) + (0.1 if k > 250 else 0.0), float(rng.normal(0.0, 1.0))
             if run % 4 == 3:

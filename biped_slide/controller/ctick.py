@@ -60,7 +60,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_rate
-from biped_slide.controller.rate import ParameterRate
+from biped_slide.controller.rate import stage_gain
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -150,7 +150,7 @@ def _mode_block(
     torso = ", ".join(_c(getattr(t, k)) for k in names)
     pd = [", ".join(_c(getattr(x, k)) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")) for x in (pu, pp)]
     sliding_contact = 0 if mode is Mode.STANDING else 1
-    rate_alpha = ParameterRate(dt).alpha(p.parameter_rate_time_constant)  # as the Python tick computes it
+    rate_alpha = stage_gain(p.parameter_rate_time_constant, dt)  # as the Python tick computes it
     block = (
         f"        {{ /* {key} */\n"
         f"            {_c(p.epsilon)}, {_c(p.qp.alpha_min)}, {_c(p.qp.alpha_max)},\n"

@@ -27,6 +27,11 @@ from __future__ import annotations
 import math
 
 
+def stage_gain(time_constant: float, dt: float) -> float:
+    """Each low-pass stage's gain a = 1 - exp(-dt / T) after a period dt (0 for T = 0: no rate)."""
+    return 0.0 if time_constant <= 0.0 else 1.0 - math.exp(-dt / time_constant)
+
+
 class ParameterRate:
     """The part r of U's rate that comes from the equation's parameters, low-passed.
 
@@ -40,8 +45,6 @@ class ParameterRate:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         self.dt = dt
-        self._time_constant = 0.0
-        self._alpha = 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -50,13 +53,6 @@ class ParameterRate:
         self._U_dot_prev = math.nan
         self._stage1 = 0.0
         self.value = 0.0
-
-    def alpha(self, time_constant: float) -> float:
-        """Each stage's gain a = 1 - exp(-dt / T) (0 for T = 0)."""
-        if time_constant != self._time_constant:
-            self._time_constant = time_constant
-            self._alpha = 0.0 if time_constant <= 0.0 else 1.0 - math.exp(-self.dt / time_constant)
-        return self._alpha
 
     def update(self, U: float, U_dot: float, time_constant: float, restart: bool = False) -> float:
         """r after this tick, m/s (or U's unit per second).
@@ -74,7 +70,7 @@ class ParameterRate:
             contact there is no friction estimate to follow, and the landing's impact makes mu* jump: a step
             for the PD's position loop, not a rate.
         """
-        a = self.alpha(time_constant)
+        a = stage_gain(time_constant, self.dt)
         if a == 0.0:
             return 0.0
         if restart:
