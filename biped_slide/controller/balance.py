@@ -147,6 +147,32 @@ class _QPInputs:
     equation: tuple[tuple[int, float], ...]
 
 
+@dataclass(frozen=True)
+class NativeTick:
+    """A controller's C tick, for a closed loop that calls it from C (a compiled engine's loop).
+
+    The addresses stay valid while the controller lives and keeps its tick
+    (:meth:`BalanceController.set_params` builds a new one: ask again).
+
+    Attributes
+    ----------
+    function, state : int
+        Addresses of ``bs_tick_step_packed`` and of the controller's tick state.
+    inputs, tau : int
+        Addresses of a packed input buffer [q, v, F_x, F_y, t] (2 nq + 3 doubles) and of a torque
+        buffer (n_act doubles) the loop may use.
+    record_size : int
+        Bytes of one ``bs_tick_record``; a loop writes one per tick, one after the other, and
+        :meth:`BalanceController.native_records` reads them.
+    """
+
+    function: int
+    state: int
+    inputs: int
+    tau: int
+    record_size: int
+
+
 _NAN = float("nan")
 _MODE_NAMES = tuple(mode_.value for mode_ in C_MODES)
 _ns = time.perf_counter_ns
@@ -423,6 +449,51 @@ class BalanceController:
                 self.friction.mu = rec.mu_est  # the C estimator's state after the tick: friction.mu reads it
                 return tau, rec
         return self._step_ctypes(q, v, contact_force, t)
+
+    def native_tick(self) -> NativeTick | None:
+        """This controller's C tick for a loop in C, or None (the Python backend, or no CPython extension).
+
+        The loop calls ``function(state, inputs, tau, record)`` once per
+        tick, as :meth:`step` would with the same inputs, and hands the
+        records to :meth:`native_records`.
+        """
+        ct = self._ctick
+        if ct is None or self._c_python is None:
+            return None
+        return NativeTick(
+            function=ctypes.cast(ct._step, ctypes.c_void_p).value,
+            state=ct.state,
+            inputs=ct.inputs.ctypes.data,
+            tau=ct.tau.ctypes.data,
+            record_size=ct.record_nbytes,
+        )
+
+    def native_records(self, buffer: np.ndarray, count: int) -> list[TickRecord]:
+        """The records of the first ``count`` ticks a C loop ran with :meth:`native_tick`, in order.
+
+        ``buffer`` holds them, one ``NativeTick.record_size`` bytes after the
+        other (a C-contiguous array of at least ``count`` records).  The
+        controller then reads as after the last of them through :meth:`step`
+        (``friction.mu``, :attr:`last_problem`, :attr:`last_solution`).
+        """
+        ct = self._ctick
+        if ct is None or self._c_python is None:
+            raise BipedSlideError("native_records needs the C tick through its extension (native_tick is None)")
+        count = int(count)
+        if count < 0 or not buffer.flags.c_contiguous or buffer.nbytes < count * ct.record_nbytes:
+            raise BipedSlideError(
+                f"buffer of {buffer.nbytes} bytes (contiguous: {buffer.flags.c_contiguous}) cannot hold "
+                f"{count} records of {ct.record_nbytes} bytes"
+            )
+        records = ct.extension_records(self._c_python, buffer, count)
+        if records:
+            self.friction.mu = records[-1].mu_est
+            ints = buffer.view(np.uint8)[: count * ct.record_nbytes].reshape(count, ct.record_nbytes)
+            ints = ints[:, 8 * ct.record_doubles.size :].copy().view(np.int32)  # (count, 8)
+            assembled = np.flatnonzero(ints[:, 3] != 3)  # a QP was assembled (not an invalid input)
+            if assembled.size:
+                self._c_ints = tuple(int(x) for x in ints[assembled[-1]])
+        return records
 
     def _step_ctypes(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
         """:meth:`step` in C (bs_tick_step) through ctypes: one foreign call, the record read from its struct."""

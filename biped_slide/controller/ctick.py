@@ -520,6 +520,8 @@ class CompiledTick:
         if not self.state:
             raise CodegenError(f"bs_tick_init failed in {library}")
         rec = _Record(n_act, n_posture)
+        #: Bytes of one bs_tick_record.
+        self.record_nbytes = rec.nbytes
         self._rec_bytes = np.zeros(rec.nbytes // 8, dtype=np.float64)
         self.record_doubles = self._rec_bytes[: rec.n_double]
         self.record_ints = self._rec_bytes[rec.n_double :].view(np.int32)
@@ -554,6 +556,14 @@ class CompiledTick:
             self.n_act, self.n_posture, self.record_doubles.size, record_type, mode_names, status_names, self.tau,
             self,
         )  # fmt: skip
+
+    @staticmethod
+    def extension_records(step, buffer: np.ndarray, count: int) -> list:
+        """The records of ``count`` bs_tick_record structs in ``buffer``, built as ``step`` builds one.
+
+        ``step`` is a function of :meth:`python_step`; ``buffer`` holds the structs one after the other.
+        """
+        return python_extension().records(step, buffer.ctypes.data, count)
 
     def reset(self, mode: Mode, mu: float | None) -> None:
         """bs_tick_reset."""

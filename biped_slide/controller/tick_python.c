@@ -13,6 +13,10 @@
  * as a tuple, or None when the tick assembled no QP (an invalid input).  It returns None, doing
  * nothing, for inputs it does not take as they are (lists, other dtypes or shapes, a t that is
  * not a float): the caller then converts them on the ctypes path, whose checks name the bad value.
+ *
+ * records(step, address, count) builds the TickRecords of `count` record structs that a loop in C
+ * (a compiled engine's, calling the tick itself) wrote one after the other at `address`, as step()
+ * builds its own.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -80,22 +84,8 @@ static PyObject *name_at(PyObject *names, int i) {
 
 #define N_FIELDS 31
 
-static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 4) {
-        PyErr_Format(PyExc_TypeError, "step(q, v, force, t) takes 4 arguments, got %zd", nargs);
-        return NULL;
-    }
-    binding *b = (binding *)PyCapsule_GetPointer(capsule, "bs_tick_binding");
-    if (b == NULL) return NULL;
-    Py_ssize_t nq = b->nq;
-    if (!PyFloat_Check(args[3]) || !read_vector(args[0], b->inputs, nq) ||
-        !read_vector(args[1], b->inputs + nq, nq) || !read_vector(args[2], b->inputs + 2 * nq, 2))
-        Py_RETURN_NONE;
-    b->inputs[2 * nq + 2] = PyFloat_AS_DOUBLE(args[3]);
-    b->fn(b->state, b->inputs, b->tau, b->doubles);
-
-    const double *d = b->doubles;
-    const int *i = b->ints;
+/* The TickRecord of one bs_tick_record struct: its doubles d and its 8 ints i (a new reference, or NULL). */
+static PyObject *make_record(const binding *b, const double *d, const int *i) {
     Py_ssize_t np_ = b->n_posture, k = 15, i_U = k + 3 * np_, i_fx = i_U + 1 + np_;
     PyObject *f[N_FIELDS];
     int n = 0;
@@ -117,11 +107,30 @@ static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs
     f[n++] = float_tuple(d + i_fx + 2, b->n_act);
     f[n++] = PyBool_FromLong(i[6] == 1);
     f[n++] = PyBool_FromLong(i[7] == 1);
-    PyObject *record = NULL, *tau = NULL, *ints = NULL, *out = NULL;
+    PyObject *record = NULL;
     int failed = 0;
     for (int j = 0; j < n; j++) failed |= f[j] == NULL;
     if (!failed) record = PyObject_Vectorcall(b->record_type, f, (size_t)n, NULL);
     for (int j = 0; j < n; j++) Py_XDECREF(f[j]);
+    return record;
+}
+
+static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "step(q, v, force, t) takes 4 arguments, got %zd", nargs);
+        return NULL;
+    }
+    binding *b = (binding *)PyCapsule_GetPointer(capsule, "bs_tick_binding");
+    if (b == NULL) return NULL;
+    Py_ssize_t nq = b->nq;
+    if (!PyFloat_Check(args[3]) || !read_vector(args[0], b->inputs, nq) ||
+        !read_vector(args[1], b->inputs + nq, nq) || !read_vector(args[2], b->inputs + 2 * nq, 2))
+        Py_RETURN_NONE;
+    b->inputs[2 * nq + 2] = PyFloat_AS_DOUBLE(args[3]);
+    b->fn(b->state, b->inputs, b->tau, b->doubles);
+
+    const int *i = b->ints;
+    PyObject *record = make_record(b, b->doubles, i), *tau = NULL, *ints = NULL, *out = NULL;
     if (record == NULL) return NULL;
     tau = PyObject_CallNoArgs(b->tau_copy);
     if (i[3] != 3) { /* a QP was assembled (not an invalid input) */
@@ -198,10 +207,48 @@ static PyObject *bind(PyObject *self, PyObject *args) {
     return function;
 }
 
+
+/* records(step, address, count): the TickRecords of `count` consecutive bs_tick_record structs at
+ * `address` (a buffer the caller owns, each struct of the size of the step's record buffer), built as
+ * step() builds its record: the log of ticks run in C by another loop (a compiled engine's). */
+static PyObject *records(PyObject *self, PyObject *args) {
+    PyObject *fn, *where;
+    Py_ssize_t count;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOn", &fn, &where, &count)) return NULL;
+    if (!PyCFunction_Check(fn) || PyCFunction_GET_SELF(fn) == NULL ||
+        !PyCapsule_IsValid(PyCFunction_GET_SELF(fn), "bs_tick_binding")) {
+        PyErr_SetString(PyExc_TypeError, "records: the first argument must be a step function made by bind()");
+        return NULL;
+    }
+    if (count < 0) {
+        PyErr_Format(PyExc_ValueError, "records: count must be >= 0, got %zd", count);
+        return NULL;
+    }
+    const binding *b = (const binding *)PyCapsule_GetPointer(PyCFunction_GET_SELF(fn), "bs_tick_binding");
+    if (count == 0) return PyList_New(0);
+    const char *base = (const char *)address(where, "the records");
+    if (base == NULL) return NULL;
+    size_t stride = (size_t)b->n_double * sizeof(double) + 8 * sizeof(int);
+    PyObject *list = PyList_New(count);
+    if (list == NULL) return NULL;
+    for (Py_ssize_t k = 0; k < count; k++) {
+        const double *d = (const double *)(base + (size_t)k * stride);
+        PyObject *record = make_record(b, d, (const int *)(d + b->n_double));
+        if (record == NULL) {
+            Py_DECREF(list);
+            return NULL;
+        }
+        PyList_SET_ITEM(list, k, record);
+    }
+    return list;
+}
+
 static PyMethodDef methods[] = {
     {"bind", bind, METH_VARARGS,
      "bind(fn, state, inputs, tau, record, nq, n_act, n_posture, n_double, record_type, mode_names, "
      "status_names, tau_array, owner) -> step"},
+    {"records", records, METH_VARARGS, "records(step, address, count) -> list of records (see the function)"},
     {NULL, NULL, 0, NULL},
 };
 

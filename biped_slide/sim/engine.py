@@ -15,9 +15,13 @@ plane (x forward, y up), N.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from biped_slide.controller.balance import BalanceController, TickRecord
 
 
 @runtime_checkable
@@ -68,4 +72,49 @@ class Engine(Protocol):
 
     def close(self) -> None:
         """Release what the engine holds (a physics server, a window); idempotent."""
+        ...
+
+
+@dataclass(frozen=True)
+class LoopChunk:
+    """Ticks of the closed loop an engine ran in compiled code (:meth:`NativeLoop.run_native`).
+
+    Attributes
+    ----------
+    records : list of TickRecord
+        The controller's record of each tick.
+    q, v : numpy.ndarray
+        (ticks, nq): the state each tick's controller was given.
+    force : numpy.ndarray
+        (ticks, 2): the contact force it was given, N.
+    mu_true : numpy.ndarray
+        (ticks,): the friction under the foot at each tick.
+    next_force : numpy.ndarray
+        The force the next tick is given (that of the last step), N.
+    """
+
+    records: list[TickRecord]
+    q: np.ndarray
+    v: np.ndarray
+    force: np.ndarray
+    mu_true: np.ndarray
+    next_force: np.ndarray
+
+
+@runtime_checkable
+class NativeLoop(Protocol):
+    """An engine that can also run the closed loop itself, with a controller's C tick, in compiled code.
+
+    :func:`~biped_slide.sim.runner.run_closed_loop` uses it when the
+    controller has a C tick (:meth:`BalanceController.native_tick`) and
+    :meth:`can_run_native` says yes; the log is the same, bit for bit, as
+    that of its Python loop over :meth:`Engine.step`.
+    """
+
+    def can_run_native(self) -> bool:
+        """Whether :meth:`run_native` can run now (the engine's compiled step, no Python callback per step)."""
+        ...
+
+    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
+        """At most ``n`` ticks from the force ``force``: fewer when the robot fell in the last one."""
         ...

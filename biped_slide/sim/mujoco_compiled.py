@@ -60,6 +60,17 @@ class _World(ctypes.Structure):
     ]  # fmt: skip
 
 
+class Loop(ctypes.Structure):
+    """ctypes mirror of ``bs_mj_loop`` (``mujoco_step.c``): the closed loop of :meth:`CompiledMuJoCoStep.run`."""
+
+    _fields_ = [
+        ("tick", _P), ("tick_state", _P), ("inputs", _P), ("tau", _P), ("records", _P),
+        ("record_size", ctypes.c_long), ("log_q", _P), ("log_v", _P), ("log_force", _P), ("log_mu", _P),
+        ("force", _D * 2), ("airborne", _D), ("dt", _D), ("max_airborne", _D), ("mu", _D),
+        ("ticks", ctypes.c_long), ("torso", _I),
+    ]  # fmt: skip
+
+
 def _mujoco_library() -> Path:
     """The ``libmujoco`` shared library of the installed ``mujoco`` package."""
     directory = Path(mujoco.__file__).parent
@@ -92,6 +103,11 @@ def _library() -> ctypes.CDLL:
     lib.bs_mj_step.argtypes = [_P, _P, _P, _P, _D]
     lib.bs_mj_friction_at.argtypes = [_P, _D]
     lib.bs_mj_friction_at.restype = _D
+    lib.bs_mj_loop_size.restype = ctypes.c_size_t
+    if lib.bs_mj_loop_size() != ctypes.sizeof(Loop):
+        raise CodegenError(f"{path}: bs_mj_loop has {lib.bs_mj_loop_size()} bytes, its mirror {ctypes.sizeof(Loop)}")
+    lib.bs_mj_run.argtypes = [_P, _P, _P, _P, ctypes.c_long]
+    lib.bs_mj_run.restype = ctypes.c_long
     return lib
 
 
@@ -242,6 +258,22 @@ class CompiledMuJoCoStep:
     def step(self, mu: float) -> None:
         """``bs_mj_step`` with :attr:`tau`: a whole step (``mu`` the friction, unless it varies along the ground)."""
         self._check(self._step(self._m, self._d, self._w, self._tau_p, mu))
+
+    def run(self, loop: Loop, n: int) -> int:
+        """``bs_mj_run``: at most ``n`` ticks of ``loop``'s C controller and this step; the ticks run.
+
+        Fewer than ``n`` when the robot fell (the last tick is the one after
+        which ``MuJoCoWorld.fall_reason`` names the fall).
+
+        Raises
+        ------
+        CodegenError
+            For a status of :meth:`step` (the torques were not finite, or the foot had too many contacts).
+        """
+        done = int(self.lib.bs_mj_run(self._m, self._d, self._w, ctypes.byref(loop), n))
+        if done < 0:
+            self._check(done)
+        return done
 
     def friction_at(self, x: float) -> float:
         """The friction along the ground at x, computed in C (with ``friction`` given)."""

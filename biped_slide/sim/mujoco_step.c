@@ -10,6 +10,7 @@
  * the friction at the foot being computed between the two by the caller (any function of x), or by
  * bs_mj_step itself for a friction along the ground (FrictionAlong: the sine of the arc length).
  * Nothing is allocated: the solve's scratch is taken from MuJoCo's own stack in mjData.
+ * bs_mj_run runs the closed loop itself for a number of ticks: a C controller's tick, then bs_mj_step.
  *
  * Built against the headers and the libmujoco of the installed `mujoco` package (the same
  * library the Python bindings loaded), whose mjModel and mjData the caller passes by address.
@@ -290,3 +291,63 @@ int bs_mj_step(mjModel *m, mjData *d, bs_mj_world *w, const double *tau, double 
 
 /* The friction along the ground at x (friction_kind 1), for a reset. */
 double bs_mj_friction_at(const bs_mj_world *w, double x) { return friction_at(w, x); }
+
+/* ------------------------------------------------------------------ the closed loop in C */
+
+/* A C controller's tick (bs_tick_step_packed of a generated tick library): its state, the packed input
+ * [q (nq), v (nq), F_x, F_y, t], the torque it writes (nu) and its record (bs_tick_record). */
+typedef int (*bs_mj_tick)(void *state, const double *in, double *tau, void *record);
+
+/* Keep in step with _Loop in mujoco_compiled.py. */
+typedef struct {
+    bs_mj_tick tick;
+    void *tick_state;
+    double *in;            /* 2 nq + 3: the tick's packed input */
+    double *tau;           /* nu: the tick's torque */
+    char *records;         /* n records of record_size bytes */
+    long record_size;
+    double *log_q, *log_v; /* n x nq: the state each tick's controller saw */
+    double *log_force;     /* n x 2: the force it saw */
+    double *log_mu;        /* n: the friction at the foot at that tick */
+    double force[2];       /* the force the next tick sees (in and out) */
+    double airborne;       /* s the foot has been off the ground (in and out) */
+    double dt, max_airborne, mu;  /* mu: the friction when it is constant (friction_kind 0) */
+    long ticks;            /* ticks run since the reset (in and out): t = ticks dt */
+    int torso;             /* the torso angle's index in q */
+} bs_mj_loop;
+
+size_t bs_mj_loop_size(void) { return sizeof(bs_mj_loop); }
+
+/* The closed loop of sim/runner.py's _loop for at most n ticks: each tick the controller's tick on the
+ * state, the force of the last step and t, then bs_mj_step with its torque (so the same bits as the
+ * Python loop over MuJoCoWorld.step). It stops after the step from which MuJoCoWorld.fall_reason
+ * would name a fall: the torso beyond 90 degrees, another geom on the ground, a joint below the
+ * ground, or the foot off the ground for longer than max_airborne.
+ * Returns the ticks run, or a negative status of bs_mj_step (that tick's step not done). */
+long bs_mj_run(mjModel *m, mjData *d, bs_mj_world *w, bs_mj_loop *loop, long n) {
+    const int nq = w->nq;
+    double *in = loop->in;
+    for (long k = 0; k < n; k++) {
+        memcpy(in, w->q, sizeof(double) * (size_t)nq);
+        memcpy(in + nq, w->v, sizeof(double) * (size_t)nq);
+        in[2 * nq] = loop->force[0];
+        in[2 * nq + 1] = loop->force[1];
+        in[2 * nq + 2] = (double)loop->ticks * loop->dt;
+        loop->tick(loop->tick_state, in, loop->tau, loop->records + k * loop->record_size);
+        memcpy(loop->log_q + k * nq, w->q, sizeof(double) * (size_t)nq);
+        memcpy(loop->log_v + k * nq, w->v, sizeof(double) * (size_t)nq);
+        loop->log_force[2 * k] = loop->force[0];
+        loop->log_force[2 * k + 1] = loop->force[1];
+        loop->log_mu[k] = w->mu;
+        int status = bs_mj_step(m, d, w, loop->tau, loop->mu);
+        if (status) return status;
+        loop->ticks++;
+        loop->airborne = w->foot_contact ? 0.0 : loop->airborne + loop->dt;
+        loop->force[0] = w->force[0];
+        loop->force[1] = w->force[1];
+        if (fabs(w->q[loop->torso]) > 3.141592653589793 / 2 || w->nothers > 0 || w->below >= 0 ||
+            loop->airborne > loop->max_airborne + 1e-12)
+            return k + 1;
+    }
+    return n;
+}

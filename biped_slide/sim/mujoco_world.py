@@ -72,6 +72,7 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -81,7 +82,11 @@ from biped_slide import build
 from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
+from biped_slide.sim.engine import LoopChunk
 from biped_slide.sim.terrain import FrictionAlong, Terrain
+
+if TYPE_CHECKING:
+    from biped_slide.controller.balance import BalanceController
 
 #: Depth of the terrain boxes, their half width across the plane and their extension past a concave kink, m.
 BOX_DEPTH = 1.0
@@ -871,6 +876,62 @@ class MuJoCoWorld:
         self._others = c.others
         self.force = np.array(c.force)
         return self.force.copy()
+
+    def can_run_native(self) -> bool:
+        """Whether :meth:`run_native` can run: the compiled step, a friction it computes, no push."""
+        return self._c is not None and self._push is None and (self._mu_const is not None or self._c_friction)
+
+    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
+        """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
+
+        Each tick is what the runner's Python loop does over :meth:`step`:
+        the controller's tick on q, v, ``force`` (then the last step's force)
+        and t, then the step with its torque; the same bits, one foreign
+        call for all of them (``bs_mj_run`` in ``mujoco_step.c``).  It
+        stops after the step from which :meth:`fall_reason` names a fall.
+
+        Raises
+        ------
+        BipedSlideError
+            When it cannot run (:meth:`can_run_native`, or a controller without a C tick).
+        """
+        from biped_slide.sim.mujoco_compiled import Loop
+
+        tick = controller.native_tick()
+        if tick is None or not self.can_run_native():
+            raise BipedSlideError(
+                "run_native needs the compiled MuJoCo step with a friction it computes, no push, and a "
+                f"controller with a C tick (world backend {self.backend!r}, C tick {tick is not None})"
+            )
+        n = int(n)
+        if n < 1:
+            raise BipedSlideError(f"n must be a positive number of ticks, got {n!r}")
+        f = np.asarray(force, dtype=float).reshape(2)
+        nq = self.model.nq
+        q, v, forces, mu = np.empty((n, nq)), np.empty((n, nq)), np.empty((n, 2)), np.empty(n)
+        records = np.empty(n * tick.record_size // 8)  # record_size is 8 doubles' multiple (ctick._Record)
+        c = self._c
+        loop = Loop(
+            tick=tick.function, tick_state=tick.state, inputs=tick.inputs, tau=tick.tau,
+            records=records.ctypes.data, record_size=tick.record_size, log_q=q.ctypes.data, log_v=v.ctypes.data,
+            log_force=forces.ctypes.data, log_mu=mu.ctypes.data, force=(float(f[0]), float(f[1])),
+            airborne=self.airborne_time, dt=self.dt, max_airborne=self.max_airborne,
+            mu=0.0 if self._mu_const is None else self._mu_const, ticks=self._ticks, torso=N_BASE,
+        )  # fmt: skip
+        done = c.run(loop, n)
+        # the Python state of the world after those steps, as step() leaves it
+        self._ticks = int(loop.ticks)
+        self.t = self._ticks * self.dt
+        self._foot_contact = c.foot_contact
+        self.airborne_time = float(loop.airborne)
+        self._others = c.others
+        self.force = np.array(c.force)
+        if self._c_friction:
+            self._mu = c.world.mu
+        return LoopChunk(
+            records=controller.native_records(records, done), q=q[:done], v=v[:done], force=forces[:done],
+            mu_true=mu[:done], next_force=self.force.copy(),
+        )  # fmt: skip
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None.

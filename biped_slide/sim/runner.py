@@ -12,8 +12,11 @@ import numpy as np
 from biped_slide.controller.balance import BalanceController, TickRecord
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
-from biped_slide.sim.engine import Engine
+from biped_slide.sim.engine import Engine, NativeLoop
 from biped_slide.sim.faults import FaultConfig, Sensors, push_point
+
+#: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.engine.NativeLoop`).
+NATIVE_CHUNK = 250
 
 
 @dataclass
@@ -80,6 +83,7 @@ def run_closed_loop(
     engine: str = "",
     faults: FaultConfig | None = None,
     seed: int = 0,
+    native: bool = True,
 ) -> RunLog:
     """Run ``duration`` seconds; stop early at a fall.
 
@@ -90,6 +94,9 @@ def run_closed_loop(
     controller, clips the delivered torque to ``torque_scale`` times the
     controller's limits, and pushes the torso (the engine must have
     ``apply_external_force`` and ``clear_external_force`` for a push).
+    Without faults, an engine that can run the loop itself in compiled code
+    with the controller's C tick (:class:`~biped_slide.sim.engine.NativeLoop`)
+    does, unless ``native`` is False; the log is the same, bit for bit.
     """
     faults = faults or FaultConfig()
     if faults.pushes and not hasattr(sim, "apply_external_force"):
@@ -104,7 +111,7 @@ def run_closed_loop(
     start = time.perf_counter()
     try:
         if faults == FaultConfig():
-            _loop(controller, sim, n, log, progress)
+            _loop(controller, sim, n, log, progress, native)
         else:
             _faulty_loop(controller, sim, n, log, progress, faults, seed)
     finally:
@@ -114,7 +121,31 @@ def run_closed_loop(
     return log
 
 
-def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progress) -> None:
+def _native_loop(controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress) -> None:
+    """:func:`_loop` run by the engine in compiled code (:class:`NativeLoop`), in chunks between progress reports."""
+    force = np.array(sim.force, dtype=float)
+    done = 0
+    while done < n:
+        chunk = sim.run_native(controller, min(NATIVE_CHUNK, n - done), force)
+        log.records.extend(chunk.records)
+        log.q.extend(chunk.q)
+        log.v.extend(chunk.v)
+        log.force.extend(chunk.force)
+        log.mu_true.extend(chunk.mu_true.tolist())
+        done += len(chunk.records)
+        force = chunk.next_force
+        reason = sim.fall_reason()
+        if reason is not None:
+            log.fall_reason = reason
+            break
+        if progress is not None:
+            progress(done, n)
+
+
+def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progress, native: bool = True) -> None:
+    if native and isinstance(sim, NativeLoop) and sim.can_run_native() and controller.native_tick() is not None:
+        _native_loop(controller, sim, n, log, progress)
+        return
     force = np.array(sim.force, dtype=float)
     for k in range(n):
         t = sim.t
