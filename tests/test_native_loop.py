@@ -105,6 +105,14 @@ def test_the_scenarios_give_the_same_log(name: str, duration: float) -> None:
         assert len(set(log.mu_true)) > 100
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(("robot", "nq"), [("biped_with_arm", 6), ("child_biped", 5)])
+def test_other_robots_give_the_same_log(robot: str, nq: int) -> None:
+    # another size of q (the arm's joint), another scale
+    log = _assert_same("sine-friction", 1.0, {"robot.description": robot})
+    assert len(log.records) == 1000 and len(log.q[0]) == nq and log.fall_reason is None
+
+
 def test_the_python_loop_runs_where_the_native_one_cannot() -> None:
     # the Python tick: no C tick to call from C
     ctrl, sim = _setup("stand-recovery", backend="python")
