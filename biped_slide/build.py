@@ -117,13 +117,16 @@ def cached_library(
     cflags: Sequence[str] = DEFAULT_CFLAGS,
     include_dirs: Sequence[str | Path] = (),
     libraries: Sequence[str] = ("m",),
+    headers: Sequence[Path] = (),
 ) -> Path:
     """The library built from one C file, compiled once per source hash into the cache.
 
-    Returns the path of ``<cache>/<stem>-<key>/lib<stem>.so``, building it
-    first if it is not there.
+    ``headers`` are the files it includes from ``include_dirs`` (their
+    contents are part of the hash).  Returns the path of
+    ``<cache>/<stem>-<key>/lib<stem>.so``, building it first if it is not there.
     """
-    key = cache_key([source.read_bytes()], [*cflags, *map(str, include_dirs), *libraries])
+    sources = [source.read_bytes(), *(Path(h).read_bytes() for h in headers)]
+    key = cache_key(sources, [*cflags, *map(str, include_dirs), *libraries])
     directory = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"{stem}-{key}"
     lib = directory / shared_library_name(stem)
     if lib.is_file():

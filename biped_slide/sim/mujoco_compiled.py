@@ -89,7 +89,10 @@ def _library() -> ctypes.CDLL:
     if not (include / "mujoco" / "mujoco.h").is_file():
         raise CodegenError(f"the mujoco package has no C headers ({include / 'mujoco' / 'mujoco.h'} is missing)")
     cflags = (*build.DEFAULT_CFLAGS, "-ffp-contract=off", f"-L{mj.parent}", f"-Wl,-rpath,{mj.parent}")
-    path = build.cached_library(STEM, SOURCE, cflags=cflags, include_dirs=[include], libraries=("m", f":{mj.name}"))
+    path = build.cached_library(
+        STEM, SOURCE, cflags=cflags, include_dirs=[include, SOURCE.parent], libraries=("m", f":{mj.name}"),
+        headers=[SOURCE.with_name("terrain_friction.h")],
+    )  # fmt: skip
     lib = build.load_library(path)
     lib.bs_mj_world_size.restype = ctypes.c_size_t
     if lib.bs_mj_world_size() != ctypes.sizeof(_World):

@@ -20,6 +20,8 @@
 
 #include <mujoco/mujoco.h>
 
+#include "terrain_friction.h"
+
 /* Keep in step with _World in mujoco_world.py (its layout is checked on loading). */
 typedef struct {
     /* set once */
@@ -211,33 +213,17 @@ static void one_face_at_kinks(mjModel *m, const mjData *d, bs_mj_world *w) {
     w->noff = noff;
 }
 
-/* Terrain._segment: the piece of the last of the n vertices xs at or before x (bisect_right), the end pieces
- * continued. */
-static int piece(const double *xs, int n, double x) {
-    int lo = 0, hi = n;
-    while (lo < hi) {
-        int mid = (lo + hi) / 2;
-        if (x < xs[mid])
-            hi = mid;
-        else
-            lo = mid + 1;
-    }
-    int k = lo - 1, last = n - 2;
-    return k < 0 ? 0 : (k > last ? last : k);
-}
-
 /* Terrain.height */
 static double height(const bs_mj_world *w, double x) {
     if (w->nvert == 0) return 0.0;
-    int k = piece(w->vert_x, w->nvert, x);
+    int k = bs_piece(w->vert_x, w->nvert, x);
     return w->vert_z[k] + w->slope[k] * (x - w->vert_x[k]);
 }
 
 /* FrictionAlong.__call__ (Friction of Terrain.arc_length) */
 static double friction_at(const bs_mj_world *w, double x) {
-    int k = piece(w->fric_x, w->nfric, x);
-    double s = w->fric_s[k] + (x - w->fric_x[k]) * w->fric_h[k];
-    return w->mean + w->amplitude * sin(2.0 * 3.141592653589793 * s / w->wavelength + w->phase);
+    bs_friction_along f = {w->nfric, w->mean, w->amplitude, w->wavelength, w->phase, w->fric_x, w->fric_s, w->fric_h};
+    return bs_friction_at(&f, x);
 }
 
 /* MuJoCoWorld._prepare after the friction at the foot is known: 0, or -2 when the foot has more
