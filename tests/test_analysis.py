@@ -67,7 +67,9 @@ def test_the_benchmark_runs_every_section_on_a_few_ticks(tmp_path: Path) -> None
         "pybullet_c_realtime_factor",
     }
     assert result["c_tick"]["step"]["n"] == 2 * 50 and result["python_c_tick"]["max_torque_diff_vs_python"] <= 1e-9
-    assert result["pybullet_loop"]["floor_realtime_factor"] >= result["pybullet_c_realtime_factor"] > 0.0
+    loop = result["pybullet_loop"]
+    assert loop["loop"] == "native" and loop["realtime_factor"] == result["pybullet_c_realtime_factor"] > 0.0
+    assert loop["floor_realtime_factor"] >= loop["python_loop_realtime_factor"] > 0.0  # the same run's parts
     assert "## 6. The whole tick in C" in md
 
 

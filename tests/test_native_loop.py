@@ -1,16 +1,15 @@
-"""The closed loop run by the MuJoCo world in C (``bs_mj_run``) against its plain twin, the runner's Python loop.
+"""The closed loop the engines run in C against its plain twin, the runner's Python loop.
 
-Both run the same C controller and the same compiled step; the compiled loop
-must give the same log, bit for bit, and leave the world and the controller
-as the Python loop leaves them.
+MuJoCo's ``bs_mj_run`` (``sim/mujoco_step.c``) and PyBullet's ``bs_pb_run``
+(``sim/pybullet_step.c``) call the same C controller as the Python loop and
+the same engine; the loop in C must give the same log, bit for bit, and
+leave the world and the controller as the Python loop leaves them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-pytest.importorskip("mujoco")
 
 from biped_slide.build import find_compiler
 from biped_slide.controller import BalanceController
@@ -20,33 +19,48 @@ from biped_slide.scenario import load_scenario, make_engine, release, robot_mode
 from biped_slide.sim import runner
 from biped_slide.sim.engine import NativeLoop
 from biped_slide.sim.faults import FaultConfig
-from biped_slide.sim.mujoco_world import MuJoCoWorld
+from biped_slide.sim.pybullet_native import CLIENT_TABLE, elf_symbols, native_step
+from biped_slide.sim.pybullet_world import PyBulletWorld
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")
 
 
-def _setup(name: str, overrides: dict | None = None, backend: str = "c"):
+try:
+    import mujoco  # noqa: F401
+
+    ENGINES = ["mujoco", "pybullet"]
+except ImportError:  # MuJoCo is an extra
+    ENGINES = ["pybullet"]
+
+
+@pytest.fixture(params=ENGINES)
+def engine(request: pytest.FixtureRequest) -> str:
+    return request.param
+
+
+def _setup(name: str, overrides: dict | None = None, backend: str = "c", engine: str = "mujoco"):
     sc = load_scenario(name, overrides=overrides)
     model = robot_model(sc)
     mode = Mode(sc["scenario.initial_mode"])
     friction = sc.friction()
     ctrl = BalanceController(model, sc.controller_config(), dt=sc["scenario.dt"], mode=mode, backend=backend)
     ctrl.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
-    sim = make_engine(sc, "mujoco", model, sc.terrain())
+    sim = make_engine(sc, engine, model, sc.terrain())
     q0, v0 = release(sc, model)
     sim.reset(q0, v0)
     return ctrl, sim
 
 
-def _run(name: str, duration: float, native: bool, overrides: dict | None = None, **kw):
-    ctrl, sim = _setup(name, overrides)
-    log = runner.run_closed_loop(ctrl, sim, duration, engine="mujoco", native=native, **kw)
+def _run(name: str, duration: float, native: bool, engine: str, overrides: dict | None = None, **kw):
+    ctrl, sim = _setup(name, overrides, engine=engine)
+    assert sim.can_run_native()
+    log = runner.run_closed_loop(ctrl, sim, duration, engine=engine, native=native, **kw)
     return log, ctrl, sim
 
 
-def _assert_same(name: str, duration: float, overrides: dict | None = None) -> runner.RunLog:
-    a, ca, sa = _run(name, duration, False, overrides)
-    b, cb, sb = _run(name, duration, True, overrides)
+def _assert_same(name: str, duration: float, engine: str, overrides: dict | None = None) -> runner.RunLog:
+    a, ca, sa = _run(name, duration, False, engine, overrides)
+    b, cb, sb = _run(name, duration, True, engine, overrides)
     assert len(a.records) == len(b.records) and a.fall_reason == b.fall_reason
     assert a.records == b.records
     for key in ("q", "v", "force"):
@@ -64,27 +78,26 @@ def _assert_same(name: str, duration: float, overrides: dict | None = None) -> r
     return b
 
 
-def test_the_mujoco_world_runs_the_loop_natively() -> None:
-    ctrl, sim = _setup("stand-recovery")
-    assert isinstance(sim, MuJoCoWorld) and isinstance(sim, NativeLoop)
-    assert sim.can_run_native() and ctrl.native_tick() is not None
+def test_both_worlds_run_the_loop_natively(engine: str) -> None:
+    ctrl, sim = _setup("stand-recovery", engine=engine)
+    assert isinstance(sim, NativeLoop) and sim.can_run_native() and ctrl.native_tick() is not None
 
 
-def test_standing_gives_the_same_log_as_the_python_loop() -> None:
-    log = _assert_same("stand-recovery", 0.6)
+def test_standing_gives_the_same_log_as_the_python_loop(engine: str) -> None:
+    log = _assert_same("stand-recovery", 0.6, engine)
     assert len(log.records) == 600 and log.fall_reason is None
 
 
-def test_a_fall_stops_both_loops_at_the_same_tick() -> None:
-    log = _assert_same("stand-recovery", 1.0, {"release.com_offset": 0.12})
+def test_a_fall_stops_both_loops_at_the_same_tick(engine: str) -> None:
+    log = _assert_same("stand-recovery", 1.0, engine, {"release.com_offset": 0.12})
     assert log.fall_reason == "torso beyond 90 degrees" and 100 < len(log.records) < 1000
 
 
-def test_the_chunks_do_not_change_the_log(monkeypatch: pytest.MonkeyPatch) -> None:
-    a, _, _ = _run("stand-recovery", 0.3, True)
+def test_the_chunks_do_not_change_the_log(engine: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    a, _, _ = _run("stand-recovery", 0.3, True, engine)
     monkeypatch.setattr(runner, "NATIVE_CHUNK", 7)
     reports: list[tuple[int, int]] = []
-    b, _, _ = _run("stand-recovery", 0.3, True, progress=lambda k, n: reports.append((k, n)))
+    b, _, _ = _run("stand-recovery", 0.3, True, engine, progress=lambda k, n: reports.append((k, n)))
     assert a.records == b.records
     np.testing.assert_array_equal(np.array(a.q), np.array(b.q))
     assert reports[0] == (7, 300) and reports[-1] == (300, 300) and len(reports) == 43
@@ -94,12 +107,12 @@ def test_the_chunks_do_not_change_the_log(monkeypatch: pytest.MonkeyPatch) -> No
 @pytest.mark.parametrize(
     ("name", "duration"),
     [
-        ("trapezoid", 2.6),  # flights off the convex kinks, the one face at each kink
+        ("trapezoid", 2.6),  # flights off the convex kinks (MuJoCo: the one face at each kink)
         ("sine-friction", 1.5),  # the friction along the ground, computed in C
     ],
 )
-def test_the_scenarios_give_the_same_log(name: str, duration: float) -> None:
-    log = _assert_same(name, duration)
+def test_the_scenarios_give_the_same_log(name: str, duration: float, engine: str) -> None:
+    log = _assert_same(name, duration, engine)
     assert len(log.records) == round(duration * 1000) and log.fall_reason is None
     if name == "sine-friction":
         assert len(set(log.mu_true)) > 100
@@ -107,36 +120,72 @@ def test_the_scenarios_give_the_same_log(name: str, duration: float) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("robot", "nq"), [("biped_with_arm", 6), ("child_biped", 5)])
-def test_other_robots_give_the_same_log(robot: str, nq: int) -> None:
+def test_other_robots_give_the_same_log(robot: str, nq: int, engine: str) -> None:
     # another size of q (the arm's joint), another scale
-    log = _assert_same("sine-friction", 1.0, {"robot.description": robot})
+    log = _assert_same("sine-friction", 1.0, engine, {"robot.description": robot})
     assert len(log.records) == 1000 and len(log.q[0]) == nq and log.fall_reason is None
 
 
-def test_the_python_loop_runs_where_the_native_one_cannot() -> None:
+def test_the_python_loop_runs_where_the_native_one_cannot(engine: str) -> None:
     # the Python tick: no C tick to call from C
-    ctrl, sim = _setup("stand-recovery", backend="python")
+    ctrl, sim = _setup("stand-recovery", backend="python", engine=engine)
     assert ctrl.native_tick() is None
     with pytest.raises(BipedSlideError, match="C tick False"):
         sim.run_native(ctrl, 10, np.zeros(2))
     log = runner.run_closed_loop(ctrl, sim, 0.05)
     assert len(log.records) == 50
-    # a friction the world cannot compute in C
-    sc = load_scenario("stand-recovery")
-    model = robot_model(sc)
-    world = MuJoCoWorld(model, lambda x: 0.15 + 0.0 * x)
-    assert world.backend == "compiled" and not world.can_run_native()
     # a push (the faults' loop, in Python)
-    ctrl, sim = _setup("stand-recovery")
+    ctrl, sim = _setup("stand-recovery", engine=engine)
     faults = FaultConfig(push_force=30.0, push_time=0.01, push_duration=0.01)
     log = runner.run_closed_loop(ctrl, sim, 0.05, faults=faults)
     assert len(log.push) == 50
+    # a friction the world cannot compute in C
+    model = robot_model(load_scenario("stand-recovery"))
+    if engine == "mujoco":
+        from biped_slide.sim.mujoco_world import MuJoCoWorld
+
+        world = MuJoCoWorld(model, lambda x: 0.15 + 0.0 * x)
+        assert world.backend == "compiled" and not world.can_run_native()
+    else:
+        world = PyBulletWorld(model, lambda x: 0.15 + 0.0 * x)
+        assert not world.can_run_native()
+        world.close()
+
+
+def test_pybullet_times_its_physics_and_closes_in_python() -> None:
+    _, sim = _setup("stand-recovery", engine="pybullet")
+    sim.physics_ns = []  # the benchmarks' timing of stepSimulation runs in the Python step
+    assert not sim.can_run_native()
+    sim.physics_ns = None
+    assert sim.can_run_native()
+    sim.close()
+    assert not sim.can_run_native()
+
+
+def test_pybullet_finds_its_client_table_or_runs_in_python(monkeypatch: pytest.MonkeyPatch) -> None:
+    import pybullet as pb
+
+    from biped_slide.sim import pybullet_native
+
+    symbols = elf_symbols(pb.__file__, {CLIENT_TABLE, "b3GetNumBodies"})
+    assert set(symbols) == {CLIENT_TABLE, "b3GetNumBodies"} and all(v > 0 for v in symbols.values())
+    assert elf_symbols(__file__, {CLIENT_TABLE}) == {}  # not an ELF file
+    # a module without the symbol (stripped): the Python loop
+    monkeypatch.setattr(pybullet_native, "CLIENT_TABLE", "no_such_symbol")
+    pybullet_native._module.cache_clear()
+    try:
+        world = PyBulletWorld(robot_model(load_scenario("stand-recovery")), 0.15)
+        assert native_step(world) is None and not world.can_run_native()
+        world.close()
+    finally:
+        monkeypatch.undo()
+        pybullet_native._module.cache_clear()
 
 
 def test_native_records_checks_its_buffer() -> None:
-    ctrl, _ = _setup("stand-recovery")
+    ctrl, _ = _setup("stand-recovery", engine="pybullet")
     tick = ctrl.native_tick()
     with pytest.raises(BipedSlideError, match="cannot hold 2 records"):
         ctrl.native_records(np.zeros(tick.record_size // 8), 2)
     with pytest.raises(BipedSlideError, match="C tick"):
-        _setup("stand-recovery", backend="python")[0].native_records(np.zeros(10), 0)
+        _setup("stand-recovery", backend="python", engine="pybullet")[0].native_records(np.zeros(10), 0)

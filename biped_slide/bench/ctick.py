@@ -4,8 +4,10 @@
   Makefile) replays each recording, timing every ``bs_tick_step`` with ``clock_gettime`` (no Python at all);
 * ``python_c_tick``: ``BalanceController(backend="c").step`` over the same recordings (the ctypes call, the
   copies and the :class:`~biped_slide.controller.balance.TickRecord`);
-* ``pybullet_loop``: a closed-loop PyBullet run of a shipped scenario with the C controller, the controller's
-  and the engine's share of each tick timed apart: PyBullet's step alone bounds the realtime factor.
+* ``pybullet_loop``: a closed-loop PyBullet run of a shipped scenario with the C controller through the
+  runner (the loop in C, ``PyBulletWorld.run_native``, where it can run), and the same run in the Python
+  loop with the controller's and the engine's share of each tick timed apart: PyBullet's physics alone
+  bounds the realtime factor.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from biped_slide.controller import BalanceController
 from biped_slide.controller.ctick import EXAMPLE, input_columns, load_tick
 from biped_slide.model import BipedModel
 from biped_slide.scenario import load_scenario, make_engine, release
+from biped_slide.sim.runner import run_closed_loop
 from biped_slide.terms import TermProvider
 
 
@@ -80,25 +83,39 @@ def bench_python_c_tick(model: BipedModel, recordings: list[Recording], provider
     return {"step": stats(step_ns), "max_torque_diff_vs_python": max_diff}
 
 
-def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backend: str = "c") -> dict:
-    """A closed-loop PyBullet run with the C controller (or ``backend``'s), its and PyBullet's time per tick apart.
-
-    ``floor_realtime_factor`` is what the loop would reach with a controller that took no time
-    (PyBullet's step and the reading of its state alone), ``physics_floor_realtime_factor`` what
-    PyBullet's physics alone (``stepSimulation`` inside each step) allows; ``realtime_factor`` what the
-    loop reaches with the C controller.
-    """
+def _pybullet_setup(model: BipedModel, scenario: str, backend: str):
+    """A fresh controller and PyBullet world of the scenario, released."""
     sc = load_scenario(scenario)
-    config = sc.controller_config()
-    ctrl = BalanceController(model, config, dt=sc["scenario.dt"], backend=backend)
-    mode = ctrl.mode
+    ctrl = BalanceController(model, sc.controller_config(), dt=sc["scenario.dt"], backend=backend)
     friction = sc.friction()
-    ctrl.reset(mode, mu=friction(0.0) if mode.value == "sliding" else None)
+    ctrl.reset(ctrl.mode, mu=friction(0.0) if ctrl.mode.value == "sliding" else None)
     sim = make_engine(sc, "pybullet", model, sc.terrain())
+    q0, v0 = release(sc, model)
+    sim.reset(q0, v0)
+    return sc, ctrl, sim
+
+
+def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backend: str = "c") -> dict:
+    """A closed-loop PyBullet run with the C controller (or ``backend``'s), and its and PyBullet's time per tick.
+
+    ``realtime_factor`` is what :func:`~biped_slide.sim.runner.run_closed_loop` reaches (``loop``:
+    ``"native"`` when the world ran the loop in C, else ``"python"``).  The same run in the Python
+    loop, timed stage by stage, gives ``python_loop_realtime_factor``, ``floor_realtime_factor`` (that
+    loop with a controller that took no time: PyBullet's step through its Python bindings and the
+    reading of its state alone) and ``physics_floor_realtime_factor`` (PyBullet's physics alone,
+    ``stepSimulation`` inside each step), the bound of any loop.
+    """
+    sc, ctrl, sim = _pybullet_setup(model, scenario, backend)
     try:
-        q0, v0 = release(sc, model)
-        sim.reset(q0, v0)
-        sim.physics_ns = []  # stepSimulation alone, inside each step
+        native = sim.can_run_native() and ctrl.native_tick() is not None
+        log = run_closed_loop(ctrl, sim, duration, engine="pybullet")
+    finally:
+        sim.close()
+    whole = {"realtime_factor": len(log.records) * sc["scenario.dt"] / log.wall_time_s,
+             "loop": "native" if native else "python"}  # fmt: skip
+    sc, ctrl, sim = _pybullet_setup(model, scenario, backend)
+    try:
+        sim.physics_ns = []  # stepSimulation alone, inside each step (the Python step)
         n = round(duration / sc["scenario.dt"])
         ctrl_ns, sim_ns, read_ns = [], [], []
         pc = time.perf_counter_ns
@@ -128,7 +145,8 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backe
         "scenario": scenario,
         "backend": backend,
         "simulated_s": simulated,
-        "realtime_factor": simulated / wall,
+        **whole,
+        "python_loop_realtime_factor": simulated / wall,
         "floor_realtime_factor": simulated / sim_s,
         "controller": stats(ctrl_ns),
         "pybullet_step": stats(sim_ns),

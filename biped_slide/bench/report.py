@@ -153,10 +153,11 @@ def targets(result: dict) -> list[dict]:
          f"the C tick {ct.get('step', {}).get('median_us', math.nan):.1f} us, the rest the call and the TickRecord"),
         ("PyBullet closed loop with the C controller, simulated s per wall s", "pybullet_c_realtime_factor",
          result.get("pybullet_c_realtime_factor"), ">=",
-         f"PyBullet's step alone allows {floor:.1f}x, its physics (stepSimulation) alone "
-         f"{loop.get('physics_floor_realtime_factor', math.nan):.1f}x; controller median "
-         f"{loop.get('controller', {}).get('median_us', math.nan):.1f} us, PyBullet step "
-         f"{loop.get('pybullet_step', {}).get('median_us', math.nan):.1f} us"),
+         f"the loop {loop.get('loop', '?')}; PyBullet's physics (stepSimulation) alone allows "
+         f"{loop.get('physics_floor_realtime_factor', math.nan):.1f}x; in the Python loop "
+         f"{loop.get('python_loop_realtime_factor', math.nan):.1f}x, its step through the bindings alone "
+         f"{floor:.1f}x (controller median {loop.get('controller', {}).get('median_us', math.nan):.1f} us, "
+         f"PyBullet step {loop.get('pybullet_step', {}).get('median_us', math.nan):.1f} us)"),
     ]  # fmt: skip
     out = []
     for label, key, value, sense, why in checks:
@@ -365,8 +366,11 @@ def markdown(r: dict) -> str:
             lines.append(f"| bs_tick_step timed from C | failed: {ct['error']} | | | |")
         if loop:
             lines += ["", f"PyBullet closed loop ({loop['scenario']}, {loop['simulated_s']:.1f} s): "
-                      f"{loop['realtime_factor']:.1f}x real time with the C controller; PyBullet's step and state "
-                      f"alone {loop['floor_realtime_factor']:.1f}x, its physics (stepSimulation) alone "
+                      f"{loop['realtime_factor']:.1f}x real time with the C controller (the loop "
+                      f"{loop.get('loop', '?')}); in the Python loop "
+                      f"{loop.get('python_loop_realtime_factor', math.nan):.1f}x, "
+                      f"PyBullet's step and state through its bindings alone {loop['floor_realtime_factor']:.1f}x, "
+                      f"its physics (stepSimulation) alone "
                       f"{loop.get('physics_floor_realtime_factor', math.nan):.1f}x. Torques of the C backend "
                       f"against the Python backend: largest difference "
                       f"{pc.get('max_torque_diff_vs_python', math.nan):.1e} N m.",

@@ -42,6 +42,10 @@ A fall ends the run: the torso beyond 90 degrees, any link but the foot
 touching the ground, or the foot off the ground for longer than
 ``max_airborne`` (0.3 s by default; the flights over the trapezoid's convex
 kinks last about 0.1 s).
+
+With a controller's C tick, :meth:`PyBulletWorld.run_native` runs the
+closed loop in C through PyBullet's C API (:mod:`biped_slide.sim.pybullet_native`),
+the same calls as :meth:`PyBulletWorld.step` and the same bits.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as pb
@@ -56,7 +61,12 @@ import pybullet as pb
 from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.sim.engine import LoopChunk
+from biped_slide.sim.pybullet_native import Loop, native_step
 from biped_slide.sim.terrain import Terrain
+
+if TYPE_CHECKING:
+    from biped_slide.controller.balance import BalanceController
 
 #: The world axes of the paper's plane (PLANE's rows select them): [F_x, F_y] = f[_AXES] of a world force f.
 _AXES = tuple(int(np.flatnonzero(row)[0]) for row in PLANE)
@@ -136,6 +146,7 @@ class PyBulletWorld:
         self.physics_ns: list[int] | None = None
         self._push: tuple[int, np.ndarray, np.ndarray] | None = None
         self._read_state()
+        self._native = None if gui else native_step(self)
 
     def _build_terrain(self) -> list[int]:
         """Static ground bodies, friction 1 (the foot carries mu)."""
@@ -175,6 +186,7 @@ class PyBulletWorld:
 
     def close(self) -> None:
         """Disconnect from PyBullet (idempotent)."""
+        self._native = None  # its client handle ends with the connection
         if pb.isConnected(self.client):
             pb.disconnect(self.client)
 
@@ -323,6 +335,63 @@ class PyBulletWorld:
         on_ground = any(cp[3] == self.foot_link for cp in self._points)
         self.airborne_time = 0.0 if on_ground else self.airborne_time + self.dt
         return self.force.copy()
+
+    def can_run_native(self) -> bool:
+        """Whether :meth:`run_native` can run: its C loop was built and checked, no push, no physics timing."""
+        return self._native is not None and self._push is None and self.physics_ns is None
+
+    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
+        """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
+
+        Each tick is what the runner's Python loop does over :meth:`step`,
+        through PyBullet's C API (``pybullet_step.c``, the same bits); it
+        stops after the step from which :meth:`fall_reason` names a fall.
+
+        Raises
+        ------
+        BipedSlideError
+            When it cannot run (:meth:`can_run_native`, or a controller without a C tick).
+        """
+        tick = controller.native_tick()
+        if tick is None or not self.can_run_native():
+            raise BipedSlideError(
+                "run_native needs the PyBullet loop in C (built and checked, no push, no physics timing) and a "
+                f"controller with a C tick (loop {self._native is not None}, C tick {tick is not None})"
+            )
+        n = int(n)
+        if n < 1:
+            raise BipedSlideError(f"n must be a positive number of ticks, got {n!r}")
+        f = np.asarray(force, dtype=float).reshape(2)
+        native = self._native
+        w = native.world
+        native.q[:], native.v[:] = self._q, self._v
+        w.force[0], w.force[1] = float(f[0]), float(f[1])
+        w.mu, w.airborne = self._mu, self.airborne_time
+        w.mu_set_valid = int(self._mu_set is not None)
+        w.mu_set = 0.0 if self._mu_set is None else self._mu_set
+        nq = self.model.nq
+        q, v, forces, mu = np.empty((n, nq)), np.empty((n, nq)), np.empty((n, 2)), np.empty(n)
+        records = np.empty(n * tick.record_size // 8)  # record_size is 8 doubles' multiple (ctick._Record)
+        loop = Loop(
+            tick=tick.function, tick_state=tick.state, inputs=tick.inputs, tau=tick.tau,
+            records=records.ctypes.data, record_size=tick.record_size, log_q=q.ctypes.data, log_v=v.ctypes.data,
+            log_force=forces.ctypes.data, log_mu=mu.ctypes.data, dt=self.dt, max_airborne=self.max_airborne,
+            ticks=self._ticks,
+        )  # fmt: skip
+        done = native.run(loop, n)
+        # the Python state of the world after those steps, as step() leaves it
+        self._ticks = int(loop.ticks)
+        self.t = self._ticks * self.dt
+        self._q, self._v = native.q.copy(), native.v.copy()
+        self._mu = float(w.mu)
+        self._mu_set = float(w.mu_set) if w.mu_set_valid else None
+        self.airborne_time = float(w.airborne)
+        self.force = np.array((w.force[0], w.force[1]))
+        self._points = self._ground_contacts()
+        return LoopChunk(
+            records=controller.native_records(records, done), q=q[:done], v=v[:done], force=forces[:done],
+            mu_true=mu[:done], next_force=self.force.copy(),
+        )  # fmt: skip
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None.
