@@ -182,6 +182,25 @@ def test_pybullet_finds_its_client_table_or_runs_in_python(monkeypatch: pytest.M
         pybullet_native._module.cache_clear()
 
 
+def test_elf_symbols_finds_a_static_table(tmp_path) -> None:
+    # an independent check of the symbol table's reading: a static array's offset from an exported function
+    import ctypes
+
+    from biped_slide.build import compile_shared
+
+    source = tmp_path / "table.c"
+    source.write_text("static int hidden_table[16] = {1};\nint *where_is_the_table(void) { return hidden_table; }\n")
+    lib = tmp_path / "libtable.so"
+    compile_shared([source], lib)
+    found = elf_symbols(lib, {"hidden_table", "where_is_the_table", "not_there"})
+    assert set(found) == {"hidden_table", "where_is_the_table"}
+    loaded = ctypes.CDLL(str(lib))
+    loaded.where_is_the_table.restype = ctypes.c_void_p
+    function = ctypes.cast(loaded.where_is_the_table, ctypes.c_void_p).value
+    table = loaded.where_is_the_table()
+    assert table - function == found["hidden_table"] - found["where_is_the_table"]
+
+
 def test_native_records_checks_its_buffer() -> None:
     ctrl, _ = _setup("stand-recovery", engine="pybullet")
     tick = ctrl.native_tick()

@@ -96,6 +96,8 @@ def elf_symbols(path: str | Path, names: set[str]) -> dict[str, int]:
         fh.seek(shoff)
         table = fh.read(shentsize * shnum)
         sections = [struct.unpack_from("<IIQQQQIIQQ", table, k * shentsize) for k in range(shnum)]
+        symbol = np.dtype([("name", "<u4"), ("info", "u1"), ("other", "u1"), ("shndx", "<u2"),
+                           ("value", "<u8"), ("size", "<u8")])  # fmt: skip
         found: dict[str, int] = {}
         for sh in sections:
             if sh[1] != 2:  # SHT_SYMTAB
@@ -104,13 +106,16 @@ def elf_symbols(path: str | Path, names: set[str]) -> dict[str, int]:
             fh.seek(strtab[4])
             strings = fh.read(strtab[5])
             fh.seek(sh[4])
-            data = fh.read(sh[5])
-            for k in range(0, len(data) - 23, 24):
-                st_name, = struct.unpack_from("<I", data, k)  # fmt: skip
-                end = strings.find(b"\0", st_name)
-                name = strings[st_name:end].decode("latin-1")
-                if name in names:
-                    found[name], = struct.unpack_from("<Q", data, k + 8)  # fmt: skip
+            table = np.frombuffer(fh.read(sh[5] - sh[5] % symbol.itemsize), dtype=symbol)
+            for name in names:
+                key = name.encode() + b"\0"
+                at = strings.find(key)
+                while at >= 0:  # each place the name ends a string (a symbol's st_name may share a longer one's tail)
+                    hits = np.flatnonzero(table["name"] == at)
+                    if hits.size:
+                        found[name] = int(table["value"][hits[0]])
+                        break
+                    at = strings.find(key, at + 1)
         return found
 
 
