@@ -152,7 +152,7 @@ class NativeTick:
     """A controller's C tick, for a closed loop that calls it from C (a compiled engine's loop).
 
     The addresses stay valid while the controller lives and keeps its tick
-    (:meth:`BalanceController.set_params` builds a new one: ask again).
+    (a new :attr:`BalanceController.config` builds a new one: ask again).
 
     Attributes
     ----------

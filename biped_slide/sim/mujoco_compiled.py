@@ -31,6 +31,7 @@ import numpy as np
 
 from biped_slide import build
 from biped_slide.errors import CodegenError
+from biped_slide.sim.native import HEADER, LoopIO
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 SOURCE = Path(__file__).with_name("mujoco_step.c")
@@ -64,9 +65,7 @@ class Loop(ctypes.Structure):
     """ctypes mirror of ``bs_mj_loop`` (``mujoco_step.c``): the closed loop of :meth:`CompiledMuJoCoStep.run`."""
 
     _fields_ = [
-        ("tick", _P), ("tick_state", _P), ("inputs", _P), ("tau", _P), ("records", _P),
-        ("record_size", ctypes.c_long), ("log_q", _P), ("log_v", _P), ("log_force", _P), ("log_mu", _P),
-        ("force", _D * 2), ("airborne", _D), ("dt", _D), ("max_airborne", _D), ("mu", _D),
+        ("io", LoopIO), ("force", _D * 2), ("airborne", _D), ("dt", _D), ("max_airborne", _D), ("mu", _D),
         ("ticks", ctypes.c_long), ("torso", _I),
     ]  # fmt: skip
 
@@ -91,7 +90,7 @@ def _library() -> ctypes.CDLL:
     cflags = (*build.DEFAULT_CFLAGS, "-ffp-contract=off", f"-L{mj.parent}", f"-Wl,-rpath,{mj.parent}")
     path = build.cached_library(
         STEM, SOURCE, cflags=cflags, include_dirs=[include, SOURCE.parent], libraries=("m", f":{mj.name}"),
-        headers=[SOURCE.with_name("terrain_friction.h")],
+        headers=[SOURCE.with_name("terrain_friction.h"), HEADER],
     )  # fmt: skip
     lib = build.load_library(path)
     lib.bs_mj_world_size.restype = ctypes.c_size_t

@@ -20,6 +20,7 @@
 
 #include <mujoco/mujoco.h>
 
+#include "native_loop.h"
 #include "terrain_friction.h"
 
 /* Keep in step with _World in mujoco_world.py (its layout is checked on loading). */
@@ -280,21 +281,9 @@ double bs_mj_friction_at(const bs_mj_world *w, double x) { return friction_at(w,
 
 /* ------------------------------------------------------------------ the closed loop in C */
 
-/* A C controller's tick (bs_tick_step_packed of a generated tick library): its state, the packed input
- * [q (nq), v (nq), F_x, F_y, t], the torque it writes (nu) and its record (bs_tick_record). */
-typedef int (*bs_mj_tick)(void *state, const double *in, double *tau, void *record);
-
-/* Keep in step with _Loop in mujoco_compiled.py. */
+/* Keep in step with Loop in mujoco_compiled.py. */
 typedef struct {
-    bs_mj_tick tick;
-    void *tick_state;
-    double *in;            /* 2 nq + 3: the tick's packed input */
-    double *tau;           /* nu: the tick's torque */
-    char *records;         /* n records of record_size bytes */
-    long record_size;
-    double *log_q, *log_v; /* n x nq: the state each tick's controller saw */
-    double *log_force;     /* n x 2: the force it saw */
-    double *log_mu;        /* n: the friction at the foot at that tick */
+    bs_loop_io io;
     double force[2];       /* the force the next tick sees (in and out) */
     double airborne;       /* s the foot has been off the ground (in and out) */
     double dt, max_airborne, mu;  /* mu: the friction when it is constant (friction_kind 0) */
@@ -311,21 +300,9 @@ size_t bs_mj_loop_size(void) { return sizeof(bs_mj_loop); }
  * ground, or the foot off the ground for longer than max_airborne.
  * Returns the ticks run, or a negative status of bs_mj_step (that tick's step not done). */
 long bs_mj_run(mjModel *m, mjData *d, bs_mj_world *w, bs_mj_loop *loop, long n) {
-    const int nq = w->nq;
-    double *in = loop->in;
     for (long k = 0; k < n; k++) {
-        memcpy(in, w->q, sizeof(double) * (size_t)nq);
-        memcpy(in + nq, w->v, sizeof(double) * (size_t)nq);
-        in[2 * nq] = loop->force[0];
-        in[2 * nq + 1] = loop->force[1];
-        in[2 * nq + 2] = (double)loop->ticks * loop->dt;
-        loop->tick(loop->tick_state, in, loop->tau, loop->records + k * loop->record_size);
-        memcpy(loop->log_q + k * nq, w->q, sizeof(double) * (size_t)nq);
-        memcpy(loop->log_v + k * nq, w->v, sizeof(double) * (size_t)nq);
-        loop->log_force[2 * k] = loop->force[0];
-        loop->log_force[2 * k + 1] = loop->force[1];
-        loop->log_mu[k] = w->mu;
-        int status = bs_mj_step(m, d, w, loop->tau, loop->mu);
+        bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, loop->force, (double)loop->ticks * loop->dt, w->mu);
+        int status = bs_mj_step(m, d, w, loop->io.tau, loop->mu);
         if (status) return status;
         loop->ticks++;
         loop->airborne = w->foot_contact ? 0.0 : loop->airborne + loop->dt;

@@ -83,6 +83,7 @@ from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
 from biped_slide.sim.engine import LoopChunk
+from biped_slide.sim.native import LoopBuffers, native_tick
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 if TYPE_CHECKING:
@@ -897,26 +898,15 @@ class MuJoCoWorld:
         """
         from biped_slide.sim.mujoco_compiled import Loop
 
-        tick = controller.native_tick()
-        if tick is None or not self.can_run_native():
-            raise BipedSlideError(
-                "run_native needs the compiled MuJoCo step with a friction it computes, no push, and a "
-                f"controller with a C tick (world backend {self.backend!r}, C tick {tick is not None})"
-            )
-        n = int(n)
-        if n < 1:
-            raise BipedSlideError(f"n must be a positive number of ticks, got {n!r}")
+        needs = "the compiled MuJoCo step with a friction it computes and no push"
+        tick = native_tick(controller, n, self.can_run_native(), needs)
         f = np.asarray(force, dtype=float).reshape(2)
-        nq = self.model.nq
-        q, v, forces, mu = np.empty((n, nq)), np.empty((n, nq)), np.empty((n, 2)), np.empty(n)
-        records = np.empty(n * tick.record_size // 8)  # record_size is 8 doubles' multiple (ctick._Record)
+        buffers = LoopBuffers.allocate(tick, n, self.model.nq)
         c = self._c
         loop = Loop(
-            tick=tick.function, tick_state=tick.state, inputs=tick.inputs, tau=tick.tau,
-            records=records.ctypes.data, record_size=tick.record_size, log_q=q.ctypes.data, log_v=v.ctypes.data,
-            log_force=forces.ctypes.data, log_mu=mu.ctypes.data, force=(float(f[0]), float(f[1])),
-            airborne=self.airborne_time, dt=self.dt, max_airborne=self.max_airborne,
-            mu=0.0 if self._mu_const is None else self._mu_const, ticks=self._ticks, torso=N_BASE,
+            io=buffers.io, force=(float(f[0]), float(f[1])), airborne=self.airborne_time, dt=self.dt,
+            max_airborne=self.max_airborne, mu=0.0 if self._mu_const is None else self._mu_const,
+            ticks=self._ticks, torso=N_BASE,
         )  # fmt: skip
         done = c.run(loop, n)
         # the Python state of the world after those steps, as step() leaves it
@@ -928,10 +918,7 @@ class MuJoCoWorld:
         self.force = np.array(c.force)
         if self._c_friction:
             self._mu = c.world.mu
-        return LoopChunk(
-            records=controller.native_records(records, done), q=q[:done], v=v[:done], force=forces[:done],
-            mu_true=mu[:done], next_force=self.force.copy(),
-        )  # fmt: skip
+        return buffers.chunk(controller, done, self.force)
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None.

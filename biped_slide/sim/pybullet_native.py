@@ -31,6 +31,7 @@ import pybullet as pb
 from biped_slide import build
 from biped_slide.errors import CodegenError
 from biped_slide.model import N_BASE
+from biped_slide.sim.native import HEADER, LoopIO
 from biped_slide.sim.terrain import FrictionAlong
 
 SOURCE = Path(__file__).with_name("pybullet_step.c")
@@ -74,11 +75,7 @@ class _World(ctypes.Structure):
 class Loop(ctypes.Structure):
     """ctypes mirror of ``bs_pb_loop``: the closed loop of :meth:`NativePyBulletStep.run`."""
 
-    _fields_ = [
-        ("tick", _P), ("tick_state", _P), ("inputs", _P), ("tau", _P), ("records", _P), ("record_size", _L),
-        ("log_q", _P), ("log_v", _P), ("log_force", _P), ("log_mu", _P), ("dt", _D), ("max_airborne", _D),
-        ("ticks", _L),
-    ]  # fmt: skip
+    _fields_ = [("io", LoopIO), ("dt", _D), ("max_airborne", _D), ("ticks", _L)]
 
 
 def elf_symbols(path: str | Path, names: set[str]) -> dict[str, int]:
@@ -147,7 +144,11 @@ def _library() -> ctypes.CDLL:
     """Build (once per source and flags) and load ``pybullet_step.c``."""
     cflags = (*build.DEFAULT_CFLAGS, "-ffp-contract=off")
     path = build.cached_library(
-        STEM, SOURCE, cflags=cflags, include_dirs=[SOURCE.parent], headers=[SOURCE.with_name("terrain_friction.h")]
+        STEM,
+        SOURCE,
+        cflags=cflags,
+        include_dirs=[SOURCE.parent],
+        headers=[SOURCE.with_name("terrain_friction.h"), HEADER],
     )
     lib = build.load_library(path)
     for name, mirror in (("bs_pb_world_size", _World), ("bs_pb_loop_size", Loop)):

@@ -15,6 +15,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "native_loop.h"
 #include "terrain_friction.h"
 
 /* SharedMemoryPublic.h's b3JointSensorState */
@@ -85,17 +86,9 @@ typedef struct {
 
 size_t bs_pb_world_size(void) { return sizeof(bs_pb_world); }
 
-/* A C controller's tick (bs_tick_step_packed of a generated tick library). */
-typedef int (*bs_pb_tick)(void *state, const double *in, double *tau, void *record);
-
-/* Keep in step with _Loop in pybullet_native.py. */
+/* Keep in step with Loop in pybullet_native.py. */
 typedef struct {
-    bs_pb_tick tick;
-    void *tick_state;
-    double *in, *tau;       /* the tick's packed input (2 nq + 3) and torque (n_act) */
-    char *records;
-    long record_size;
-    double *log_q, *log_v, *log_force, *log_mu;
+    bs_loop_io io;
     double dt, max_airborne;
     long ticks;
 } bs_pb_loop;
@@ -194,21 +187,9 @@ int bs_pb_read(bs_pb_world *w) { return read_state(w); }
  * ground, or the foot off the ground for longer than max_airborne. Returns the ticks run, or a negative
  * status of bs_pb_step (that tick's step not done). */
 long bs_pb_run(bs_pb_world *w, bs_pb_loop *loop, long n) {
-    const int nq = w->nq;
-    double *in = loop->in;
     for (long k = 0; k < n; k++) {
-        memcpy(in, w->q, sizeof(double) * (size_t)nq);
-        memcpy(in + nq, w->v, sizeof(double) * (size_t)nq);
-        in[2 * nq] = w->force[0];
-        in[2 * nq + 1] = w->force[1];
-        in[2 * nq + 2] = (double)loop->ticks * loop->dt;
-        loop->tick(loop->tick_state, in, loop->tau, loop->records + k * loop->record_size);
-        memcpy(loop->log_q + k * nq, w->q, sizeof(double) * (size_t)nq);
-        memcpy(loop->log_v + k * nq, w->v, sizeof(double) * (size_t)nq);
-        loop->log_force[2 * k] = w->force[0];
-        loop->log_force[2 * k + 1] = w->force[1];
-        loop->log_mu[k] = w->mu;
-        int status = bs_pb_step(w, loop->tau);
+        bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, w->force, (double)loop->ticks * loop->dt, w->mu);
+        int status = bs_pb_step(w, loop->io.tau);
         if (status) return status;
         loop->ticks++;
         w->airborne = w->on_ground ? 0.0 : w->airborne + loop->dt;

@@ -62,6 +62,7 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.sim.engine import LoopChunk
+from biped_slide.sim.native import LoopBuffers, native_tick
 from biped_slide.sim.pybullet_native import Loop, native_step
 from biped_slide.sim.terrain import Terrain
 
@@ -352,15 +353,8 @@ class PyBulletWorld:
         BipedSlideError
             When it cannot run (:meth:`can_run_native`, or a controller without a C tick).
         """
-        tick = controller.native_tick()
-        if tick is None or not self.can_run_native():
-            raise BipedSlideError(
-                "run_native needs the PyBullet loop in C (built and checked, no push, no physics timing) and a "
-                f"controller with a C tick (loop {self._native is not None}, C tick {tick is not None})"
-            )
-        n = int(n)
-        if n < 1:
-            raise BipedSlideError(f"n must be a positive number of ticks, got {n!r}")
+        needs = "the PyBullet loop in C (built and checked), no push and no physics timing"
+        tick = native_tick(controller, n, self.can_run_native(), needs)
         f = np.asarray(force, dtype=float).reshape(2)
         native = self._native
         w = native.world
@@ -369,15 +363,8 @@ class PyBulletWorld:
         w.mu, w.airborne = self._mu, self.airborne_time
         w.mu_set_valid = int(self._mu_set is not None)
         w.mu_set = 0.0 if self._mu_set is None else self._mu_set
-        nq = self.model.nq
-        q, v, forces, mu = np.empty((n, nq)), np.empty((n, nq)), np.empty((n, 2)), np.empty(n)
-        records = np.empty(n * tick.record_size // 8)  # record_size is 8 doubles' multiple (ctick._Record)
-        loop = Loop(
-            tick=tick.function, tick_state=tick.state, inputs=tick.inputs, tau=tick.tau,
-            records=records.ctypes.data, record_size=tick.record_size, log_q=q.ctypes.data, log_v=v.ctypes.data,
-            log_force=forces.ctypes.data, log_mu=mu.ctypes.data, dt=self.dt, max_airborne=self.max_airborne,
-            ticks=self._ticks,
-        )  # fmt: skip
+        buffers = LoopBuffers.allocate(tick, n, self.model.nq)
+        loop = Loop(io=buffers.io, dt=self.dt, max_airborne=self.max_airborne, ticks=self._ticks)
         done = native.run(loop, n)
         # the Python state of the world after those steps, as step() leaves it
         self._ticks = int(loop.ticks)
@@ -388,10 +375,7 @@ class PyBulletWorld:
         self.airborne_time = float(w.airborne)
         self.force = np.array((w.force[0], w.force[1]))
         self._points = self._ground_contacts()
-        return LoopChunk(
-            records=controller.native_records(records, done), q=q[:done], v=v[:done], force=forces[:done],
-            mu_true=mu[:done], next_force=self.force.copy(),
-        )  # fmt: skip
+        return buffers.chunk(controller, done, self.force)
 
     def fall_reason(self) -> str | None:
         """Why the robot has fallen, or None.
