@@ -32,7 +32,6 @@ and PyBullet have it).
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -139,26 +138,78 @@ class Sensors:
         The sensor faults (the actuator ones are the runner's).
     seed : int
         Seeds the noise and the dropouts (one generator, drawn in a fixed order every tick).
+
+    Attributes
+    ----------
+    force_ring, q_ring, v_ring : numpy.ndarray
+        The last ``force_delay_ticks + 1`` sensed forces and ``state_delay_ticks + 1``
+        sensed states (q and v, allocated at the first tick), ring buffers.
+    rings : numpy.ndarray
+        Their positions (int32): the force ring's next slot and fill, the state ring's next slot and fill.
+        A loop in C (``sim/native_loop.h``) measures on these same arrays.
     """
 
     def __init__(self, faults: FaultConfig, seed: int) -> None:
         self.faults = faults
         self._rng = np.random.default_rng([int(seed), 20261215])
-        self._forces: deque[np.ndarray] = deque(maxlen=int(faults.force_delay_ticks) + 1)
-        self._states: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=int(faults.state_delay_ticks) + 1)
+        self.force_ring = np.zeros((int(faults.force_delay_ticks) + 1, 2))
+        self.q_ring: np.ndarray | None = None
+        self.v_ring: np.ndarray | None = None
+        self.rings = np.zeros(4, dtype=np.intc)
+
+    def allocate(self, nq: int) -> None:
+        """The state rings for nq coordinates (once; the first :meth:`measure` does it too)."""
+        if self.q_ring is None:
+            length = int(self.faults.state_delay_ticks) + 1
+            self.q_ring, self.v_ring = np.zeros((length, nq)), np.zeros((length, nq))
+
+    def draws(self, n: int, nq: int) -> np.ndarray:
+        """The next n ticks' random numbers, (n, 5 + 2 nq), in the order a tick draws them.
+
+        Columns: the force's relative noise (2), its absolute noise (2), the
+        dropout's uniform draw, q's noise (nq) and v's (nq), standard normal
+        but for the uniform one.
+        """
+        rng = self._rng
+        out = np.empty((n, 5 + 2 * nq))
+        for k in range(n):
+            row = out[k]
+            row[0:2] = rng.standard_normal(2)
+            row[2:4] = rng.standard_normal(2)
+            row[4] = rng.random()
+            row[5 : 5 + nq] = rng.standard_normal(nq)
+            row[5 + nq :] = rng.standard_normal(nq)
+        return out
 
     def measure(self, q: np.ndarray, v: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, v, force) as the controller sees them this tick."""
         f = self.faults
-        rng = self._rng
+        nq = len(q)
+        self.allocate(nq)
+        d = self.draws(1, nq)[0]
         fm = np.array(force, dtype=float)
-        fm = fm * (1.0 + f.force_noise_rel * rng.standard_normal(2)) + f.force_noise_abs * rng.standard_normal(2)
+        fm = fm * (1.0 + f.force_noise_rel * d[0:2]) + f.force_noise_abs * d[2:4]
         fm = fm + (f.force_bias_x, f.force_bias_y)
-        if rng.random() < f.force_dropout:
+        if d[4] < f.force_dropout:
             fm = np.full(2, np.nan)
-        self._forces.append(fm)
-        qm = q + f.state_noise_q * rng.standard_normal(len(q))
-        vm = v + f.state_noise_v * rng.standard_normal(len(v))
-        self._states.append((qm, vm))
-        qd, vd = self._states[0]
-        return qd.copy(), vd.copy(), self._forces[0].copy()
+        qm = q + f.state_noise_q * d[5 : 5 + nq]
+        vm = v + f.state_noise_v * d[5 + nq :]
+        r = self.rings
+        oldest_force = _ring_push(self.force_ring, r, 0, fm)
+        oldest_state = _ring_push(self.q_ring, r, 2, qm)
+        self.v_ring[(int(r[2]) - 1) % len(self.v_ring)] = vm  # the same slot as q's
+        return self.q_ring[oldest_state].copy(), self.v_ring[oldest_state].copy(), self.force_ring[oldest_force].copy()
+
+
+def _ring_push(ring: np.ndarray, rings: np.ndarray, at: int, value: np.ndarray) -> int:
+    """Put ``value`` in the ring's next slot (``rings[at]``, its fill ``rings[at + 1]``); the oldest slot's index.
+
+    The ring keeps the last ``len(ring)`` values, like a deque of that maxlen.
+    """
+    length = len(ring)
+    head = int(rings[at])
+    ring[head] = value
+    head = (head + 1) % length
+    fill = min(int(rings[at + 1]) + 1, length)
+    rings[at], rings[at + 1] = head, fill
+    return (head - fill) % length
