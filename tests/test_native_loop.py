@@ -118,6 +118,57 @@ def test_the_scenarios_give_the_same_log(name: str, duration: float, engine: str
         assert len(set(log.mu_true)) > 100
 
 
+#: Every sensor fault, a torque scale and a push (the envelope's kinds of fault).
+FAULTS = FaultConfig(
+    force_noise_rel=0.04, force_noise_abs=1.0, force_bias_x=0.5, force_dropout=0.02, force_delay_ticks=2,
+    state_noise_q=0.001, state_noise_v=0.01, state_delay_ticks=1, torque_scale=0.9,
+    push_force=8.0, push_time=0.3, push_duration=0.1,
+)  # fmt: skip
+
+
+def _assert_same_with_faults(name: str, duration: float, engine: str, faults: FaultConfig) -> runner.RunLog:
+    logs = []
+    for native in (False, True):
+        ctrl, sim = _setup(name, engine=engine)
+        logs.append(runner.run_closed_loop(ctrl, sim, duration, engine=engine, native=native, faults=faults, seed=3))
+        sim.close()
+    a, b = logs
+    assert len(a.records) == len(b.records) and a.fall_reason == b.fall_reason and a.records == b.records
+    for key in ("q", "v", "force", "sensed_q", "sensed_v", "sensed_force", "tau_applied"):
+        np.testing.assert_array_equal(np.array(getattr(a, key)), np.array(getattr(b, key)), err_msg=key)
+    assert a.mu_true == b.mu_true and a.push == b.push
+    return b
+
+
+def test_faults_give_the_same_log_as_the_python_loop(engine: str) -> None:
+    log = _assert_same_with_faults("stand-recovery", 1.0, engine, FAULTS)
+    assert len(log.records) == 1000 and len(log.sensed_q) == 1000 and len(log.tau_applied) == 1000
+    assert sum(p != 0.0 for p in log.push) == 100  # the push's ticks (run in Python)
+    assert np.isnan(np.array(log.sensed_force)).any()  # a dropout
+    # each kind alone: sensors only, the torque scale only
+    _assert_same_with_faults("stand-recovery", 0.3, engine, FaultConfig(state_noise_v=0.02, force_delay_ticks=1))
+    _assert_same_with_faults("stand-recovery", 0.3, engine, FaultConfig(torque_scale=0.5))
+
+
+def test_a_run_that_continues_finds_its_push(engine: str) -> None:
+    # a second run_closed_loop on the same world and controller starts at t = 0.25 s: the push at 0.3 s
+    faults = FaultConfig(push_force=8.0, push_time=0.3, push_duration=0.1, force_noise_rel=0.02)
+    logs = []
+    for native in (False, True):
+        ctrl, sim = _setup("stand-recovery", engine=engine)
+        runner.run_closed_loop(ctrl, sim, 0.25, native=native, faults=faults, seed=1)
+        logs.append(runner.run_closed_loop(ctrl, sim, 0.3, native=native, faults=faults, seed=2))
+        sim.close()
+    a, b = logs
+    assert a.records == b.records and a.push == b.push and sum(p != 0.0 for p in b.push) == 100
+
+
+@pytest.mark.slow
+def test_faults_on_the_trapezoid_give_the_same_log(engine: str) -> None:
+    log = _assert_same_with_faults("trapezoid", 2.6, engine, FAULTS)
+    assert len(log.records) == 2600 and log.fall_reason is None
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("robot", "nq"), [("biped_with_arm", 6), ("child_biped", 5)])
 def test_other_robots_give_the_same_log(robot: str, nq: int, engine: str) -> None:
@@ -134,11 +185,10 @@ def test_the_python_loop_runs_where_the_native_one_cannot(engine: str) -> None:
         sim.run_native(ctrl, 10, np.zeros(2))
     log = runner.run_closed_loop(ctrl, sim, 0.05)
     assert len(log.records) == 50
-    # a push (the faults' loop, in Python)
-    ctrl, sim = _setup("stand-recovery", engine=engine)
-    faults = FaultConfig(push_force=30.0, push_time=0.01, push_duration=0.01)
+    # the faults' loop with the Python tick
+    faults = FaultConfig(push_force=30.0, push_time=0.01, push_duration=0.01, force_noise_rel=0.01)
     log = runner.run_closed_loop(ctrl, sim, 0.05, faults=faults)
-    assert len(log.push) == 50
+    assert len(log.push) == 50 and len(log.sensed_force) == 50
     # a friction the world cannot compute in C
     model = robot_model(load_scenario("stand-recovery"))
     if engine == "mujoco":

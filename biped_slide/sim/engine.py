@@ -22,6 +22,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from biped_slide.controller.balance import BalanceController, TickRecord
+    from biped_slide.sim.native import NativeFaults
 
 
 @runtime_checkable
@@ -91,6 +92,10 @@ class LoopChunk:
         (ticks,): the friction under the foot at each tick.
     next_force : numpy.ndarray
         The force the next tick is given (that of the last step), N.
+    sensed_q, sensed_v, sensed_force : numpy.ndarray or None
+        With sensor faults, what the controller was given instead.
+    tau_applied : numpy.ndarray or None
+        With a torque scale, the torque the actuators delivered.
     """
 
     records: list[TickRecord]
@@ -99,6 +104,10 @@ class LoopChunk:
     force: np.ndarray
     mu_true: np.ndarray
     next_force: np.ndarray
+    sensed_q: np.ndarray | None = None
+    sensed_v: np.ndarray | None = None
+    sensed_force: np.ndarray | None = None
+    tau_applied: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -115,6 +124,12 @@ class NativeLoop(Protocol):
         """Whether :meth:`run_native` can run now (the engine's compiled step, no Python callback per step)."""
         ...
 
-    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
-        """At most ``n`` ticks from the force ``force``: fewer when the robot fell in the last one."""
+    def run_native(
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+    ) -> LoopChunk:
+        """At most ``n`` ticks from the force ``force``: fewer when the robot fell in the last one.
+
+        ``faults`` puts sensor faults and a torque scale between the engine and the controller, as
+        the runner's Python loop does (not a push: the runner runs those ticks in Python).
+        """
         ...

@@ -301,8 +301,9 @@ size_t bs_mj_loop_size(void) { return sizeof(bs_mj_loop); }
  * Returns the ticks run, or a negative status of bs_mj_step (that tick's step not done). */
 long bs_mj_run(mjModel *m, mjData *d, bs_mj_world *w, bs_mj_loop *loop, long n) {
     for (long k = 0; k < n; k++) {
-        bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, loop->force, (double)loop->ticks * loop->dt, w->mu);
-        int status = bs_mj_step(m, d, w, loop->io.tau, loop->mu);
+        const double *tau =
+            bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, loop->force, (double)loop->ticks * loop->dt, w->mu);
+        int status = bs_mj_step(m, d, w, tau, loop->mu);
         if (status) return status;
         loop->ticks++;
         loop->airborne = w->foot_contact ? 0.0 : loop->airborne + loop->dt;

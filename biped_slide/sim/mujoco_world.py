@@ -83,7 +83,7 @@ from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
 from biped_slide.sim.engine import LoopChunk
-from biped_slide.sim.native import LoopBuffers, native_tick
+from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 if TYPE_CHECKING:
@@ -882,7 +882,9 @@ class MuJoCoWorld:
         """Whether :meth:`run_native` can run: the compiled step, a friction it computes, no push."""
         return self._c is not None and self._push is None and (self._mu_const is not None or self._c_friction)
 
-    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
+    def run_native(
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+    ) -> LoopChunk:
         """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
 
         Each tick is what the runner's Python loop does over :meth:`step`:
@@ -901,7 +903,7 @@ class MuJoCoWorld:
         needs = "the compiled MuJoCo step with a friction it computes and no push"
         tick = native_tick(controller, n, self.can_run_native(), needs)
         f = np.asarray(force, dtype=float).reshape(2)
-        buffers = LoopBuffers.allocate(tick, n, self.model.nq)
+        buffers = LoopBuffers.allocate(tick, n, self.model.nq, len(controller.tau_max), faults)
         c = self._c
         loop = Loop(
             io=buffers.io, force=(float(f[0]), float(f[1])), airborne=self.airborne_time, dt=self.dt,

@@ -17,6 +17,7 @@ import numpy as np
 
 from biped_slide.errors import BipedSlideError
 from biped_slide.sim.engine import LoopChunk
+from biped_slide.sim.faults import FaultConfig, Sensors
 
 if TYPE_CHECKING:
     from biped_slide.controller.balance import BalanceController, NativeTick
@@ -27,13 +28,53 @@ HEADER = Path(__file__).with_name("native_loop.h")
 _P = ctypes.c_void_p
 
 
+#: The most coordinates a loop in C measures with sensor faults (its scratch arrays).
+MAX_NQ = 64
+
+_D, _I = ctypes.c_double, ctypes.c_int
+
+
+class LoopFaults(ctypes.Structure):
+    """ctypes mirror of ``bs_loop_faults`` (``native_loop.h``)."""
+
+    _fields_ = [
+        ("sensors", _I), ("clip", _I), ("noise_rel", _D), ("noise_abs", _D), ("bias_x", _D), ("bias_y", _D),
+        ("dropout", _D), ("noise_q", _D), ("noise_v", _D), ("force_len", _I), ("state_len", _I),
+        ("force_ring", _P), ("q_ring", _P), ("v_ring", _P), ("rings", _P), ("draws", _P),
+        ("log_q", _P), ("log_v", _P), ("log_force", _P), ("limit", _P), ("log_tau", _P),
+    ]  # fmt: skip
+
+
 class LoopIO(ctypes.Structure):
     """ctypes mirror of ``bs_loop_io`` (``native_loop.h``)."""
 
     _fields_ = [
         ("tick", _P), ("tick_state", _P), ("inputs", _P), ("tau", _P), ("records", _P),
         ("record_size", ctypes.c_long), ("log_q", _P), ("log_v", _P), ("log_force", _P), ("log_mu", _P),
+        ("faults", ctypes.POINTER(LoopFaults)), ("n_act", _I),
     ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class NativeFaults:
+    """The faults a loop in C puts between the engine and the controller (the runner's, ``sim/faults.py``).
+
+    Attributes
+    ----------
+    faults : FaultConfig
+    sensors : Sensors or None
+        The measurement (its rings are the loop's; its generator draws each chunk's numbers).
+    limit : numpy.ndarray
+        The torque the actuators deliver at most, ``torque_scale`` times the controller's limits.
+    """
+
+    faults: FaultConfig
+    sensors: Sensors | None
+    limit: np.ndarray
+
+    @property
+    def clip(self) -> bool:
+        return self.faults.torque_scale < 1.0
 
 
 def native_tick(controller: BalanceController, n: int, ready: bool, needs: str) -> NativeTick:
@@ -62,10 +103,14 @@ class LoopBuffers:
     Attributes
     ----------
     q, v, force, mu_true : numpy.ndarray
-        (n, nq), (n, nq), (n, 2), (n,): what each tick's controller was given, and the friction.
+        (n, nq), (n, nq), (n, 2), (n,): the engine's state and force at each tick, and the friction.
     records : numpy.ndarray
         Room for n ``bs_tick_record`` structs.
     io : LoopIO
+    sensed : dict of numpy.ndarray
+        With sensor faults, ``q``, ``v`` and ``force`` as the controller was given them.
+    tau_applied : numpy.ndarray or None
+        With a torque scale, (n, n_act): the torque the actuators delivered.
     """
 
     q: np.ndarray
@@ -74,22 +119,63 @@ class LoopBuffers:
     mu_true: np.ndarray
     records: np.ndarray
     io: LoopIO
+    sensed: dict[str, np.ndarray]
+    tau_applied: np.ndarray | None
+    _keep: tuple
 
     @classmethod
-    def allocate(cls, tick: NativeTick, n: int, nq: int) -> LoopBuffers:
-        """Buffers for ``n`` ticks of a robot of ``nq`` coordinates, wired to ``tick``."""
+    def allocate(cls, tick: NativeTick, n: int, nq: int, n_act: int, faults: NativeFaults | None = None) -> LoopBuffers:
+        """Buffers for ``n`` ticks of a robot of ``nq`` coordinates and ``n_act`` actuators, wired to ``tick``.
+
+        With ``faults``, the next n ticks' random numbers are drawn from its sensors here.
+        """
         q, v, force, mu = np.empty((n, nq)), np.empty((n, nq)), np.empty((n, 2)), np.empty(n)
         records = np.empty(n * tick.record_size // 8)  # a record is a multiple of 8 bytes (controller.ctick)
         io = LoopIO(
             tick=tick.function, tick_state=tick.state, inputs=tick.inputs, tau=tick.tau,
             records=records.ctypes.data, record_size=tick.record_size, log_q=q.ctypes.data, log_v=v.ctypes.data,
-            log_force=force.ctypes.data, log_mu=mu.ctypes.data,
+            log_force=force.ctypes.data, log_mu=mu.ctypes.data, n_act=n_act,
         )  # fmt: skip
-        return cls(q, v, force, mu, records, io)
+        sensed: dict[str, np.ndarray] = {}
+        tau_applied = None
+        keep: tuple = ()
+        if faults is not None:
+            f, sensors = faults.faults, faults.sensors
+            lf = LoopFaults(
+                clip=int(faults.clip), noise_rel=f.force_noise_rel, noise_abs=f.force_noise_abs,
+                bias_x=f.force_bias_x, bias_y=f.force_bias_y, dropout=f.force_dropout, noise_q=f.state_noise_q,
+                noise_v=f.state_noise_v,
+            )  # fmt: skip
+            limit = np.ascontiguousarray(faults.limit, dtype=float)
+            lf.limit = limit.ctypes.data
+            keep = (lf, limit)
+            if faults.clip:
+                tau_applied = np.empty((n, n_act))
+                lf.log_tau = tau_applied.ctypes.data
+            if sensors is not None:
+                if nq > MAX_NQ:
+                    raise BipedSlideError(f"a loop in C measures at most {MAX_NQ} coordinates, the robot has {nq}")
+                sensors.allocate(nq)
+                draws = sensors.draws(n, nq)
+                sensed = {"q": np.empty((n, nq)), "v": np.empty((n, nq)), "force": np.empty((n, 2))}
+                lf.sensors = 1
+                lf.force_len, lf.state_len = len(sensors.force_ring), len(sensors.q_ring)
+                lf.force_ring, lf.q_ring = sensors.force_ring.ctypes.data, sensors.q_ring.ctypes.data
+                lf.v_ring, lf.rings = sensors.v_ring.ctypes.data, sensors.rings.ctypes.data
+                lf.draws = draws.ctypes.data
+                lf.log_q, lf.log_v = sensed["q"].ctypes.data, sensed["v"].ctypes.data
+                lf.log_force = sensed["force"].ctypes.data
+                keep = (*keep, draws)
+            io.faults = ctypes.pointer(lf)
+        return cls(q, v, force, mu, records, io, sensed, tau_applied, keep)
 
     def chunk(self, controller: BalanceController, done: int, next_force: np.ndarray) -> LoopChunk:
         """The first ``done`` ticks as a chunk of the log (the controller reads its records)."""
         return LoopChunk(
             records=controller.native_records(self.records, done), q=self.q[:done], v=self.v[:done],
             force=self.force[:done], mu_true=self.mu_true[:done], next_force=np.array(next_force, dtype=float),
+            sensed_q=self.sensed["q"][:done] if self.sensed else None,
+            sensed_v=self.sensed["v"][:done] if self.sensed else None,
+            sensed_force=self.sensed["force"][:done] if self.sensed else None,
+            tau_applied=None if self.tau_applied is None else self.tau_applied[:done],
         )  # fmt: skip

@@ -188,8 +188,9 @@ int bs_pb_read(bs_pb_world *w) { return read_state(w); }
  * status of bs_pb_step (that tick's step not done). */
 long bs_pb_run(bs_pb_world *w, bs_pb_loop *loop, long n) {
     for (long k = 0; k < n; k++) {
-        bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, w->force, (double)loop->ticks * loop->dt, w->mu);
-        int status = bs_pb_step(w, loop->io.tau);
+        const double *tau =
+            bs_loop_tick(&loop->io, k, w->nq, w->q, w->v, w->force, (double)loop->ticks * loop->dt, w->mu);
+        int status = bs_pb_step(w, tau);
         if (status) return status;
         loop->ticks++;
         w->airborne = w->on_ground ? 0.0 : w->airborne + loop->dt;

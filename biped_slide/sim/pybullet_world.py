@@ -62,7 +62,7 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.sim.engine import LoopChunk
-from biped_slide.sim.native import LoopBuffers, native_tick
+from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
 from biped_slide.sim.pybullet_native import Loop, native_step
 from biped_slide.sim.terrain import Terrain
 
@@ -341,7 +341,9 @@ class PyBulletWorld:
         """Whether :meth:`run_native` can run: its C loop was built and checked, no push, no physics timing."""
         return self._native is not None and self._push is None and self.physics_ns is None
 
-    def run_native(self, controller: BalanceController, n: int, force: np.ndarray) -> LoopChunk:
+    def run_native(
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+    ) -> LoopChunk:
         """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
 
         Each tick is what the runner's Python loop does over :meth:`step`,
@@ -363,7 +365,7 @@ class PyBulletWorld:
         w.mu, w.airborne = self._mu, self.airborne_time
         w.mu_set_valid = int(self._mu_set is not None)
         w.mu_set = 0.0 if self._mu_set is None else self._mu_set
-        buffers = LoopBuffers.allocate(tick, n, self.model.nq)
+        buffers = LoopBuffers.allocate(tick, n, self.model.nq, len(controller.tau_max), faults)
         loop = Loop(io=buffers.io, dt=self.dt, max_airborne=self.max_airborne, ticks=self._ticks)
         done = native.run(loop, n)
         # the Python state of the world after those steps, as step() leaves it

@@ -14,6 +14,7 @@ from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.sim.engine import Engine, NativeLoop
 from biped_slide.sim.faults import FaultConfig, Sensors, push_point
+from biped_slide.sim.native import MAX_NQ, NativeFaults
 
 #: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.engine.NativeLoop`).
 NATIVE_CHUNK = 250
@@ -94,9 +95,10 @@ def run_closed_loop(
     controller, clips the delivered torque to ``torque_scale`` times the
     controller's limits, and pushes the torso (the engine must have
     ``apply_external_force`` and ``clear_external_force`` for a push).
-    Without faults, an engine that can run the loop itself in compiled code
-    with the controller's C tick (:class:`~biped_slide.sim.engine.NativeLoop`)
-    does, unless ``native`` is False; the log is the same, bit for bit.
+    An engine that can run the loop itself in compiled code with the
+    controller's C tick (:class:`~biped_slide.sim.engine.NativeLoop`) does,
+    the sensor faults and the torque scale included (a push's ticks run in
+    Python), unless ``native`` is False; the log is the same, bit for bit.
     """
     faults = faults or FaultConfig()
     if faults.pushes and not hasattr(sim, "apply_external_force"):
@@ -113,7 +115,7 @@ def run_closed_loop(
         if faults == FaultConfig():
             _loop(controller, sim, n, log, progress, native)
         else:
-            _faulty_loop(controller, sim, n, log, progress, faults, seed)
+            _faulty_loop(controller, sim, n, log, progress, faults, seed, native)
     finally:
         log.wall_time_s = time.perf_counter() - start
         if gc_enabled:
@@ -165,48 +167,127 @@ def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progr
             progress(k + 1, n)
 
 
+@dataclass
+class _Faulty:
+    """The faults of a run between the engine and the controller, and the push's state."""
+
+    faults: FaultConfig
+    sensors: Sensors | None
+    limit: np.ndarray
+    link: str
+    point: np.ndarray
+    pushing: bool = False
+
+    @property
+    def clip(self) -> bool:
+        return self.faults.torque_scale < 1.0
+
+
+def _faulty_tick(controller: BalanceController, sim: Engine, log: RunLog, f: _Faulty, force: np.ndarray) -> np.ndarray:
+    """One tick of :func:`_faulty_loop` from the last step's ``force``; the step's force."""
+    faults, sensors = f.faults, f.sensors
+    t = sim.t
+    q, v = sim.q.copy(), sim.v.copy()
+    if sensors is not None:
+        qm, vm, fm = sensors.measure(q, v, force)
+        log.sensed_q.append(qm)
+        log.sensed_v.append(vm)
+        log.sensed_force.append(fm)
+    else:
+        qm, vm, fm = q, v, force
+    tau, rec = controller.step(qm, vm, fm, t)
+    log.records.append(rec)
+    log.q.append(q)
+    log.v.append(v)
+    log.force.append(force.copy())
+    log.mu_true.append(sim.mu_at_foot())
+    if f.clip:
+        tau = np.clip(tau, -f.limit, f.limit)
+        log.tau_applied.append(tau)
+    if faults.pushes:
+        push = faults.push_at(t)
+        log.push.append(push)
+        if push != 0.0:
+            sim.apply_external_force(f.link, f.point, np.array([push, 0.0]))
+            f.pushing = True
+        elif f.pushing:
+            sim.clear_external_force()
+            f.pushing = False
+    return sim.step(tau)
+
+
 def _faulty_loop(
-    controller: BalanceController, sim: Engine, n: int, log: RunLog, progress, faults: FaultConfig, seed: int
+    controller: BalanceController,
+    sim: Engine,
+    n: int,
+    log: RunLog,
+    progress,
+    faults: FaultConfig,
+    seed: int,
+    native: bool = True,
 ) -> None:
     """:func:`_loop` with the faults between the engine and the controller (the log keeps the truth)."""
-    sensors = Sensors(faults, seed) if faults.sensors_faulty else None
-    limit = faults.torque_scale * controller.tau_max
-    clip = faults.torque_scale < 1.0
     link, point = push_point(controller.model) if faults.pushes else ("", np.zeros(3))
-    pushing = False
+    f = _Faulty(
+        faults, Sensors(faults, seed) if faults.sensors_faulty else None, faults.torque_scale * controller.tau_max,
+        link, point,
+    )  # fmt: skip
+    if native and isinstance(sim, NativeLoop) and controller.native_tick() is not None:
+        if not faults.sensors_faulty or controller.model.nq <= MAX_NQ:
+            _native_faulty_loop(controller, sim, n, log, progress, f)
+            return
     force = np.array(sim.force, dtype=float)
     for k in range(n):
-        t = sim.t
-        q, v = sim.q.copy(), sim.v.copy()
-        if sensors is not None:
-            qm, vm, fm = sensors.measure(q, v, force)
-            log.sensed_q.append(qm)
-            log.sensed_v.append(vm)
-            log.sensed_force.append(fm)
-        else:
-            qm, vm, fm = q, v, force
-        tau, rec = controller.step(qm, vm, fm, t)
-        log.records.append(rec)
-        log.q.append(q)
-        log.v.append(v)
-        log.force.append(force.copy())
-        log.mu_true.append(sim.mu_at_foot())
-        if clip:
-            tau = np.clip(tau, -limit, limit)
-            log.tau_applied.append(tau)
-        if faults.pushes:
-            push = faults.push_at(t)
-            log.push.append(push)
-            if push != 0.0:
-                sim.apply_external_force(link, point, np.array([push, 0.0]))
-                pushing = True
-            elif pushing:
-                sim.clear_external_force()
-                pushing = False
-        force = sim.step(tau)
+        force = _faulty_tick(controller, sim, log, f, force)
         reason = sim.fall_reason()
         if reason is not None:
             log.fall_reason = reason
             break
         if progress is not None:
             progress(k + 1, n)
+
+
+def _native_faulty_loop(
+    controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress, f: _Faulty
+) -> None:
+    """:func:`_faulty_loop` by the engine in compiled code, the push's ticks in Python (the same log)."""
+    faults = f.faults
+    first = round(sim.t / sim.dt)
+    ticks = (first + np.arange(n)) * sim.dt  # the ticks' times as the engines count them (k dt)
+    start, end = faults.push_time - 5e-7, faults.push_time + faults.push_duration - 5e-7  # FaultConfig.push_at
+    pushed = (ticks >= start) & (ticks < end) if faults.pushes else np.zeros(n, dtype=bool)
+    setup = NativeFaults(faults, f.sensors, f.limit)
+    force = np.array(sim.force, dtype=float)
+    k = 0
+    while k < n:
+        if pushed[k] or not sim.can_run_native():  # a push's tick: the Python tick applies it
+            force = _faulty_tick(controller, sim, log, f, force)
+            k += 1
+        else:
+            if f.pushing:  # the push's end, as the Python tick after it does before its step
+                sim.clear_external_force()
+                f.pushing = False
+            following = np.flatnonzero(pushed[k:])
+            m = min(NATIVE_CHUNK, n - k, int(following[0]) if following.size else n - k)
+            chunk = sim.run_native(controller, m, force, setup)
+            log.records.extend(chunk.records)
+            log.q.extend(chunk.q)
+            log.v.extend(chunk.v)
+            log.force.extend(chunk.force)
+            log.mu_true.extend(chunk.mu_true.tolist())
+            if chunk.sensed_q is not None:
+                log.sensed_q.extend(chunk.sensed_q)
+                log.sensed_v.extend(chunk.sensed_v)
+                log.sensed_force.extend(chunk.sensed_force)
+            if chunk.tau_applied is not None:
+                log.tau_applied.extend(chunk.tau_applied)
+            if faults.pushes:
+                log.push.extend([0.0] * len(chunk.records))
+            k += len(chunk.records)
+            force = chunk.next_force
+        reason = sim.fall_reason()
+        if reason is not None:
+            log.fall_reason = reason
+            break
+        if progress is not None:
+            progress(k, n)
