@@ -177,6 +177,36 @@ def test_other_robots_give_the_same_log(robot: str, nq: int, engine: str) -> Non
     assert len(log.records) == 1000 and len(log.q[0]) == nq and log.fall_reason is None
 
 
+CAPTURE = """
+import casadi as ca
+
+from biped_slide import Contact, ConvergenceEquation
+
+
+def capture_point(symbols):
+    s = symbols
+    h = ca.SX.sym("height")
+    L_p = s.L_c + s.m * (s.x_com * s.yd_com - s.y_com * s.xd_com)
+    return ConvergenceEquation("capture_point", s, E=L_p / (s.m * ca.sqrt(s.g * h)), U=-s.x_com,
+                               P=ca.sqrt(s.g / h), contact=Contact.STANDING, parameters={"height": h})
+"""
+
+
+def test_a_researchers_equation_gives_the_same_log(tmp_path) -> None:
+    # the capture-point standing equation of docs/new-convergence-equation.md, from a file of its own
+    path = tmp_path / "capture.py"
+    path.write_text(CAPTURE)
+    overrides = {
+        "standing.equation": f"{path}:capture_point",
+        "standing.parameters.height": 0.518,
+        "standing.epsilon": 1.0,
+        "standing.torso.rho_E": 0.0165,
+        "standing.torso.delta_rho_E": 0.00826,
+    }
+    log = _assert_same("stand-recovery", 0.5, "pybullet", overrides)
+    assert len(log.records) == 500 and log.fall_reason is None
+
+
 def test_the_python_loop_runs_where_the_native_one_cannot(engine: str) -> None:
     # the Python tick: no C tick to call from C
     ctrl, sim = _setup("stand-recovery", backend="python", engine=engine)
