@@ -1,9 +1,10 @@
 """The closed loop the engines run in C against its plain twin, the runner's Python loop.
 
-MuJoCo's ``bs_mj_run`` (``sim/mujoco_step.c``) and PyBullet's ``bs_pb_run``
-(``sim/pybullet_step.c``) call the same C controller as the Python loop and
-the same engine; the loop in C must give the same log, bit for bit, and
-leave the world and the controller as the Python loop leaves them.
+MuJoCo's ``bs_mj_run`` (``sim/mujoco_step.c``), PyBullet's ``bs_pb_run``
+(``sim/pybullet_step.c``) and the reference simulator's ``bs_ref_run``
+(``sim/reference.c``) call the same C controller as the Python loop and the
+same engine; the loop in C must give the same log, bit for bit, and leave
+the world and the controller as the Python loop leaves them.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ pytestmark = pytest.mark.skipif(find_compiler() is None, reason="needs a C compi
 try:
     import mujoco  # noqa: F401
 
-    ENGINES = ["mujoco", "pybullet"]
+    ENGINES = ["mujoco", "pybullet", "reference"]
 except ImportError:  # MuJoCo is an extra
-    ENGINES = ["pybullet"]
+    ENGINES = ["pybullet", "reference"]
 
 
 @pytest.fixture(params=ENGINES)
@@ -226,10 +227,15 @@ def test_the_python_loop_runs_where_the_native_one_cannot(engine: str) -> None:
 
         world = MuJoCoWorld(model, lambda x: 0.15 + 0.0 * x)
         assert world.backend == "compiled" and not world.can_run_native()
-    else:
+    elif engine == "pybullet":
         world = PyBulletWorld(model, lambda x: 0.15 + 0.0 * x)
         assert not world.can_run_native()
         world.close()
+    else:
+        from biped_slide.sim.reference import ReferenceSimulator
+
+        world = ReferenceSimulator(model, lambda x: 0.15 + 0.0 * x)  # a Python function: the Python backend
+        assert world.backend == "python" and not world.can_run_native()
 
 
 def test_pybullet_times_its_physics_and_closes_in_python() -> None:

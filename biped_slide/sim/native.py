@@ -28,7 +28,7 @@ HEADER = Path(__file__).with_name("native_loop.h")
 _P = ctypes.c_void_p
 
 
-#: The most coordinates a loop in C measures with sensor faults (its scratch arrays).
+#: The most coordinates a loop in C measures with sensor faults (``BS_LOOP_MAX_NQ``, its scratch arrays).
 MAX_NQ = 64
 
 _D, _I = ctypes.c_double, ctypes.c_int

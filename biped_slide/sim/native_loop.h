@@ -11,6 +11,9 @@
  * [q (nq), v (nq), F_x, F_y, t], the torque it writes and its record (bs_tick_record). */
 typedef int (*bs_loop_tick_fn)(void *state, const double *in, double *tau, void *record);
 
+/* The most coordinates a loop measures with sensor faults (keep in step with MAX_NQ in sim/native.py). */
+#define BS_LOOP_MAX_NQ 64
+
 /* The sensor and actuator faults of a loop (sim/faults.py: FaultConfig, Sensors), NULL without any.
  * Keep in step with LoopFaults in sim/native.py. */
 typedef struct {
@@ -34,8 +37,8 @@ typedef struct {
     double *in, *tau;          /* the tick's packed input (2 nq + 3) and torque */
     char *records;             /* one record of record_size bytes per tick */
     long record_size;
-    double *log_q, *log_v;     /* ticks x nq: the state each tick's controller saw */
-    double *log_force;         /* ticks x 2: the force it saw */
+    double *log_q, *log_v;     /* ticks x nq: the engine's state at each tick */
+    double *log_force;         /* ticks x 2: the force of the step before it */
     double *log_mu;            /* ticks: the friction at the foot then */
     bs_loop_faults *faults;    /* or NULL */
     int n_act;
@@ -55,7 +58,7 @@ static int bs_ring_push(double *ring, int length, int width, int *rings, const d
 /* Sensors.measure on tick k's draws: the measured q, v and force into the faults' logs. */
 static void bs_loop_measure(bs_loop_faults *f, long k, int nq, const double *q, const double *v, const double *force) {
     const double *d = f->draws + k * (5 + 2 * nq);
-    double fm[2], qm[64], vm[64];
+    double fm[2], qm[BS_LOOP_MAX_NQ], vm[BS_LOOP_MAX_NQ];
     for (int i = 0; i < 2; i++) fm[i] = force[i] * (1.0 + f->noise_rel * d[i]) + f->noise_abs * d[2 + i];
     fm[0] = fm[0] + f->bias_x;
     fm[1] = fm[1] + f->bias_y;

@@ -18,6 +18,8 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "native_loop.h"
+
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
@@ -530,4 +532,33 @@ int bs_ref_layout(size_t *out)
     OFF(q); OFF(v); OFF(tau); OFF(force); OFF(push_force); OFF(work);
 #undef OFF
     return k;
+}
+
+/* ------------------------------------------------------------------ the closed loop in C */
+
+/* Keep in step with Loop in reference_compiled.py. */
+typedef struct {
+    bs_loop_io io;
+    double t0, dt;  /* t = t0 + ticks dt (ReferenceSimulator.t) */
+    long ticks;     /* ticks since the reset (in and out) */
+} bs_ref_loop;
+
+size_t bs_ref_loop_size(void) { return sizeof(bs_ref_loop); }
+
+/* The closed loop of sim/runner.py for at most n ticks: each tick the controller's tick on the state, the
+ * last internal step's force and t, then bs_ref_step with its torque (the same bits as the Python loop over
+ * ReferenceSimulator.step). It stops after the step with a fall code. Returns the ticks run, or -1 for a
+ * torque that is not finite, -2 for a failed step (that tick's step not done). */
+long bs_ref_run(bs_ref *s, bs_ref_loop *loop, long n)
+{
+    for (long k = 0; k < n; ++k) {
+        const double *tau =
+            bs_loop_tick(&loop->io, k, s->nq, s->q, s->v, s->force, loop->t0 + (double)loop->ticks * loop->dt, s->mu);
+        for (int i = 0; i < s->n_act; ++i) s->tau[i] = tau[i];
+        const int rc = bs_ref_step(s);
+        if (rc) return rc == 1 ? -1 : -2;
+        loop->ticks++;
+        if (s->fall) return k + 1;
+    }
+    return n;
 }

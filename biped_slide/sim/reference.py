@@ -64,6 +64,7 @@ import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -73,8 +74,13 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.providers import compiled_provider
+from biped_slide.sim.engine import LoopChunk
+from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
 from biped_slide.sim.terrain import Closest, Friction, FrictionAlong, Terrain
 from biped_slide.terms import ModelTerms, TermProvider
+
+if TYPE_CHECKING:
+    from biped_slide.controller.balance import BalanceController
 
 #: Normal approach speed above which contact with a new face is an impact, m/s (slower
 #: approaches, e.g. numerical drift, are left to the Baumgarte stabilisation).
@@ -545,6 +551,40 @@ class ReferenceSimulator:
                     self._impulse(terms, g, stop=True)
                     terms = None
         self._airborne_time = self._airborne_time + self.dt if c.airborne else 0.0
+
+    # ----------------------------------------------------------------- the loop in C
+    def can_run_native(self) -> bool:
+        """Whether :meth:`run_native` can run: the compiled backend, no push."""
+        return self._engine is not None and self._push is None
+
+    def run_native(
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+    ) -> LoopChunk:
+        """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this simulator's step.
+
+        Each tick is what the runner's Python loop does over :meth:`step`,
+        with ``faults`` between the two (``bs_ref_run`` in ``reference.c``,
+        the same bits); it stops after the step from which :meth:`fall_reason`
+        names a fall.  ``force`` must be :attr:`force` (the last internal
+        step's, which the loop reads).
+
+        Raises
+        ------
+        BipedSlideError
+            When it cannot run (:meth:`can_run_native`, a controller without a C
+            tick), or for a contact system the step could not solve.
+        """
+        from biped_slide.sim.reference_compiled import Loop
+
+        tick = native_tick(controller, n, self.can_run_native(), "the compiled reference simulator and no push")
+        if not np.array_equal(np.asarray(force, dtype=float), self._force):
+            raise BipedSlideError("run_native reads the last step's force: pass the simulator's own force")
+        buffers = LoopBuffers.allocate(tick, n, self.model.nq, len(controller.tau_max), faults)
+        loop = Loop(io=buffers.io, t0=self._t0, dt=self.dt, ticks=self._ticks)
+        done = self._engine.run(loop, n)
+        self._ticks = int(loop.ticks)
+        self.t = self._t0 + self._ticks * self.dt
+        return buffers.chunk(controller, done, self._force)
 
     def close(self) -> None:
         """Nothing to release (the protocol's :meth:`~biped_slide.sim.engine.Engine.close`)."""

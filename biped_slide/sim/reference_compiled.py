@@ -40,6 +40,7 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import write_bytes_atomic
 from biped_slide.model import N_BASE, BipedModel
+from biped_slide.sim.native import HEADER, LoopIO
 from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import MODEL_FUNCTION
@@ -100,6 +101,12 @@ class _Call(ctypes.Structure):
 
 
 _P, _D, _I = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
+
+
+class Loop(ctypes.Structure):
+    """ctypes mirror of ``bs_ref_loop`` (``reference.c``): the closed loop of :meth:`CompiledReference.run`."""
+
+    _fields_ = [("io", LoopIO), ("t0", _D), ("dt", _D), ("ticks", ctypes.c_long)]
 
 
 class _Ref(ctypes.Structure):
@@ -165,7 +172,7 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
     functions = reference_functions(model)
     sources = generate_sources(functions)
     hand = SOURCE.read_bytes()
-    digest = build.cache_key([*sources.values(), hand], CFLAGS)
+    digest = build.cache_key([*sources.values(), hand, HEADER.read_bytes()], CFLAGS)
     directory = (Path(cache_dir) if cache_dir is not None else build.default_cache_dir()) / f"{STEM}-{digest}"
     path = directory / build.shared_library_name(STEM)
     if not path.is_file():
@@ -177,7 +184,9 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
             write_bytes_atomic(directory / name, data)
         write_bytes_atomic(directory / SOURCE.name, hand)
         generated = next(name for name in sources if name.endswith(".c"))
-        build.compile_shared([SOURCE.name, generated], path, cwd=directory, cc=cc, cflags=CFLAGS)
+        build.compile_shared(
+            [SOURCE.name, generated], path, cwd=directory, cc=cc, cflags=CFLAGS, include_dirs=[HEADER.parent]
+        )
     lib = build.load_library(path)
     _check_layout(lib)
     lib.bs_ref_work_size.argtypes = [ctypes.c_int]
@@ -191,6 +200,11 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
     lib.bs_ref_closest.restype = None
     lib.bs_ref_height.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.bs_ref_height.restype = ctypes.c_double
+    lib.bs_ref_loop_size.restype = ctypes.c_size_t
+    if lib.bs_ref_loop_size() != ctypes.sizeof(Loop):
+        raise CodegenError(f"{path}: bs_ref_loop has {lib.bs_ref_loop_size()} bytes, its mirror {ctypes.sizeof(Loop)}")
+    lib.bs_ref_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
+    lib.bs_ref_run.restype = ctypes.c_long
     out = ReferenceLibrary(lib, {fn.name(): fn for fn in functions}, path)
     _LIBRARIES[key] = out
     return out
@@ -364,6 +378,21 @@ class CompiledReference:
     def step(self) -> int:
         """One control period under the torques in :attr:`tau`; the C return code (0, 1 non-finite torque, -1)."""
         return self._step(self._ptr)
+
+    def run(self, loop: Loop, n: int) -> int:
+        """``bs_ref_run``: at most ``n`` ticks of ``loop``'s C controller and this step; the ticks run.
+
+        Raises
+        ------
+        BipedSlideError
+            For a torque that is not finite, or a contact system the step could not solve.
+        """
+        done = int(self._lib.bs_ref_run(self._ptr, ctypes.byref(loop), n))
+        if done == -1:
+            raise BipedSlideError(f"the reference loop in C was given a torque that is not finite: {self.tau.tolist()}")
+        if done < 0:
+            raise BipedSlideError(f"the contact system is singular in the reference loop in C (q = {self.q.tolist()})")
+        return done
 
     def set_push(self, joint: int, point_in_joint: np.ndarray, force: np.ndarray) -> None:
         """A force ``force`` [F_x, F_y] (N) at ``point_in_joint`` (m, joint frame) of Pinocchio joint ``joint``."""
