@@ -256,6 +256,12 @@ def test_pybullet_finds_its_client_table_or_runs_in_python(monkeypatch: pytest.M
     symbols = elf_symbols(pb.__file__, {CLIENT_TABLE, "b3GetNumBodies"})
     assert set(symbols) == {CLIENT_TABLE, "b3GetNumBodies"} and all(v > 0 for v in symbols.values())
     assert elf_symbols(__file__, {CLIENT_TABLE}) == {}  # not an ELF file
+    # another version of PyBullet's C API: the Python loop
+    monkeypatch.setattr(pybullet_native, "API_VERSION", 0)
+    world = PyBulletWorld(robot_model(load_scenario("stand-recovery")), 0.15)
+    assert not world.can_run_native()
+    world.close()
+    monkeypatch.undo()
     # a module without the symbol (stripped): the Python loop
     monkeypatch.setattr(pybullet_native, "CLIENT_TABLE", "no_such_symbol")
     pybullet_native._module.cache_clear()

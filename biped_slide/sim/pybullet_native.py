@@ -13,8 +13,10 @@ bindings loaded (they are exported); the bindings' physics client is not:
 its handle sits in the module's table of clients, a static array found
 through the module's symbol table (:func:`elf_symbols`), and it is checked
 against the bindings (the number of bodies, the robot's joint states) before
-use.  Without a C compiler, without the symbol (a stripped module) or when a
-check fails, :func:`native_step` is None and the Python loop runs.
+use.  Without a C compiler, without the symbol (a stripped module), for
+another version of the C API than the one whose structs ``pybullet_step.c``
+declares (:data:`API_VERSION`) or when a check fails, :func:`native_step` is
+None and the Python loop runs.
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ STEM = "bs_pybullet_step"
 #: The bindings' table of physics clients (pybullet.c's ``sPhysicsClients1``) and its size there.
 CLIENT_TABLE = "sPhysicsClients1"
 CLIENT_TABLE_SIZE = 1024
+#: The C API's version (``pybullet.getAPIVersion()``, SharedMemoryPublic.h's ``SHARED_MEMORY_MAGIC_NUMBER``)
+#: whose structs ``pybullet_step.c`` declares; another version keeps the Python loop.
+API_VERSION = 202010061
 
 _P, _D, _I, _L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
 
@@ -261,7 +266,9 @@ def native_step(world) -> NativePyBulletStep | None:
     It checks itself against the bindings: the joint states it reads must
     be the bindings' own, bit for bit.
     """
-    if build.find_compiler() is None:
+    if build.find_compiler() is None or pb.getAPIVersion() != API_VERSION:
+        return None
+    if not 0 <= world.client < CLIENT_TABLE_SIZE:
         return None
     mu = world._mu_const if world._mu_const is not None else world.mu_fn
     if not (isinstance(mu, float) or isinstance(mu, FrictionAlong)):
