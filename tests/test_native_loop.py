@@ -18,8 +18,8 @@ from biped_slide.controller.modes import Mode
 from biped_slide.errors import BipedSlideError
 from biped_slide.scenario import load_scenario, make_engine, release, robot_model
 from biped_slide.sim import runner
-from biped_slide.sim.engine import NativeLoop
 from biped_slide.sim.faults import FaultConfig
+from biped_slide.sim.native import NativeLoop
 from biped_slide.sim.pybullet_native import CLIENT_TABLE, elf_symbols, native_step
 from biped_slide.sim.pybullet_world import PyBulletWorld
 

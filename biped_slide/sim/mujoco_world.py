@@ -82,8 +82,7 @@ from biped_slide import build
 from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
-from biped_slide.sim.engine import LoopChunk
-from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
+from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 if TYPE_CHECKING:

@@ -1,9 +1,12 @@
-"""What the engines' loops in C share: the controller's C tick and the buffers a chunk of ticks is logged in.
+"""What the engines' loops in C share: the :class:`NativeLoop` protocol, the controller's C tick, the buffers.
 
-``native_loop.h`` is the C side (``bs_loop_io``, ``bs_loop_tick``), included
-by ``mujoco_step.c`` and ``pybullet_step.c``; :class:`LoopIO` is its
-``ctypes`` mirror, and :class:`LoopBuffers` the NumPy arrays it points into,
-from which a :class:`~biped_slide.sim.engine.LoopChunk` is made.
+An engine that can also run the closed loop itself in compiled code
+implements :class:`NativeLoop` (besides :class:`~biped_slide.sim.engine.Engine`).
+``native_loop.h`` is the C side (``bs_loop_io``, ``bs_loop_tick``, the
+sensor faults), included by ``mujoco_step.c``, ``pybullet_step.c`` and
+``reference.c``; :class:`LoopIO` is its ``ctypes`` mirror, and
+:class:`LoopBuffers` the NumPy arrays it points into, from which a
+:class:`LoopChunk` is made.
 """
 
 from __future__ import annotations
@@ -11,16 +14,15 @@ from __future__ import annotations
 import ctypes
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from biped_slide.errors import BipedSlideError
-from biped_slide.sim.engine import LoopChunk
 from biped_slide.sim.faults import FaultConfig, Sensors
 
 if TYPE_CHECKING:
-    from biped_slide.controller.balance import BalanceController, NativeTick
+    from biped_slide.controller.balance import BalanceController, NativeTick, TickRecord
 
 #: The C side of this module, included by the engines' compiled loops.
 HEADER = Path(__file__).with_name("native_loop.h")
@@ -75,6 +77,65 @@ class NativeFaults:
     @property
     def clip(self) -> bool:
         return self.faults.torque_scale < 1.0
+
+
+@dataclass(frozen=True)
+class LoopChunk:
+    """Ticks of the closed loop an engine ran in compiled code (:meth:`NativeLoop.run_native`).
+
+    Attributes
+    ----------
+    records : list of TickRecord
+        The controller's record of each tick.
+    q, v : numpy.ndarray
+        (ticks, nq): the state each tick's controller was given.
+    force : numpy.ndarray
+        (ticks, 2): the contact force it was given, N.
+    mu_true : numpy.ndarray
+        (ticks,): the friction under the foot at each tick.
+    next_force : numpy.ndarray
+        The force the next tick is given (that of the last step), N.
+    sensed_q, sensed_v, sensed_force : numpy.ndarray or None
+        With sensor faults, what the controller was given instead.
+    tau_applied : numpy.ndarray or None
+        With a torque scale, the torque the actuators delivered.
+    """
+
+    records: list[TickRecord]
+    q: np.ndarray
+    v: np.ndarray
+    force: np.ndarray
+    mu_true: np.ndarray
+    next_force: np.ndarray
+    sensed_q: np.ndarray | None = None
+    sensed_v: np.ndarray | None = None
+    sensed_force: np.ndarray | None = None
+    tau_applied: np.ndarray | None = None
+
+
+@runtime_checkable
+class NativeLoop(Protocol):
+    """An engine that can also run the closed loop itself, with a controller's C tick, in compiled code.
+
+    :func:`~biped_slide.sim.runner.run_closed_loop` uses it when the
+    controller has a C tick (:meth:`BalanceController.native_tick`) and
+    :meth:`can_run_native` says yes; the log is the same, bit for bit, as
+    that of its Python loop over :meth:`Engine.step`.
+    """
+
+    def can_run_native(self) -> bool:
+        """Whether :meth:`run_native` can run now (the engine's compiled step, no Python callback per step)."""
+        ...
+
+    def run_native(
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+    ) -> LoopChunk:
+        """At most ``n`` ticks from the force ``force``: fewer when the robot fell in the last one.
+
+        ``faults`` puts sensor faults and a torque scale between the engine and the controller, as
+        the runner's Python loop does (not a push: the runner runs those ticks in Python).
+        """
+        ...
 
 
 def native_tick(controller: BalanceController, n: int, ready: bool, needs: str) -> NativeTick:

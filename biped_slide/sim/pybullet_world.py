@@ -61,8 +61,7 @@ import pybullet as pb
 from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
-from biped_slide.sim.engine import LoopChunk
-from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
+from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
 from biped_slide.sim.pybullet_native import Loop, native_step
 from biped_slide.sim.terrain import Terrain
 

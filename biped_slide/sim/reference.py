@@ -74,8 +74,7 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.providers import compiled_provider
-from biped_slide.sim.engine import LoopChunk
-from biped_slide.sim.native import LoopBuffers, NativeFaults, native_tick
+from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
 from biped_slide.sim.terrain import Closest, Friction, FrictionAlong, Terrain
 from biped_slide.terms import ModelTerms, TermProvider
 

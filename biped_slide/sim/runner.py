@@ -12,11 +12,11 @@ import numpy as np
 from biped_slide.controller.balance import BalanceController, TickRecord
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
-from biped_slide.sim.engine import Engine, NativeLoop
+from biped_slide.sim.engine import Engine
 from biped_slide.sim.faults import FaultConfig, Sensors, push_point
-from biped_slide.sim.native import MAX_NQ, NativeFaults
+from biped_slide.sim.native import MAX_NQ, NativeFaults, NativeLoop
 
-#: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.engine.NativeLoop`).
+#: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.native.NativeLoop`).
 NATIVE_CHUNK = 250
 
 
@@ -96,7 +96,7 @@ def run_closed_loop(
     controller's limits, and pushes the torso (the engine must have
     ``apply_external_force`` and ``clear_external_force`` for a push).
     An engine that can run the loop itself in compiled code with the
-    controller's C tick (:class:`~biped_slide.sim.engine.NativeLoop`) does,
+    controller's C tick (:class:`~biped_slide.sim.native.NativeLoop`) does,
     the sensor faults and the torque scale included (a push's ticks run in
     Python), unless ``native`` is False; the log is the same, bit for bit.
     """
