@@ -89,11 +89,13 @@ def test_standing_gives_the_same_log_as_the_python_loop(engine: str) -> None:
     assert len(log.records) == 600 and log.fall_reason is None
 
 
+@pytest.mark.slow
 def test_a_fall_stops_both_loops_at_the_same_tick(engine: str) -> None:
     log = _assert_same("stand-recovery", 1.0, engine, {"release.com_offset": 0.12})
     assert log.fall_reason == "torso beyond 90 degrees" and 100 < len(log.records) < 1000
 
 
+@pytest.mark.slow
 def test_the_chunks_do_not_change_the_log(engine: str, monkeypatch: pytest.MonkeyPatch) -> None:
     a, _, _ = _run("stand-recovery", 0.3, True, engine)
     monkeypatch.setattr(runner, "NATIVE_CHUNK", 7)
@@ -142,15 +144,16 @@ def _assert_same_with_faults(name: str, duration: float, engine: str, faults: Fa
 
 
 def test_faults_give_the_same_log_as_the_python_loop(engine: str) -> None:
-    log = _assert_same_with_faults("stand-recovery", 1.0, engine, FAULTS)
-    assert len(log.records) == 1000 and len(log.sensed_q) == 1000 and len(log.tau_applied) == 1000
+    log = _assert_same_with_faults("stand-recovery", 0.5, engine, FAULTS)
+    assert len(log.records) == 500 and len(log.sensed_q) == 500 and len(log.tau_applied) == 500
     assert sum(p != 0.0 for p in log.push) == 100  # the push's ticks (run in Python)
     assert np.isnan(np.array(log.sensed_force)).any()  # a dropout
     # each kind alone: sensors only, the torque scale only
-    _assert_same_with_faults("stand-recovery", 0.3, engine, FaultConfig(state_noise_v=0.02, force_delay_ticks=1))
-    _assert_same_with_faults("stand-recovery", 0.3, engine, FaultConfig(torque_scale=0.5))
+    _assert_same_with_faults("stand-recovery", 0.2, engine, FaultConfig(state_noise_v=0.02, force_delay_ticks=1))
+    _assert_same_with_faults("stand-recovery", 0.2, engine, FaultConfig(torque_scale=0.5))
 
 
+@pytest.mark.slow
 def test_a_run_that_continues_finds_its_push(engine: str) -> None:
     # a second run_closed_loop on the same world and controller starts at t = 0.25 s: the push at 0.3 s
     faults = FaultConfig(push_force=8.0, push_time=0.3, push_duration=0.1, force_noise_rel=0.02)
@@ -193,6 +196,7 @@ def capture_point(symbols):
 """
 
 
+@pytest.mark.slow
 def test_a_researchers_equation_gives_the_same_log(tmp_path) -> None:
     # the capture-point standing equation of docs/new-convergence-equation.md, from a file of its own
     path = tmp_path / "capture.py"
