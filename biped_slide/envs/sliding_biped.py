@@ -51,7 +51,7 @@ from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.providers import compiled_provider
 from biped_slide.scenario import ENGINES, Scenario, load_scenario, make_engine, release, robot_model
-from biped_slide.sim.faults import FaultConfig, Sensors, push_point
+from biped_slide.sim.faults import FaultConfig, Pusher, Sensors, push_point
 
 #: The two meanings of an action.
 ACTIONS = ("torque", "residual")
@@ -288,7 +288,7 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         self.engine.reset(q0, v0)
         self._force = np.array(self.engine.force, dtype=np.float64)
         self._sensors = Sensors(self.faults, episode_seed) if self.faults.sensors_faulty else None
-        self._pushing = False
+        self._pusher = Pusher(self.faults, link=self._push_link, point=self._push_point) if self.faults.pushes else None
         self._sense()
         self._ticks = 0
         self._ended = False
@@ -328,14 +328,8 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
             tau = np.minimum(np.maximum(tau_c + a, neg_tau_max), tau_max) if residual else a.copy()
             if faults.torque_scale < 1.0:  # weaker actuators than the model's (the policy does not know)
                 tau = np.clip(tau, -self._torque_limit, self._torque_limit)
-            if faults.pushes:
-                push = faults.push_at(engine.t)
-                if push != 0.0:
-                    engine.apply_external_force(self._push_link, self._push_point, np.array([push, 0.0]))
-                    self._pushing = True
-                elif self._pushing:
-                    engine.clear_external_force()
-                    self._pushing = False
+            if self._pusher is not None:
+                self._pusher.before_step(engine, engine.t)
             self._force = np.array(engine.step(tau), dtype=np.float64)
             self._sense()
             self._ticks += 1

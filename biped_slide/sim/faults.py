@@ -129,6 +129,42 @@ def push_point(model: BipedModel) -> tuple[str, np.ndarray]:
     return body.name, np.asarray(body.placement.actInv(com_in_joint), dtype=float)
 
 
+@dataclass
+class Pusher:
+    """The push of a :class:`FaultConfig` applied to an engine tick by tick.
+
+    Attributes
+    ----------
+    faults : FaultConfig
+    link : str
+        The pushed link, and ``point`` in its frame (m): :func:`push_point`.
+    point : numpy.ndarray
+    pushing : bool
+        Whether the engine holds the push now.
+    """
+
+    faults: FaultConfig
+    link: str
+    point: np.ndarray
+    pushing: bool = False
+
+    def before_step(self, engine, t: float) -> float:
+        """Before the step of the tick at time t: the push applied, or cleared after it; its force, N."""
+        push = self.faults.push_at(t)
+        if push != 0.0:
+            engine.apply_external_force(self.link, self.point, np.array([push, 0.0]))
+            self.pushing = True
+        else:
+            self.release(engine)
+        return push
+
+    def release(self, engine) -> None:
+        """The push cleared from the engine if it holds it."""
+        if self.pushing:
+            engine.clear_external_force()
+            self.pushing = False
+
+
 class Sensors:
     """The controller's measurement of q, v and the contact force, with the faults of :class:`FaultConfig`.
 

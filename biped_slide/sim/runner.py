@@ -13,8 +13,8 @@ from biped_slide.controller.balance import BalanceController, TickRecord
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.sim.engine import Engine
-from biped_slide.sim.faults import FaultConfig, Sensors, push_point
-from biped_slide.sim.native import MAX_NQ, NativeFaults, NativeLoop
+from biped_slide.sim.faults import FaultConfig, Pusher, Sensors, push_point
+from biped_slide.sim.native import MAX_NQ, LoopChunk, NativeFaults, NativeLoop
 
 #: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.native.NativeLoop`).
 NATIVE_CHUNK = 250
@@ -62,6 +62,22 @@ class RunLog:
     fall_reason: str | None = None
     engine: str = ""
     wall_time_s: float = 0.0
+
+    def extend(self, chunk: LoopChunk, pushes: bool = False) -> None:
+        """Append the ticks of a chunk an engine ran in C (with ``pushes``, no push in any of them)."""
+        self.records.extend(chunk.records)
+        self.q.extend(chunk.q)
+        self.v.extend(chunk.v)
+        self.force.extend(chunk.force)
+        self.mu_true.extend(chunk.mu_true.tolist())
+        if chunk.sensed_q is not None:
+            self.sensed_q.extend(chunk.sensed_q)
+            self.sensed_v.extend(chunk.sensed_v)
+            self.sensed_force.extend(chunk.sensed_force)
+        if chunk.tau_applied is not None:
+            self.tau_applied.extend(chunk.tau_applied)
+        if pushes:
+            self.push.extend([0.0] * len(chunk.records))
 
     def column(self, name: str) -> np.ndarray:
         """One record field over time."""
@@ -123,30 +139,9 @@ def run_closed_loop(
     return log
 
 
-def _native_loop(controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress) -> None:
-    """:func:`_loop` run by the engine in compiled code (:class:`NativeLoop`), in chunks between progress reports."""
-    force = np.array(sim.force, dtype=float)
-    done = 0
-    while done < n:
-        chunk = sim.run_native(controller, min(NATIVE_CHUNK, n - done), force)
-        log.records.extend(chunk.records)
-        log.q.extend(chunk.q)
-        log.v.extend(chunk.v)
-        log.force.extend(chunk.force)
-        log.mu_true.extend(chunk.mu_true.tolist())
-        done += len(chunk.records)
-        force = chunk.next_force
-        reason = sim.fall_reason()
-        if reason is not None:
-            log.fall_reason = reason
-            break
-        if progress is not None:
-            progress(done, n)
-
-
 def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progress, native: bool = True) -> None:
     if native and isinstance(sim, NativeLoop) and sim.can_run_native() and controller.native_tick() is not None:
-        _native_loop(controller, sim, n, log, progress)
+        _native_loop(controller, sim, n, log, progress, _Faulty(FaultConfig(), None, controller.tau_max, None))
         return
     force = np.array(sim.force, dtype=float)
     for k in range(n):
@@ -169,14 +164,12 @@ def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progr
 
 @dataclass
 class _Faulty:
-    """The faults of a run between the engine and the controller, and the push's state."""
+    """The faults of a run between the engine and the controller, and the push."""
 
     faults: FaultConfig
     sensors: Sensors | None
     limit: np.ndarray
-    link: str
-    point: np.ndarray
-    pushing: bool = False
+    pusher: Pusher | None
 
     @property
     def clip(self) -> bool:
@@ -185,7 +178,7 @@ class _Faulty:
 
 def _faulty_tick(controller: BalanceController, sim: Engine, log: RunLog, f: _Faulty, force: np.ndarray) -> np.ndarray:
     """One tick of :func:`_faulty_loop` from the last step's ``force``; the step's force."""
-    faults, sensors = f.faults, f.sensors
+    sensors = f.sensors
     t = sim.t
     q, v = sim.q.copy(), sim.v.copy()
     if sensors is not None:
@@ -204,15 +197,8 @@ def _faulty_tick(controller: BalanceController, sim: Engine, log: RunLog, f: _Fa
     if f.clip:
         tau = np.clip(tau, -f.limit, f.limit)
         log.tau_applied.append(tau)
-    if faults.pushes:
-        push = faults.push_at(t)
-        log.push.append(push)
-        if push != 0.0:
-            sim.apply_external_force(f.link, f.point, np.array([push, 0.0]))
-            f.pushing = True
-        elif f.pushing:
-            sim.clear_external_force()
-            f.pushing = False
+    if f.pusher is not None:
+        log.push.append(f.pusher.before_step(sim, t))
     return sim.step(tau)
 
 
@@ -227,14 +213,15 @@ def _faulty_loop(
     native: bool = True,
 ) -> None:
     """:func:`_loop` with the faults between the engine and the controller (the log keeps the truth)."""
-    link, point = push_point(controller.model) if faults.pushes else ("", np.zeros(3))
-    f = _Faulty(
-        faults, Sensors(faults, seed) if faults.sensors_faulty else None, faults.torque_scale * controller.tau_max,
-        link, point,
-    )  # fmt: skip
+    pusher = None
+    if faults.pushes:
+        link, point = push_point(controller.model)
+        pusher = Pusher(faults, link=link, point=point)
+    sensors = Sensors(faults, seed) if faults.sensors_faulty else None
+    f = _Faulty(faults, sensors, faults.torque_scale * controller.tau_max, pusher)
     if native and isinstance(sim, NativeLoop) and controller.native_tick() is not None:
         if not faults.sensors_faulty or controller.model.nq <= MAX_NQ:
-            _native_faulty_loop(controller, sim, n, log, progress, f)
+            _native_loop(controller, sim, n, log, progress, f)
             return
     force = np.array(sim.force, dtype=float)
     for k in range(n):
@@ -247,16 +234,17 @@ def _faulty_loop(
             progress(k + 1, n)
 
 
-def _native_faulty_loop(
-    controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress, f: _Faulty
-) -> None:
-    """:func:`_faulty_loop` by the engine in compiled code, the push's ticks in Python (the same log)."""
+def _native_loop(controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress, f: _Faulty) -> None:
+    """:func:`_loop` and :func:`_faulty_loop` by the engine in compiled code (:class:`NativeLoop`), in chunks.
+
+    A push's ticks run in Python (:func:`_faulty_tick`); the log is the same.
+    """
     faults = f.faults
     first = round(sim.t / sim.dt)
     ticks = (first + np.arange(n)) * sim.dt  # the ticks' times as the engines count them (k dt)
     start, end = faults.push_time - 5e-7, faults.push_time + faults.push_duration - 5e-7  # FaultConfig.push_at
     pushed = (ticks >= start) & (ticks < end) if faults.pushes else np.zeros(n, dtype=bool)
-    setup = NativeFaults(faults, f.sensors, f.limit)
+    setup = NativeFaults(faults, f.sensors, f.limit) if f.sensors is not None or f.clip else None
     force = np.array(sim.force, dtype=float)
     k = 0
     while k < n:
@@ -264,25 +252,12 @@ def _native_faulty_loop(
             force = _faulty_tick(controller, sim, log, f, force)
             k += 1
         else:
-            if f.pushing:  # the push's end, as the Python tick after it does before its step
-                sim.clear_external_force()
-                f.pushing = False
+            if f.pusher is not None:  # the push's end, as the Python tick after it does before its step
+                f.pusher.release(sim)
             following = np.flatnonzero(pushed[k:])
             m = min(NATIVE_CHUNK, n - k, int(following[0]) if following.size else n - k)
             chunk = sim.run_native(controller, m, force, setup)
-            log.records.extend(chunk.records)
-            log.q.extend(chunk.q)
-            log.v.extend(chunk.v)
-            log.force.extend(chunk.force)
-            log.mu_true.extend(chunk.mu_true.tolist())
-            if chunk.sensed_q is not None:
-                log.sensed_q.extend(chunk.sensed_q)
-                log.sensed_v.extend(chunk.sensed_v)
-                log.sensed_force.extend(chunk.sensed_force)
-            if chunk.tau_applied is not None:
-                log.tau_applied.extend(chunk.tau_applied)
-            if faults.pushes:
-                log.push.extend([0.0] * len(chunk.records))
+            log.extend(chunk, pushes=faults.pushes)
             k += len(chunk.records)
             force = chunk.next_force
         reason = sim.fall_reason()
