@@ -205,3 +205,47 @@ def test_scenario_runs_with_faults_and_logs_them(tmp_path) -> None:
     assert cols["force_held"].sum() == np.isnan(cols["sensed_fx_N"]).sum()
     assert cols["push_N"].sum() == pytest.approx(10.0 * 50)
     assert "applied_tau_hip_N_m" in cols and "sensed_hip_rad" in cols
+
+
+class _PlainSensors:
+    """The measurement written plainly (deques, one generator call per quantity): the twin of Sensors."""
+
+    def __init__(self, faults: FaultConfig, seed: int) -> None:
+        from collections import deque
+
+        self.f = faults
+        self.rng = np.random.default_rng([int(seed), 20261215])
+        self.forces = deque(maxlen=faults.force_delay_ticks + 1)
+        self.states = deque(maxlen=faults.state_delay_ticks + 1)
+
+    def measure(self, q, v, force):
+        f, rng = self.f, self.rng
+        fm = np.array(force, dtype=float)
+        fm = fm * (1.0 + f.force_noise_rel * rng.standard_normal(2)) + f.force_noise_abs * rng.standard_normal(2)
+        fm = fm + (f.force_bias_x, f.force_bias_y)
+        if rng.random() < f.force_dropout:
+            fm = np.full(2, np.nan)
+        self.forces.append(fm)
+        self.states.append(
+            (q + f.state_noise_q * rng.standard_normal(len(q)), v + f.state_noise_v * rng.standard_normal(len(v)))
+        )
+        return self.states[0][0], self.states[0][1], self.forces[0]
+
+
+@pytest.mark.parametrize(
+    "faults",
+    [
+        FaultConfig(force_noise_rel=0.05, force_noise_abs=2.0, force_bias_x=3.0, force_dropout=0.1, force_delay_ticks=2,
+                    state_noise_q=0.01, state_noise_v=0.1, state_delay_ticks=3),
+        FaultConfig(force_noise_rel=0.03),
+        FaultConfig(state_delay_ticks=1, state_noise_v=0.2),
+    ],
+)  # fmt: skip
+def test_sensors_rings_and_draws_measure_as_the_plain_twin(faults: FaultConfig) -> None:
+    # the rings (which a loop in C shares) and the batched draws give the plain measurement, bit for bit
+    a, b = Sensors(faults, seed=5), _PlainSensors(faults, seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        q, v, f = rng.normal(size=5), rng.normal(size=5), 100.0 * rng.normal(size=2)
+        for x, y in zip(a.measure(q, v, f), b.measure(q, v, f), strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -206,15 +206,13 @@ class Sensors:
         dropout's uniform draw, q's noise (nq) and v's (nq), standard normal
         but for the uniform one.
         """
-        rng = self._rng
+        normal, uniform = self._rng.standard_normal, self._rng.random
         out = np.empty((n, 5 + 2 * nq))
-        for k in range(n):
+        for k in range(n):  # consecutive normals are one stream: the force's four, then q's and v's 2 nq
             row = out[k]
-            row[0:2] = rng.standard_normal(2)
-            row[2:4] = rng.standard_normal(2)
-            row[4] = rng.random()
-            row[5 : 5 + nq] = rng.standard_normal(nq)
-            row[5 + nq :] = rng.standard_normal(nq)
+            row[0:4] = normal(4)
+            row[4] = uniform()
+            row[5:] = normal(2 * nq)
         return out
 
     def measure(self, q: np.ndarray, v: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
