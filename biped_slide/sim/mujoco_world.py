@@ -82,7 +82,7 @@ from biped_slide import build
 from biped_slide.conventions import N_BASE, PLANE
 from biped_slide.errors import BipedSlideError, CodegenError, ModelError
 from biped_slide.model import BipedModel
-from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
+from biped_slide.sim.native import FaultSetup, LoopBuffers, LoopChunk, checked_tick
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 if TYPE_CHECKING:
@@ -882,7 +882,7 @@ class MuJoCoWorld:
         return self._c is not None and self._push is None and (self._mu_const is not None or self._c_friction)
 
     def run_native(
-        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: FaultSetup | None = None
     ) -> LoopChunk:
         """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
 
@@ -900,7 +900,7 @@ class MuJoCoWorld:
         from biped_slide.sim.mujoco_compiled import Loop
 
         needs = "the compiled MuJoCo step with a friction it computes and no push"
-        tick = native_tick(controller, n, self.can_run_native(), needs)
+        tick = checked_tick(controller, n, self.can_run_native(), needs)
         f = np.asarray(force, dtype=float).reshape(2)
         buffers = LoopBuffers.allocate(tick, n, self.model.nq, len(controller.tau_max), faults)
         c = self._c

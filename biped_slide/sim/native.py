@@ -58,8 +58,10 @@ class LoopIO(ctypes.Structure):
 
 
 @dataclass(frozen=True)
-class NativeFaults:
-    """The faults a loop in C puts between the engine and the controller (the runner's, ``sim/faults.py``).
+class FaultSetup:
+    """The faults a run puts between the engine and the controller (``sim/faults.py``), tick by tick.
+
+    The runner's Python tick and the loops in C (:meth:`NativeLoop.run_native`) both apply it.
 
     Attributes
     ----------
@@ -76,6 +78,7 @@ class NativeFaults:
 
     @property
     def clip(self) -> bool:
+        """Whether the torque is clipped to :attr:`limit` (``torque_scale`` < 1)."""
         return self.faults.torque_scale < 1.0
 
 
@@ -128,7 +131,7 @@ class NativeLoop(Protocol):
         ...
 
     def run_native(
-        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: FaultSetup | None = None
     ) -> LoopChunk:
         """At most ``n`` ticks from the force ``force``: fewer when the robot fell in the last one.
 
@@ -138,7 +141,7 @@ class NativeLoop(Protocol):
         ...
 
 
-def native_tick(controller: BalanceController, n: int, ready: bool, needs: str) -> NativeTick:
+def checked_tick(controller: BalanceController, n: int, ready: bool, needs: str) -> NativeTick:
     """The controller's C tick for ``n`` ticks of an engine's loop in C, after the checks.
 
     Raises
@@ -185,7 +188,7 @@ class LoopBuffers:
     _keep: tuple
 
     @classmethod
-    def allocate(cls, tick: NativeTick, n: int, nq: int, n_act: int, faults: NativeFaults | None = None) -> LoopBuffers:
+    def allocate(cls, tick: NativeTick, n: int, nq: int, n_act: int, faults: FaultSetup | None = None) -> LoopBuffers:
         """Buffers for ``n`` ticks of a robot of ``nq`` coordinates and ``n_act`` actuators, wired to ``tick``.
 
         With ``faults``, the next n ticks' random numbers are drawn from its sensors here.

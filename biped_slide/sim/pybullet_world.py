@@ -61,7 +61,7 @@ import pybullet as pb
 from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE, BipedModel
-from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
+from biped_slide.sim.native import FaultSetup, LoopBuffers, LoopChunk, checked_tick
 from biped_slide.sim.pybullet_native import Loop, native_step
 from biped_slide.sim.terrain import Terrain
 
@@ -341,7 +341,7 @@ class PyBulletWorld:
         return self._native is not None and self._push is None and self.physics_ns is None
 
     def run_native(
-        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: FaultSetup | None = None
     ) -> LoopChunk:
         """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this world's step.
 
@@ -355,7 +355,7 @@ class PyBulletWorld:
             When it cannot run (:meth:`can_run_native`, or a controller without a C tick).
         """
         needs = "the PyBullet loop in C (built and checked), no push and no physics timing"
-        tick = native_tick(controller, n, self.can_run_native(), needs)
+        tick = checked_tick(controller, n, self.can_run_native(), needs)
         f = np.asarray(force, dtype=float).reshape(2)
         native = self._native
         w = native.world

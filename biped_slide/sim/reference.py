@@ -74,7 +74,7 @@ from biped_slide.conventions import PLANE
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.model import N_BASE, BipedModel
 from biped_slide.providers import compiled_provider
-from biped_slide.sim.native import LoopBuffers, LoopChunk, NativeFaults, native_tick
+from biped_slide.sim.native import FaultSetup, LoopBuffers, LoopChunk, checked_tick
 from biped_slide.sim.terrain import Closest, Friction, FrictionAlong, Terrain
 from biped_slide.terms import ModelTerms, TermProvider
 
@@ -557,7 +557,7 @@ class ReferenceSimulator:
         return self._engine is not None and self._push is None
 
     def run_native(
-        self, controller: BalanceController, n: int, force: np.ndarray, faults: NativeFaults | None = None
+        self, controller: BalanceController, n: int, force: np.ndarray, faults: FaultSetup | None = None
     ) -> LoopChunk:
         """The closed loop in C for at most ``n`` ticks: the controller's C tick, then this simulator's step.
 
@@ -575,7 +575,7 @@ class ReferenceSimulator:
         """
         from biped_slide.sim.reference_compiled import Loop
 
-        tick = native_tick(controller, n, self.can_run_native(), "the compiled reference simulator and no push")
+        tick = checked_tick(controller, n, self.can_run_native(), "the compiled reference simulator and no push")
         if not np.array_equal(np.asarray(force, dtype=float), self._force):
             raise BipedSlideError("run_native reads the last step's force: pass the simulator's own force")
         buffers = LoopBuffers.allocate(tick, n, self.model.nq, len(controller.tau_max), faults)

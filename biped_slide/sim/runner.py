@@ -14,7 +14,7 @@ from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.sim.engine import Engine
 from biped_slide.sim.faults import FaultConfig, Pusher, Sensors, push_point
-from biped_slide.sim.native import MAX_NQ, LoopChunk, NativeFaults, NativeLoop
+from biped_slide.sim.native import MAX_NQ, FaultSetup, LoopChunk, NativeLoop
 
 #: Ticks an engine's compiled loop runs between two progress reports (:class:`~biped_slide.sim.native.NativeLoop`).
 NATIVE_CHUNK = 250
@@ -128,10 +128,7 @@ def run_closed_loop(
     gc.disable()
     start = time.perf_counter()
     try:
-        if faults == FaultConfig():
-            _loop(controller, sim, n, log, progress, native)
-        else:
-            _faulty_loop(controller, sim, n, log, progress, faults, seed, native)
+        _loop(controller, sim, n, log, progress, faults, seed, native)
     finally:
         log.wall_time_s = time.perf_counter() - start
         if gc_enabled:
@@ -139,46 +136,11 @@ def run_closed_loop(
     return log
 
 
-def _loop(controller: BalanceController, sim: Engine, n: int, log: RunLog, progress, native: bool = True) -> None:
-    if native and isinstance(sim, NativeLoop) and sim.can_run_native() and controller.native_tick() is not None:
-        _native_loop(controller, sim, n, log, progress, _Faulty(FaultConfig(), None, controller.tau_max, None))
-        return
-    force = np.array(sim.force, dtype=float)
-    for k in range(n):
-        t = sim.t
-        q, v = sim.q.copy(), sim.v.copy()
-        tau, rec = controller.step(q, v, force, t)
-        log.records.append(rec)
-        log.q.append(q)
-        log.v.append(v)
-        log.force.append(force.copy())
-        log.mu_true.append(sim.mu_at_foot())
-        force = sim.step(tau)
-        reason = sim.fall_reason()
-        if reason is not None:
-            log.fall_reason = reason
-            break
-        if progress is not None:
-            progress(k + 1, n)
-
-
-@dataclass
-class _Faulty:
-    """The faults of a run between the engine and the controller, and the push."""
-
-    faults: FaultConfig
-    sensors: Sensors | None
-    limit: np.ndarray
-    pusher: Pusher | None
-
-    @property
-    def clip(self) -> bool:
-        return self.faults.torque_scale < 1.0
-
-
-def _faulty_tick(controller: BalanceController, sim: Engine, log: RunLog, f: _Faulty, force: np.ndarray) -> np.ndarray:
-    """One tick of :func:`_faulty_loop` from the last step's ``force``; the step's force."""
-    sensors = f.sensors
+def _tick(
+    controller: BalanceController, sim: Engine, log: RunLog, setup: FaultSetup, pusher: Pusher | None, force: np.ndarray
+) -> np.ndarray:
+    """One tick from the last step's ``force``, with the run's faults between the two; the step's force."""
+    sensors = setup.sensors
     t = sim.t
     q, v = sim.q.copy(), sim.v.copy()
     if sensors is not None:
@@ -194,15 +156,15 @@ def _faulty_tick(controller: BalanceController, sim: Engine, log: RunLog, f: _Fa
     log.v.append(v)
     log.force.append(force.copy())
     log.mu_true.append(sim.mu_at_foot())
-    if f.clip:
-        tau = np.clip(tau, -f.limit, f.limit)
+    if setup.clip:
+        tau = np.clip(tau, -setup.limit, setup.limit)
         log.tau_applied.append(tau)
-    if f.pusher is not None:
-        log.push.append(f.pusher.before_step(sim, t))
+    if pusher is not None:
+        log.push.append(pusher.before_step(sim, t))
     return sim.step(tau)
 
 
-def _faulty_loop(
+def _loop(
     controller: BalanceController,
     sim: Engine,
     n: int,
@@ -210,22 +172,27 @@ def _faulty_loop(
     progress,
     faults: FaultConfig,
     seed: int,
-    native: bool = True,
+    native: bool,
 ) -> None:
-    """:func:`_loop` with the faults between the engine and the controller (the log keeps the truth)."""
+    """The ticks of :func:`run_closed_loop` (the log keeps the truth): in C when the engine can, else in Python."""
     pusher = None
     if faults.pushes:
         link, point = push_point(controller.model)
         pusher = Pusher(faults, link=link, point=point)
     sensors = Sensors(faults, seed) if faults.sensors_faulty else None
-    f = _Faulty(faults, sensors, faults.torque_scale * controller.tau_max, pusher)
-    if native and isinstance(sim, NativeLoop) and controller.native_tick() is not None:
-        if not faults.sensors_faulty or controller.model.nq <= MAX_NQ:
-            _native_loop(controller, sim, n, log, progress, f)
-            return
+    setup = FaultSetup(faults, sensors, faults.torque_scale * controller.tau_max)
+    if (
+        native
+        and isinstance(sim, NativeLoop)
+        and sim.can_run_native()
+        and controller.native_tick() is not None
+        and (sensors is None or controller.model.nq <= MAX_NQ)
+    ):
+        _native_loop(controller, sim, n, log, progress, setup, pusher)
+        return
     force = np.array(sim.force, dtype=float)
     for k in range(n):
-        force = _faulty_tick(controller, sim, log, f, force)
+        force = _tick(controller, sim, log, setup, pusher, force)
         reason = sim.fall_reason()
         if reason is not None:
             log.fall_reason = reason
@@ -234,29 +201,37 @@ def _faulty_loop(
             progress(k + 1, n)
 
 
-def _native_loop(controller: BalanceController, sim: NativeLoop, n: int, log: RunLog, progress, f: _Faulty) -> None:
-    """:func:`_loop` and :func:`_faulty_loop` by the engine in compiled code (:class:`NativeLoop`), in chunks.
+def _native_loop(
+    controller: BalanceController,
+    sim: NativeLoop,
+    n: int,
+    log: RunLog,
+    progress,
+    setup: FaultSetup,
+    pusher: Pusher | None,
+) -> None:
+    """:func:`_loop` by the engine in compiled code (:class:`NativeLoop`), in chunks.
 
-    A push's ticks run in Python (:func:`_faulty_tick`); the log is the same.
+    A push's ticks run in Python (:func:`_tick`); the log is the same.
     """
-    faults = f.faults
+    faults = setup.faults
     first = round(sim.t / sim.dt)
     ticks = (first + np.arange(n)) * sim.dt  # the ticks' times as the engines count them (k dt)
     start, end = faults.push_time - 5e-7, faults.push_time + faults.push_duration - 5e-7  # FaultConfig.push_at
     pushed = (ticks >= start) & (ticks < end) if faults.pushes else np.zeros(n, dtype=bool)
-    setup = NativeFaults(faults, f.sensors, f.limit) if f.sensors is not None or f.clip else None
+    in_c = setup if setup.sensors is not None or setup.clip else None  # the loop in C without any: no fault step
     force = np.array(sim.force, dtype=float)
     k = 0
     while k < n:
         if pushed[k] or not sim.can_run_native():  # a push's tick: the Python tick applies it
-            force = _faulty_tick(controller, sim, log, f, force)
+            force = _tick(controller, sim, log, setup, pusher, force)
             k += 1
         else:
-            if f.pusher is not None:  # the push's end, as the Python tick after it does before its step
-                f.pusher.release(sim)
+            if pusher is not None:  # the push's end, as the Python tick after it does before its step
+                pusher.release(sim)
             following = np.flatnonzero(pushed[k:])
             m = min(NATIVE_CHUNK, n - k, int(following[0]) if following.size else n - k)
-            chunk = sim.run_native(controller, m, force, setup)
+            chunk = sim.run_native(controller, m, force, in_c)
             log.extend(chunk, pushes=faults.pushes)
             k += len(chunk.records)
             force = chunk.next_force
