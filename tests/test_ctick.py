@@ -27,6 +27,7 @@ from biped_slide.controller.pd import saturated_pd, saturated_rate
 from biped_slide.controller.rate import ParameterRate, stage_gain
 from biped_slide.controller.stopping import (
     ReversalBlend,
+    capture_rate,
     paced_target,
     planned_duration,
     shift_time,
@@ -52,7 +53,7 @@ P = ctypes.POINTER
 class _Torso(ctypes.Structure):
     _fields_ = [(k, D) for k in ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot",
                                  "beta_theta", "beta_thetadot", "theta_ref", "integral_rate",
-                                 "integral_max")]  # fmt: skip
+                                 "integral_max", "integral_hold_time")]  # fmt: skip
 
 
 class _PD(ctypes.Structure):
@@ -69,8 +70,9 @@ class _Switch(ctypes.Structure):
 
 class _Stopping(ctypes.Structure):
     _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("plan_shift", ctypes.c_int),
-                ("duration", D), ("pace_speed", D), ("exit_duration", D), ("reversal_duration", D),
-                ("plan_rate", D)]  # fmt: skip
+                ("capture", ctypes.c_int), ("duration", D), ("pace_speed", D), ("exit_duration", D),
+                ("reversal_duration", D), ("plan_rate", D), ("capture_max_rate", D),
+                ("capture_max_accel", D)]  # fmt: skip
 
 
 class _Ground(ctypes.Structure):
@@ -107,6 +109,8 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_shift_time.argtypes = [D, D, D, D]
     lib.bs_planned_duration.restype = D
     lib.bs_planned_duration.argtypes = [P(_Stopping), D, D, D]
+    lib.bs_capture_rate.argtypes = [P(_Stopping), D, D, D, D, D, D, D]
+    lib.bs_capture_rate.restype = D
     lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D, D]
     lib.bs_paced_target.restype = D
     lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D, D]
@@ -116,7 +120,7 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_torso_angle_error.restype = D
     lib.bs_torso_angle_error.argtypes = [P(_Torso), D]
     lib.bs_torso_integral.restype = D
-    lib.bs_torso_integral.argtypes = [P(_Torso), D, D, D, D]
+    lib.bs_torso_integral.argtypes = [P(_Torso), D, D, D, D, D]
     lib.bs_ground_update.argtypes = [P(_Ground), P(D), P(D), D, D, D, ctypes.c_int]
     lib.bs_ground_can_stick.argtypes = [P(_Ground), D, D]
     lib.bs_ground_mu_star_after.restype = D
@@ -203,6 +207,20 @@ def test_stopping_is_the_python_twin(tick_lib, config) -> None:
                                  paced_target(p, u_ref, mu, y, com, foot, decel, d))  # fmt: skip
 
 
+def test_capture_rate_is_the_python_twin(tick_lib, config) -> None:
+    """capture_rate on random slides (both directions, settled and not, non-finite inputs)."""
+    rng = np.random.default_rng(8)
+    for max_rate in (config.stopping.capture_max_rate, 0.2):
+        p = dataclasses.replace(config.stopping, capture_max_rate=max_rate)
+        c = _struct(_Stopping, p, plan_rate=saturated_rate(config.standing.pd_U), capture=1)
+        for _ in range(500):
+            x, Lc, v = _specials(rng, 3, 1.0) * (0.1, 2.0, 2.0)
+            mu = float(rng.uniform(-0.5, 0.5)) if rng.random() < 0.9 else float(_specials(rng, 1, 0.3)[0])
+            y = float(rng.uniform(0.3, 0.6)) if rng.random() < 0.95 else float(_specials(rng, 1, 0.5)[0])
+            want = capture_rate(p, x, Lc, v, mu, y, 26.9, 9.81)
+            assert _same(tick_lib.bs_capture_rate(c, x, Lc, v, mu, y, 26.9, 9.81), want)
+
+
 def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
     rng = np.random.default_rng(4)
     for mode_params in (config.sliding, config.standing):
@@ -228,15 +246,22 @@ def test_torso_integral_is_the_python_twin(tick_lib, config) -> None:
     rng = np.random.default_rng(6)
     standing = config.standing.torso
     assert standing.integral_rate > 0.0  # the departures are on by default
-    for params in (config.sliding.torso, standing, dataclasses.replace(standing, integral_rate=0.5, integral_max=1e-3)):
+    tight = dataclasses.replace(standing, integral_rate=0.5, integral_max=1e-3)
+    for params in (
+        config.sliding.torso,
+        standing,
+        tight,
+        dataclasses.replace(tight, integral_hold_time=0.0 if tight.integral_hold_time else 1.0),
+    ):
         c = _struct(_Torso, params)
         integral_py = integral_c = 0.0
         for _ in range(400):
             theta, coef = _specials(rng, 2, 0.3)
             coef = abs(coef) if rng.random() < 0.9 else coef
             assert _same(tick_lib.bs_torso_angle_error(c, theta), torso_angle_error(theta, params))
-            integral_py = torso_integral(integral_py, theta, coef, params, 1e-3)
-            integral_c = tick_lib.bs_torso_integral(c, integral_c, theta, coef, 1e-3)
+            thetadot = float(_specials(rng, 1, 1.0)[0])
+            integral_py = torso_integral(integral_py, theta, coef, params, 1e-3, thetadot)
+            integral_c = tick_lib.bs_torso_integral(c, integral_c, theta, coef, 1e-3, thetadot)
             assert _same(integral_c, integral_py)
             if not math.isfinite(integral_py):
                 integral_py = integral_c = 0.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -86,10 +87,12 @@ def test_torso_integral_removes_a_constant_equilibrium_bias() -> None:
     bias = 0.0045  # m, the contact point of a 2 cm foot on 13 degrees
     dt = 1e-3
     theta, integral = 0.0, 0.0
+    assert params.integral_hold_time > 0.0  # a departure, on by default
     for _ in range(int(20.0 / dt)):
         offset = equilibrium_offset(theta, 0.0, 1.0, params, integral)
-        theta -= dt * 2.0 * (offset - bias)  # rad/s per m of net offset: drifts until the offset cancels the bias
-        integral = torso_integral(integral, theta, 1.0, params, dt)
+        thetadot = -2.0 * (offset - bias)  # rad/s per m of net offset: drifts until the offset cancels the bias
+        theta += dt * thetadot
+        integral = torso_integral(integral, theta, 1.0, params, dt, thetadot)
     assert abs(theta) < math.radians(0.5)
     assert abs(integral) <= params.integral_max
     paper = load_config(overrides={"standing.torso.integral_rate": 0.0}).standing.torso
@@ -97,6 +100,17 @@ def test_torso_integral_removes_a_constant_equilibrium_bias() -> None:
     for _ in range(int(20.0 / dt)):
         theta -= dt * 2.0 * (equilibrium_offset(theta, 0.0, 1.0, paper) - bias)
     assert abs(theta) > math.radians(5.0)  # the paper's law alone: a bias beyond beta_theta is never held
+
+
+def test_the_torso_integral_holds_while_the_torso_returns() -> None:
+    params = load_config().standing.torso
+    assert params.integral_hold_time == 1.0
+    assert torso_integral(0.002, 0.1, 1.0, params, 1e-3, -0.5) == 0.002  # returning towards theta_ref: held
+    moving_away = torso_integral(0.002, 0.1, 1.0, params, 1e-3, 0.5)
+    assert moving_away != 0.002 and torso_integral(0.002, 0.1, 1.0, params, 1e-3, 0.0) == moving_away
+    assert torso_integral(0.002, 0.1, 1.0, params, 1e-3, -0.05) == moving_away  # a slow return: 2 s away
+    windup = dataclasses.replace(params, integral_hold_time=0.0)
+    assert torso_integral(0.002, 0.1, 1.0, windup, 1e-3, -0.5) == moving_away
 
 
 def test_torso_integral_is_bounded_and_gated() -> None:

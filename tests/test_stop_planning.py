@@ -1,4 +1,5 @@
-"""The planned stop (``stopping.plan_shift``): the shift time against the pendulum it is derived for, the PD's rate.
+"""The planned stop: the shift time (``stopping.plan_shift``) and the capture rate re-planned every tick
+(``stopping.capture``) against the pendulum they are derived for, the PD's rate.
 
 :func:`~biped_slide.controller.stopping.shift_time` is checked by integrating
 the two laws it rests on, not by its closed form: the centroidal angular
@@ -17,7 +18,7 @@ import pytest
 from biped_slide.config import load_config
 from biped_slide.controller.ctick import tick_support
 from biped_slide.controller.pd import saturated_pd, saturated_rate
-from biped_slide.controller.stopping import planned_duration, shift_time
+from biped_slide.controller.stopping import capture_error, capture_rate, planned_duration, plans_capture, shift_time
 from biped_slide.model import BipedModel
 
 G = 9.81
@@ -89,6 +90,67 @@ def _settled_rate(pd) -> float:
         xdot_ref, _ = saturated_pd(1.0, 0.0, xdot, pd)
         xdot += 0.01 * (xdot_ref - xdot)
     return xdot
+
+
+def _slide_to_stop(x: float, L: float, v: float, mu: float, c: float, dt: float = 1e-5) -> tuple[float, float]:
+    """(x, H) when the foot stops: the CoM decelerating at mu g, moving at c relative to the foot, which stops at v = c.
+
+    The two laws of :func:`capture_error`, integrated: dL_c/dt = -F_y (x + mu y) with F_y = m g, x' = c.
+    """
+    while v > c:
+        L += -M * G * (x + mu * Y) * dt
+        x += c * dt
+        v -= mu * G * dt
+    return x, L - M * Y * c
+
+
+@pytest.mark.parametrize(
+    ("x", "L", "v", "mu", "c"),
+    [(-0.07, 0.0, 0.8, 0.15, 0.2), (-0.2, 1.5, 2.0, 0.42, 0.5), (0.0, -1.0, 0.5, 0.3, 0.1), (-0.1, 0.0, 0.3, 0.2, 0.4)],
+)
+def test_the_capture_error_is_the_integrated_slide(x: float, L: float, v: float, mu: float, c: float) -> None:
+    xs, H = _slide_to_stop(x, L, v, mu, c)
+    omega = math.sqrt(G / Y)
+    assert capture_error(c, x, L, v, mu, Y, M, G) == pytest.approx(xs - H / (M * Y * omega), abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("v", "mu", "lead"), [(0.8, 0.15, 0.0), (1.2, 0.3, 0.0), (0.9, 0.42, 0.03), (2.0, 0.25, -0.02)]
+)
+def test_the_capture_rate_brings_the_pendulum_to_rest_over_the_foot(v: float, mu: float, lead: float) -> None:
+    """From sliding balance (or off it by ``lead``), the planned rate stops the pendulum over the foot;
+    a slower shift falls back, a faster one forward."""
+    params = load_config().stopping
+    x = -mu * Y + lead
+    c = capture_rate(params, x, 0.0, v, mu, Y, M, G)
+    assert 0.0 < c < min(v, params.capture_max_rate)
+    assert capture_error(c, x, 0.0, v, mu, Y, M, G) == pytest.approx(0.0, abs=1e-9)
+    assert abs(_pendulum_after(*_slide_to_stop(x, 0.0, v, mu, c))[-1]) < 0.01
+    assert _pendulum_after(*_slide_to_stop(x, 0.0, v, mu, 0.8 * c))[-1] < -0.02
+    assert _pendulum_after(*_slide_to_stop(x, 0.0, v, mu, 1.2 * c))[-1] > 0.02
+
+
+def test_the_capture_rate_mirrors_a_backward_slide_and_knows_its_bounds() -> None:
+    params = load_config().stopping
+    forward = capture_rate(params, -0.05, 0.3, 0.7, 0.15, Y, M, G)
+    assert capture_rate(params, 0.05, -0.3, -0.7, -0.15, Y, M, G) == pytest.approx(-forward, rel=1e-12)
+    assert capture_rate(params, 0.1, 0.0, 0.7, 0.15, Y, M, G) == 0.0  # the CoM ahead already falls forward
+    # too late to capture: the slide ends before any rate up to the bound can bring the CoM over
+    assert capture_rate(params, -0.2, 0.0, 0.2, 0.42, Y, M, G) == pytest.approx(0.2)
+    slow = dataclasses.replace(params, capture_max_rate=0.1)
+    assert capture_rate(slow, -0.2, 0.0, 2.0, 0.42, Y, M, G) == pytest.approx(0.1)
+    for mu, v in ((0.0, 1.0), (-0.15, 1.0), (0.15, 0.0), (math.nan, 1.0)):  # nothing decelerates the slide
+        assert math.isnan(capture_rate(params, -0.05, 0.0, v, mu, Y, M, G))
+
+
+def test_capture_plans_for_the_papers_standing_equation_only() -> None:
+    config = load_config(overrides={"controller.stopping.capture": True})
+    assert not load_config().stopping.capture  # off by default (docs/controller.md)
+    assert plans_capture(config)
+    researcher = dataclasses.replace(config, standing=dataclasses.replace(config.standing, equation="mine.py:E"))
+    assert not plans_capture(researcher)
+    off = dataclasses.replace(config, stopping=dataclasses.replace(config.stopping, enabled=False))
+    assert not plans_capture(off)
 
 
 def test_the_saturated_rate_is_the_fixed_point_of_the_pd() -> None:

@@ -60,6 +60,9 @@ class TorsoParams:
     theta_ref: float = _field(_ANY, "rad")
     integral_rate: float = _field(_NONNEGATIVE, "m/s", default=0.0)
     integral_max: float = _field(_NONNEGATIVE, "m", default=0.0)
+    integral_hold_time: float = _field(
+        _NONNEGATIVE, "s: the integral holds while the torso returns within this of its reference; 0 never", default=0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,9 @@ class StoppingParams:
     pace_speed: float = _field(_NONNEGATIVE, "m/s")
     reversal_duration: float = _field(doc="s: a slide that turns blends its balance line over this on each side")
     plan_shift: bool = _field(doc="start the stopping phase early enough for the CoM's shift", default=True)
+    capture: bool = _field(doc="track the CoM's rate, re-planned every tick, that captures the stop", default=False)
+    capture_max_rate: float = _field(doc="m/s: the fastest planned rate of the CoM towards the foot", default=1.0)
+    capture_max_accel: float = _field(doc="m/s^2: the CoM's acceleration towards the planned rate", default=20.0)
 
 
 @dataclass(frozen=True)

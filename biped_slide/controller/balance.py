@@ -70,8 +70,15 @@ from biped_slide.controller.modes import (
 from biped_slide.controller.pd import saturated_pd, saturated_rate
 from biped_slide.controller.rate import ParameterRate
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
-from biped_slide.controller.stopping import ReversalBlend, paced_target, planned_duration, should_prepare_stop
-from biped_slide.controller.torso import equilibrium_offset, torso_integral, torso_recovery_coefficient
+from biped_slide.controller.stopping import (
+    ReversalBlend,
+    capture_rate,
+    paced_target,
+    planned_duration,
+    plans_capture,
+    should_prepare_stop,
+)
+from biped_slide.controller.torso import clamp, equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -616,6 +623,7 @@ class BalanceController:
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
         # the stopping phase runs the standing PD: its fastest U rate plans the shift
         self._stop_rate = saturated_rate(self._mode_params[Mode.STOPPING].pd_U)
+        self._plans_capture = plans_capture(config)
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
         old = self._config
@@ -764,7 +772,14 @@ class BalanceController:
         stopping = self.switch.mode is Mode.STOPPING
         y_com = float(terms.com_rel[1])
         duration = planned_duration(cfg.stopping, mu_est, y_com, m.gravity, self._stop_rate)
-        prepare = can_stick and should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed, duration)
+        prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed, duration)
+        capture = math.nan  # the CoM's rate towards the foot that captures the stop (stopping.capture_rate)
+        if self._plans_capture:
+            x_com, Lc = float(terms.com_rel[0]), float(terms.Lc)
+            capture = capture_rate(cfg.stopping, x_com, Lc, com_speed, mu_est, y_com, m.total_mass, m.gravity)
+            # a slide that the plan must already shift at the standing PD's rate: stop now
+            prepare = prepare or (not stopping and abs(capture) >= self._stop_rate)
+        prepare = can_stick and prepare
         switched = self.switch.update(foot_speed, t, prepare, can_stick)
         if switched:
             self._u_error_prev = math.inf
@@ -809,7 +824,7 @@ class BalanceController:
         coefficient = beta_E * beta_U
         theta, thetadot = q[N_BASE], v[N_BASE]
         delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso, self._torso_integral)
-        self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt)
+        self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt, thetadot)
         U_ref = -p.epsilon * E - delta_U
         if mode is Mode.STOPPING:
             U_ref = paced_target(cfg.stopping, U_ref, mu_est, y_com, com_speed, foot_speed, decel, duration)
@@ -817,7 +832,11 @@ class BalanceController:
         if marks is not None:
             marks.append(_ns())
 
-        U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
+        if mode is Mode.STOPPING and math.isfinite(capture):  # U_st = -x_com: the CoM at the planned rate
+            U_dot_ref = -capture
+            U_ddot_ref = cfg.stopping.capture_max_accel * clamp((U_dot_ref - U_dot) / p.pd_U.delta_xdot, -1.0, 1.0)
+        else:
+            U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
         task_ref = U_ddot_ref  # the equilibrium task's reference: Udd_ref (Eqs. 36-37) ...
         if first_order:  # ... or Ud_ref (Eq. 36) for an equilibrium variable with a velocity term
             task_ref, U_ddot_ref = U_dot_ref, _NAN

@@ -61,6 +61,7 @@ from biped_slide.controller.modes import (
 )
 from biped_slide.controller.pd import saturated_rate
 from biped_slide.controller.rate import stage_gain
+from biped_slide.controller.stopping import plans_capture
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -146,7 +147,7 @@ def _mode_block(
     arrays += _array(f"lower_{key}", own.lower) + _array(f"upper_{key}", own.upper)
     t, pu, pp = p.torso, p.pd_U, p.pd_posture
     names = ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot", "beta_theta",
-             "beta_thetadot", "theta_ref", "integral_rate", "integral_max")  # fmt: skip
+             "beta_thetadot", "theta_ref", "integral_rate", "integral_max", "integral_hold_time")  # fmt: skip
     torso = ", ".join(_c(getattr(t, k)) for k in names)
     pd = [", ".join(_c(getattr(x, k)) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")) for x in (pu, pp)]
     sliding_contact = 0 if mode is Mode.STANDING else 1
@@ -248,16 +249,18 @@ def tick_sources(
     tau_max = torque_limits(model, config)
     c.append(
         "const bs_tick_params bs_tick_default_params = {\n"
-        f"    {_c(dt)}, {_c(model.gravity)},\n"
+        f"    {_c(dt)}, {_c(model.gravity)}, {_c(model.total_mass)},\n"
         f"    {{{', '.join(_c(x) for x in tau_max)}}},\n"
         f"    {{{', '.join(str(j) for j in model.posture_joints)}}},\n"
         f"    {{{', '.join(_c(x) for x in model.posture_references)}}},\n"
         f"    {_c(config.flight.fy_max)},\n"
         f"    {{{_c(fr.mu_0)}, {_c(fr.mu_abs_max)}, {_c(fr.friction_margin)}, {_c(fy_min)}, {_c(alpha)}}},\n"
         f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
-        f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {_c(st.duration)}, "
+        f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {int(plans_capture(config))}, "
+        f"{_c(st.duration)}, "
         f"{_c(st.pace_speed)}, {_c(st.exit_duration)}, {_c(st.reversal_duration)}, "
-        f"{_c(saturated_rate(mode_params(config, Mode.STOPPING).pd_U))}}},\n"
+        f"{_c(saturated_rate(mode_params(config, Mode.STOPPING).pd_U))}, {_c(st.capture_max_rate)}, "
+        f"{_c(st.capture_max_accel)}}},\n"
         f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}}},\n"
         "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
     )
@@ -266,12 +269,12 @@ def tick_sources(
     idx = out_index(mt)
     c.append(
         "int bs_model_kinematics(const double *q, const double *v, double *J_pc, double *com_rel, double *J_com_rel,\n"
-        "                        long long *iw, double *w)\n{\n"
+        "                        double *Lc, long long *iw, double *w)\n{\n"
         f"    const double *arg[{max(mt.sz_arg(), 2)}] = {{0}};\n"
         f"    double *res[{max(mt.sz_res(), mt.n_out())}] = {{0}};\n"
         "    arg[0] = q;\n    arg[1] = v;\n"
         f"    res[{idx['J_pc']}] = J_pc;\n    res[{idx['com_rel']}] = com_rel;\n"
-        f"    res[{idx['J_com_rel']}] = J_com_rel;\n"
+        f"    res[{idx['J_com_rel']}] = J_com_rel;\n    res[{idx['Lc']}] = Lc;\n"
         f"    return {MODEL_FUNCTION}(arg, res, iw, w, 0);\n}}\n\n"
     )
     # equations

@@ -26,9 +26,19 @@ from __future__ import annotations
 
 import math
 
-from biped_slide.config import StoppingParams
+from biped_slide.config import ControllerConfig, StoppingParams
 
-__all__ = ["ReversalBlend", "paced_target", "planned_duration", "shift_time", "should_prepare_stop", "time_to_stop"]
+__all__ = [
+    "ReversalBlend",
+    "capture_error",
+    "capture_rate",
+    "paced_target",
+    "planned_duration",
+    "plans_capture",
+    "shift_time",
+    "should_prepare_stop",
+    "time_to_stop",
+]
 
 
 def time_to_stop(foot_speed: float, decel: float) -> float:
@@ -88,6 +98,100 @@ def planned_duration(params: StoppingParams, mu: float, y_com: float, gravity: f
     if T <= 0.0:
         return params.duration
     return max(params.duration, T + rate / (abs(mu) * gravity))
+
+
+def capture_error(
+    rate: float, x: float, Lc: float, speed: float, mu: float, y: float, mass: float, gravity: float
+) -> float:
+    """The capture point's offset from the foot at the stop, the CoM moving towards it at ``rate`` till then, m.
+
+    Everything in the slide's direction: the CoM moves forward at ``speed``
+    (> 0) and friction opposes it (``mu`` = mu* > 0), so the CoM decelerates
+    at a = mu g whatever the joints do (F_x = -mu F_y, F_y ~ m g).  With the
+    CoM moving at c = ``rate`` relative to the foot, the foot moves at
+    speed - c and stops after tau = (speed - c) / a.  Until then the
+    contact force passes delta = x + mu y in front of the CoM (x = ``x`` +
+    c t, y = ``y``) and the centroidal angular momentum changes at
+    -m g delta.  At the stop
+
+    * x_s = x + c tau,
+    * L_s = Lc - m g (delta_0 tau + c tau^2 / 2),
+    * H_s = L_s - m y c, the angular momentum about the contact point (E_st, Eq. 18),
+
+    and on the stopped point foot H changes at -m g x only: the pendulum of
+    height y (omega = sqrt(g / y)) comes to rest over the foot when its
+    capture point x_s - H_s / (m y omega) is on the foot.  Returned: that
+    offset; 0 is a captured stop, negative a CoM that falls back, positive
+    one that falls over the foot.
+    """
+    omega = math.sqrt(gravity / y)
+    tau = max(speed - rate, 0.0) / (mu * gravity)
+    delta = x + mu * y
+    L_stop = Lc - mass * gravity * (delta * tau + 0.5 * rate * tau * tau)
+    return x + rate * tau - (L_stop - mass * y * rate) / (mass * y * omega)
+
+
+def capture_rate(
+    params: StoppingParams, x: float, Lc: float, com_speed: float, mu: float, y: float, mass: float, gravity: float
+) -> float:
+    """The CoM's rate towards the foot that, held until the foot stops, captures the stop, m/s.
+
+    The root of :func:`capture_error` in [0, min(|v_com|, ``capture_max_rate``)]
+    (bisection, 40 halvings), signed as ``com_speed``.  0 when the stop is
+    captured without a shift (a CoM already far enough forward), the bound
+    when even the bound falls back (the slide ends too soon), NaN when
+    nothing decelerates the slide (no stop to plan).  Re-planned every tick,
+    it closes the loop that :func:`shift_time`'s fixed rate leaves open: a
+    slide that ends sooner than planned (a slope, a jump of mu*) asks a
+    faster shift at once.
+
+    Parameters
+    ----------
+    params : StoppingParams
+        ``capture_max_rate`` (m/s).
+    x : float
+        The CoM's horizontal position relative to the contact point, m.
+    Lc : float
+        The centroidal angular momentum (counter-clockwise positive), kg m^2/s.
+    com_speed : float
+        The CoM's horizontal velocity, m/s.
+    mu : float
+        mu* = -F_x / F_y (Eq. 15).
+    y : float
+        The CoM's height above the contact point, m.
+    mass, gravity : float
+        kg, m/s^2.
+    """
+    s = 1.0 if com_speed >= 0.0 else -1.0
+    speed, mu_s = s * com_speed, s * mu
+    if not (mu_s > 0.0 and y > 0.0 and speed > 0.0 and gravity > 0.0):
+        return math.nan
+    x_s, L_s = s * x, s * Lc  # mirrored for a backward slide (x -> -x flips the angular momenta)
+    high = min(speed, params.capture_max_rate)
+    if capture_error(0.0, x_s, L_s, speed, mu_s, y, mass, gravity) >= 0.0:
+        return 0.0
+    if capture_error(high, x_s, L_s, speed, mu_s, y, mass, gravity) <= 0.0:
+        return s * high
+    low = 0.0
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        if capture_error(mid, x_s, L_s, speed, mu_s, y, mass, gravity) < 0.0:
+            low = mid
+        else:
+            high = mid
+    return s * 0.5 * (low + high)
+
+
+def plans_capture(config: ControllerConfig) -> bool:
+    """Whether the stopping phase tracks :func:`capture_rate`: ``stopping.capture`` with the paper's standing equation.
+
+    The plan is a rate of the CoM relative to the foot, and the paper's
+    standing equation has U_st = -x_com (Eq. 19), so the stopping phase asks
+    Ud_st = -c.  With a researcher's standing equation, whose U may be
+    anything, the stopping phase keeps the PD of Eqs. (36)-(37) on that U.
+    """
+    st = config.stopping
+    return st.enabled and st.capture and config.standing.equation.strip() == "standing"
 
 
 def should_prepare_stop(

@@ -54,7 +54,9 @@ def equilibrium_offset(
     return coefficient * (params.beta_theta * du_theta + params.beta_thetadot * du_thetadot + integral)
 
 
-def torso_integral(integral: float, theta: float, coefficient: float, params: TorsoParams, dt: float) -> float:
+def torso_integral(
+    integral: float, theta: float, coefficient: float, params: TorsoParams, dt: float, thetadot: float = 0.0
+) -> float:
     """The integral term I of the equilibrium offset after one period dt (s), m.
 
     I' = beta_E beta_U r_I Delta U_theta, |I| <= I_max (``integral_rate`` r_I,
@@ -67,8 +69,18 @@ def torso_integral(integral: float, theta: float, coefficient: float, params: To
     stops drifting.  The integral grows while the torso is off its reference
     and beta_E beta_U lets the torso feedback act, so the offset ends where
     the torso is upright and still.  r_I = 0 keeps the paper's law.
+
+    With ``integral_hold_time`` T > 0 the integral holds while the torso
+    already returns towards theta_ref fast enough to get there within T
+    (|theta_ref - theta| < T |theta_dot|, ``thetadot`` rad/s, moving towards
+    it): after a push or a stop it would otherwise wind up on the way back
+    and carry the torso past upright, while a slow return (a bias the
+    integral has not met yet) keeps integrating.
     """
     if params.integral_rate == 0.0:
         return 0.0
+    error = params.theta_ref - theta
+    if error * thetadot > 0.0 and abs(error) < params.integral_hold_time * abs(thetadot):  # returning: hold
+        return integral
     integral += dt * coefficient * params.integral_rate * torso_angle_error(theta, params)
     return clamp(integral, -params.integral_max, params.integral_max)

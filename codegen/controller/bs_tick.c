@@ -171,6 +171,37 @@ double bs_planned_duration(const bs_stopping_params *p, double mu, double y_com,
     return d > p->duration ? d : p->duration; /* max(duration, d) */
 }
 
+/* stopping.capture_error. */
+double bs_capture_error(double rate, double x, double Lc, double speed, double mu, double y, double mass, double gravity)
+{
+    double omega = sqrt(gravity / y), tau, delta, L_stop;
+    tau = (speed - rate > 0.0 ? speed - rate : 0.0) / (mu * gravity); /* max(speed - rate, 0) / (mu g) */
+    delta = x + mu * y;
+    L_stop = Lc - mass * gravity * (delta * tau + 0.5 * rate * tau * tau);
+    return x + rate * tau - (L_stop - mass * y * rate) / (mass * y * omega);
+}
+
+/* stopping.capture_rate (NAN: no stop to plan). */
+double bs_capture_rate(const bs_stopping_params *p, double x, double Lc, double com_speed, double mu, double y,
+                       double mass, double gravity)
+{
+    double s = com_speed >= 0.0 ? 1.0 : -1.0, speed = s * com_speed, mu_s = s * mu, x_s = s * x, L_s = s * Lc;
+    double low = 0.0, high, mid;
+    int k;
+    if (!(mu_s > 0.0 && y > 0.0 && speed > 0.0 && gravity > 0.0)) return NAN;
+    high = speed < p->capture_max_rate ? speed : p->capture_max_rate; /* min(speed, capture_max_rate) */
+    if (bs_capture_error(0.0, x_s, L_s, speed, mu_s, y, mass, gravity) >= 0.0) return 0.0;
+    if (bs_capture_error(high, x_s, L_s, speed, mu_s, y, mass, gravity) <= 0.0) return s * high;
+    for (k = 0; k < 40; ++k) {
+        mid = 0.5 * (low + high);
+        if (bs_capture_error(mid, x_s, L_s, speed, mu_s, y, mass, gravity) < 0.0)
+            low = mid;
+        else
+            high = mid;
+    }
+    return s * 0.5 * (low + high);
+}
+
 /* stopping.should_prepare_stop. */
 int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping, double com_speed,
                            double duration)
@@ -297,9 +328,12 @@ double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thet
 }
 
 /* torso.torso_integral. */
-double bs_torso_integral(const bs_torso_params *p, double integral, double theta, double coefficient, double dt)
+double bs_torso_integral(const bs_torso_params *p, double integral, double theta, double coefficient, double dt,
+                         double thetadot)
 {
+    double error = p->theta_ref - theta;
     if (p->integral_rate == 0.0) return 0.0;
+    if (error * thetadot > 0.0 && fabs(error) < p->integral_hold_time * fabs(thetadot)) return integral; /* hold */
     integral += dt * coefficient * p->integral_rate * bs_torso_angle_error(p, theta);
     return clamp(integral, -p->integral_max, p->integral_max);
 }
@@ -481,7 +515,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     const bs_qp_layout *L;
     mode_qp *Q;
     double foot_speed, foot_vy, com_speed, fx, fy, mu_est, decel, mu_used, mu_equation, E, U, U_dot, beta_E, beta_U;
-    double coefficient, duration;
+    double coefficient, duration, Lc, capture;
     double delta_U, U_ref, U_dot_ref, U_ddot_ref, task_ref, fx_pred, fy_pred, slack_U;
     double posture_dot_ref[BS_NPOSTURE], posture_ddot_ref[BS_NPOSTURE], slack_posture[BS_NPOSTURE];
     int i, j, mode, switched, prepare, flight, in_contact, force_held, first_order, qp_status, iterations, ok;
@@ -501,7 +535,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         return BS_TICK_INVALID_INPUT;
     }
     /* model terms: the foot's and the CoM's horizontal speed */
-    bs_model_kinematics(q, v, s->J_pc, s->com_rel, s->J_com_rel, s->iw, s->w);
+    bs_model_kinematics(q, v, s->J_pc, s->com_rel, s->J_com_rel, &Lc, s->iw, s->w);
     foot_speed = foot_vy = 0.0;
     for (j = 0; j < BS_NQ; ++j) {
         foot_speed += s->J_pc[2 * j] * v[j];
@@ -530,8 +564,14 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     bs_ground_update(&par->ground, &s->slope, &s->ground_mu, foot_speed, foot_vy, mu_est, in_contact);
     can_stick = bs_ground_can_stick(&par->ground, s->slope, s->ground_mu);
     duration = bs_planned_duration(&par->stopping, mu_est, s->com_rel[1], par->gravity);
-    prepare = can_stick && bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING,
-                                                  com_speed, duration);
+    prepare = bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed, duration);
+    capture = NAN;
+    if (par->stopping.capture) { /* stopping.plans_capture, baked in */
+        capture = bs_capture_rate(&par->stopping, s->com_rel[0], Lc, com_speed, mu_est, s->com_rel[1], par->mass,
+                                  par->gravity);
+        prepare = prepare || (s->mode != BS_STOPPING && fabs(capture) >= par->stopping.plan_rate);
+    }
+    prepare = can_stick && prepare;
     switched = bs_mode_switch(&par->sw, &s->mode, &s->slow_since, foot_speed, t, prepare, can_stick);
     if (switched) {
         s->u_error_prev = INFINITY;
@@ -570,13 +610,19 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     bs_torso_coefficient(&p->torso, E, s->u_error_prev, &beta_E, &beta_U);
     coefficient = beta_E * beta_U;
     delta_U = bs_equilibrium_offset(&p->torso, q[BS_NBASE], v[BS_NBASE], coefficient, s->torso_integral);
-    s->torso_integral = bs_torso_integral(&p->torso, s->torso_integral, q[BS_NBASE], coefficient, par->dt);
+    s->torso_integral = bs_torso_integral(&p->torso, s->torso_integral, q[BS_NBASE], coefficient, par->dt,
+                                         v[BS_NBASE]);
     U_ref = -p->epsilon * E - delta_U;
     if (mode == BS_STOPPING)
         U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel, duration);
     s->u_error_prev = U_ref - U;
     /* the saturated PDs (Eqs. 36-37) */
-    bs_saturated_pd(&p->pd_U, U_ref, U, U_dot, &U_dot_ref, &U_ddot_ref);
+    if (mode == BS_STOPPING && isfinite(capture)) { /* U_st = -x_com: the CoM towards the foot at the planned rate */
+        U_dot_ref = -capture;
+        U_ddot_ref = par->stopping.capture_max_accel * clamp((U_dot_ref - U_dot) / p->pd_U.delta_xdot, -1.0, 1.0);
+    } else {
+        bs_saturated_pd(&p->pd_U, U_ref, U, U_dot, &U_dot_ref, &U_ddot_ref);
+    }
     task_ref = U_ddot_ref;
     if (first_order) task_ref = U_dot_ref, U_ddot_ref = NAN;
     for (i = 0; i < BS_NPOSTURE; ++i) {

@@ -67,13 +67,14 @@ typedef struct {
 
 /* ---- parameters (biped_slide.config; one set per mode: Table 2 sliding, Table 3 stopping and standing) ---- */
 typedef struct { double rho_E, delta_rho_E, rho_U, delta_rho_U, delta_theta, delta_thetadot, beta_theta, beta_thetadot,
-                 theta_ref, integral_rate, integral_max; } bs_torso_params;
+                 theta_ref, integral_rate, integral_max, integral_hold_time; } bs_torso_params;
 typedef struct { double kp1, delta_x, kd1, kc, kp2, delta_xdot; } bs_pd_params;
 typedef struct { double mu_0, mu_abs_max, friction_margin, fy_min, alpha; } bs_friction_params; /* fy_min [N], alpha
                  the filter's 1 - exp(-dt / T) (1 without a filter), as biped_slide.controller.friction computes them */
 typedef struct { double stop_speed, stop_time, slip_speed, stuck_time; } bs_switch_params;
-typedef struct { int enabled, pace_shift, plan_shift; double duration, pace_speed, exit_duration, reversal_duration,
-                 plan_rate; } bs_stopping_params; /* plan_rate: the stopping PD's saturated U rate (pd.saturated_rate) */
+typedef struct { int enabled, pace_shift, plan_shift, capture; double duration, pace_speed, exit_duration,
+                 reversal_duration, plan_rate, capture_max_rate, capture_max_accel; } bs_stopping_params;
+                 /* plan_rate: the stopping PD's saturated U rate (pd.saturated_rate) */
 typedef struct { double slope_speed, stick_margin, alpha; } bs_ground_params; /* alpha the filter's
                  1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes it */
 /* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
@@ -103,7 +104,7 @@ typedef struct {
 } bs_mode_params;
 
 typedef struct {
-    double dt, gravity;
+    double dt, gravity, mass;      /* s, m/s^2, the robot's total mass [kg] */
     double tau_max[BS_NACT];
     int posture_joints[BS_NPOSTURE];
     double posture_refs[BS_NPOSTURE];
@@ -163,6 +164,10 @@ double bs_ground_mu_star_after(double slope, double mu, double direction);     /
 double bs_time_to_stop(double foot_speed, double decel);                      /* stopping.time_to_stop */
 double bs_shift_time(double mu, double y_com, double gravity, double rate);  /* stopping.shift_time */
 double bs_planned_duration(const bs_stopping_params *p, double mu, double y_com, double gravity); /* planned_duration */
+double bs_capture_error(double rate, double x, double Lc, double speed, double mu, double y, double mass,
+                        double gravity);                                       /* stopping.capture_error */
+double bs_capture_rate(const bs_stopping_params *p, double x, double Lc, double com_speed, double mu, double y,
+                       double mass, double gravity);                           /* stopping.capture_rate */
 int bs_should_prepare_stop(const bs_stopping_params *p, double foot_speed, double decel, int stopping,
                            double com_speed, double duration);                 /* stopping.should_prepare_stop */
 double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, double y_com, double com_speed,
@@ -181,7 +186,7 @@ double bs_torso_angle_error(const bs_torso_params *p, double theta);          /*
 double bs_equilibrium_offset(const bs_torso_params *p, double theta, double thetadot, double coefficient,
                              double integral);                                 /* torso.equilibrium_offset */
 double bs_torso_integral(const bs_torso_params *p, double integral, double theta, double coefficient,
-                         double dt);                                           /* torso.torso_integral */
+                         double dt, double thetadot);                          /* torso.torso_integral */
 void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot, double *xdot_ref,
                      double *xddot_ref);                                       /* pd.saturated_pd */
 /* The fallback torque: tau = clip(tau_last, -tau_max, tau_max) (BalanceController._fallback). */
@@ -206,9 +211,10 @@ int bs_kkt_hot(const int *dims, void *const *p, double tol);
 int bs_stacks_ok(const int *dims, void *const *p);
 
 /* ---- generated glue (bs_tick_model.c) ---- */
-/* model_terms at (q, v): J_pc (2 x BS_NQ), com_rel (2), J_com_rel (2 x BS_NQ - BS_NBASE). */
+/* model_terms at (q, v): J_pc (2 x BS_NQ), com_rel (2), J_com_rel (2 x BS_NQ - BS_NBASE), the centroidal
+ * angular momentum Lc (1). */
 int bs_model_kinematics(const double *q, const double *v, double *J_pc, double *com_rel, double *J_com_rel,
-                        long long *iw, double *w);
+                        double *Lc, long long *iw, double *w);
 /* The mode's convergence equation at (q_p, qd_p) with its friction parameter mu: E, U, J_U (n_posture). */
 int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, double *E, double *U, double *J_U,
                       long long *iw, double *w);
