@@ -113,8 +113,11 @@ def test_explicit_force_form_gives_the_same_torques(model, controller, explicit_
         tau_a, rec_a = controller.step(q, v, _force(model, MU), 0.0)
         tau_b, rec_b = explicit_controller.step(q, v, _force(model, MU), 0.0)
         assert rec_a.qp_ok and rec_b.qp_ok
-        np.testing.assert_allclose(tau_a, tau_b, atol=1e-6)
-        np.testing.assert_allclose([rec_a.fx_pred, rec_a.fy_pred], [rec_b.fx_pred, rec_b.fy_pred], atol=1e-5)
+        assert rec_a.mode == rec_b.mode
+        # a random state may start the stopping phase at once; its capture task asks more than the PD's, and the
+        # two forms' 1e-9 torque regularisation then trades a few 1e-7 of the torque (relative)
+        np.testing.assert_allclose(tau_a, tau_b, atol=1e-6, rtol=1e-6)
+        np.testing.assert_allclose([rec_a.fx_pred, rec_a.fy_pred], [rec_b.fx_pred, rec_b.fy_pred], atol=1e-5, rtol=1e-6)
 
 
 def test_infeasible_qp_is_reported_and_falls_back(model: BipedModel) -> None:

@@ -90,13 +90,12 @@ def test_a_slide_that_ends_on_a_rise_is_captured(engine: str) -> None:
     """mu 0.23, 2.35 m/s onto a 1.7-degree rise: the slide ends 0.15 s after mu* jumps to 0.28.
 
     The planned shift's fixed rate left the capture point 3.4 cm behind the foot at the stop, and the torso
-    fell backwards (both engines, the default controller); the capture rate, re-planned every tick
-    (``stopping.capture``, off by default: docs/controller.md), stands it up.
+    fell backwards (both engines); the capture rate, re-planned every tick (``stopping.capture``), stands it up.
     """
     case = {"friction.mean": 0.23, "release.speed": 2.35, "terrain.slope_deg": 1.74, "scenario.duration": 6.5}
-    run, torso = _run(engine, **case, **{"controller.stopping.capture": True})
+    run, torso = _run(engine, **case)
     _assert_ends_upright(run, torso)
-    without, _ = _run(engine, **case)
+    without, _ = _run(engine, **case, **{"controller.stopping.capture": False})
     assert without.log.fall_reason is not None
 
 
@@ -104,7 +103,7 @@ def test_a_slide_that_ends_on_a_rise_is_captured(engine: str) -> None:
 def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
     """The envelope's first 12 parameter sets in both engines, those on slopes under 6 degrees: every run succeeds.
 
-    Under 6 degrees 600 of the whole envelope's 612 runs succeed (docs/controller.md); steeper slopes are
+    Under 6 degrees 605 of the whole envelope's 612 runs succeed (docs/controller.md); steeper slopes are
     where most failures are.  Runs of the sweep itself (faults, pushes, predicted durations).
     """
     spec = load_spec("envelope")

@@ -85,10 +85,13 @@ def test_sine_friction_slides_stops_and_stands(reproduced, engine: str) -> None:
     assert i > 0 and np.all(mode[i:] == "standing")  # standing, and balanced, to the end
     contact = cols["in_contact"][1:]
     assert np.all(contact)
-    fy = cols["fy_N"][1:]
+    fy, stopping = cols["fy_N"][1:], mode[1:] == "stopping"
     # the QP bounds its predicted F_y to [alpha_min, alpha_max] m g; over a tick of held torque the engine's
     # force drifts from it, most at the release (130.4 N against 131.9 N in the reference)
-    assert np.all(fy > 0.5 * MG * 0.98) and np.all(fy < 2.5 * MG * 1.01)
+    assert np.all(fy[~stopping] > 0.5 * MG * 0.98) and np.all(fy < 2.5 * MG * 1.01)
+    # the stopping phase keeps the sliding contact model while the capture rate brings the foot to rest: where
+    # PyBullet's foot already sticks, F_y falls below the prediction (to 117 N for 30 ms against 216-242 N)
+    assert np.all(fy[stopping] > 0.4 * MG)
 
 
 @pytest.mark.parametrize("engine", ENGINES)

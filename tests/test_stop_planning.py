@@ -143,10 +143,9 @@ def test_the_capture_rate_mirrors_a_backward_slide_and_knows_its_bounds() -> Non
         assert math.isnan(capture_rate(params, -0.05, 0.0, v, mu, Y, M, G))
 
 
-def test_capture_plans_for_the_papers_standing_equation_only() -> None:
-    config = load_config(overrides={"controller.stopping.capture": True})
-    assert not load_config().stopping.capture  # off by default (docs/controller.md)
-    assert plans_capture(config)
+def test_capture_is_on_by_default_for_the_papers_standing_equation_only() -> None:
+    config = load_config()
+    assert config.stopping.capture and plans_capture(config)
     researcher = dataclasses.replace(config, standing=dataclasses.replace(config.standing, equation="mine.py:E"))
     assert not plans_capture(researcher)
     off = dataclasses.replace(config, stopping=dataclasses.replace(config.stopping, enabled=False))
@@ -175,8 +174,8 @@ def test_a_stop_at_mu_042_on_flat_ground_stands_with_the_plan_and_falls_without(
     from biped_slide.scenario import load_scenario, run_scenario
 
     base = {"terrain.kind": "flat", "friction.mean": 0.42, "release.speed": 4.0, "scenario.duration": 5.3}
-    without = run_scenario(load_scenario("trapezoid", overrides={**base, "controller.stopping.plan_shift": False}),
-                           "reference")  # fmt: skip
+    off = {"controller.stopping.plan_shift": False, "controller.stopping.capture": False}
+    without = run_scenario(load_scenario("trapezoid", overrides={**base, **off}), "reference")
     assert without.log.fall_reason is not None
     runs = {}
     for backend in ("python", "c"):
@@ -190,4 +189,5 @@ def test_a_stop_at_mu_042_on_flat_ground_stands_with_the_plan_and_falls_without(
     assert np.max(np.abs(torso)) < 70.0
     c = runs["c"].log.records
     assert [r.mode for r in c] == [r.mode for r in run.log.records]
-    assert max(np.max(np.abs(np.subtract(a.tau, b.tau))) for a, b in zip(c, run.log.records, strict=True)) <= 1e-9
+    # the ticks' 1e-13 differences, grown over 5 s of closed loop (the capture rate's bisection among them)
+    assert max(np.max(np.abs(np.subtract(a.tau, b.tau))) for a, b in zip(c, run.log.records, strict=True)) <= 1e-8

@@ -832,7 +832,7 @@ class BalanceController:
         if marks is not None:
             marks.append(_ns())
 
-        if mode is Mode.STOPPING and math.isfinite(capture):  # U_st = -x_com: the CoM at the planned rate
+        if mode is Mode.STOPPING and abs(capture) > self._stop_rate:  # U_st = -x_com: the CoM at the planned rate
             U_dot_ref = -capture
             U_ddot_ref = cfg.stopping.capture_max_accel * clamp((U_dot_ref - U_dot) / p.pd_U.delta_xdot, -1.0, 1.0)
         else:

@@ -617,7 +617,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         U_ref = bs_paced_target(&par->stopping, U_ref, mu_est, s->com_rel[1], com_speed, foot_speed, decel, duration);
     s->u_error_prev = U_ref - U;
     /* the saturated PDs (Eqs. 36-37) */
-    if (mode == BS_STOPPING && isfinite(capture)) { /* U_st = -x_com: the CoM towards the foot at the planned rate */
+    if (mode == BS_STOPPING && fabs(capture) > par->stopping.plan_rate) { /* the CoM at the planned rate */
         U_dot_ref = -capture;
         U_ddot_ref = par->stopping.capture_max_accel * clamp((U_dot_ref - U_dot) / p->pd_U.delta_xdot, -1.0, 1.0);
     } else {
