@@ -163,7 +163,7 @@ class StoppingParams:
     pace_speed: float = _field(_NONNEGATIVE, "m/s")
     reversal_duration: float = _field(doc="s: a slide that turns blends its balance line over this on each side")
     plan_shift: bool = _field(doc="start the stopping phase early enough for the CoM's shift", default=True)
-    capture: bool = _field(doc="track the CoM's rate, re-planned every tick, that captures the stop", default=False)
+    capture: bool = _field(doc="track the CoM rate that captures the stop where the PD's is too slow", default=False)
     capture_max_rate: float = _field(doc="m/s: the fastest planned rate of the CoM towards the foot", default=1.0)
     capture_max_accel: float = _field(doc="m/s^2: the CoM's acceleration towards the planned rate", default=20.0)
 

@@ -143,7 +143,8 @@ def capture_rate(
     nothing decelerates the slide (no stop to plan).  Re-planned every tick,
     it closes the loop that :func:`shift_time`'s fixed rate leaves open: a
     slide that ends sooner than planned (a slope, a jump of mu*) asks a
-    faster shift at once.
+    faster shift at once.  The stopping phase tracks it where it exceeds the
+    standing PD's saturated rate (:func:`~biped_slide.controller.pd.saturated_rate`).
 
     Parameters
     ----------
