@@ -774,7 +774,7 @@ class BalanceController:
         duration = planned_duration(cfg.stopping, mu_est, y_com, m.gravity, self._stop_rate)
         prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed, duration)
         capture = math.nan  # the CoM's rate towards the foot that captures the stop (stopping.capture_rate)
-        if self._plans_capture:
+        if self._plans_capture and self.switch.mode is not Mode.STANDING:  # standing reads neither it nor prepare
             x_com, Lc = float(terms.com_rel[0]), float(terms.Lc)
             capture = capture_rate(cfg.stopping, x_com, Lc, com_speed, mu_est, y_com, m.total_mass, m.gravity)
             # a slide that the plan must already shift at the standing PD's rate: stop now

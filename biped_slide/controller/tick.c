@@ -566,7 +566,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     duration = bs_planned_duration(&par->stopping, mu_est, s->com_rel[1], par->gravity);
     prepare = bs_should_prepare_stop(&par->stopping, foot_speed, decel, s->mode == BS_STOPPING, com_speed, duration);
     capture = NAN;
-    if (par->stopping.capture) { /* stopping.plans_capture, baked in */
+    if (par->stopping.capture && s->mode != BS_STANDING) { /* plans_capture, baked in; standing reads neither */
         capture = bs_capture_rate(&par->stopping, s->com_rel[0], Lc, com_speed, mu_est, s->com_rel[1], par->mass,
                                   par->gravity);
         prepare = prepare || (s->mode != BS_STOPPING && fabs(capture) >= par->stopping.plan_rate);
