@@ -99,6 +99,47 @@ def test_a_slide_that_ends_on_a_rise_is_captured(engine: str) -> None:
     assert without.log.fall_reason is not None
 
 
+def test_the_standing_gate_is_open_for_the_return_the_recovery_commands() -> None:
+    """Standing on U_ref = -epsilon E + Delta U, the torso's return carries E = Delta U / epsilon (Eq. 21's input).
+
+    At the largest offset, beta_theta plus the integral's bound, the gate must still be fully open; Table 3's
+    (shut at |E| = 1.0) throttled that return to nothing.  The same holds at the child's size.
+    """
+    from biped_slide.config import load_config
+    from biped_slide.controller.torso import torso_recovery_coefficient
+    from biped_slide.description import load_description
+
+    child = load_description("child_biped")
+    for config in (load_config(), load_config(robot_values=child.controller, robot_departures=child.departures)):
+        t, eps = config.standing.torso, config.standing.epsilon
+        E = (t.beta_theta + t.integral_max) / eps
+        assert torso_recovery_coefficient(E, 0.0, t) == (1.0, 1.0)
+        assert torso_recovery_coefficient(-E, 0.0, t) == (1.0, 1.0)
+    paper = load_config(departures=False).standing
+    assert torso_recovery_coefficient(1.4, 0.0, paper.torso)[0] == 0.0  # 1.4 = (4 mm + 10 mm) / 0.01
+
+
+@pytest.mark.slow
+def test_after_a_stop_on_a_10_degree_uphill_the_torso_is_back_within_the_run() -> None:
+    """mu 0.23 at 4.5 m/s onto a 10-degree uphill: the foot stops at 1.15 s, and the torso swings to 59 degrees.
+
+    With Table 3's gate (Eq. 21) shut by that swing's angular momentum, the recovery did not act, and PyBullet's
+    run ended 8.8 degrees off upright, 4 s after the predicted stop; with the gate open for the return the
+    recovery commands, it ends upright.
+    """
+    case = {
+        "friction.mean": 0.22958146562924148, "release.speed": 4.508812559547415,
+        "terrain.slope_deg": 10.041818620241857, "release.perturbation": 0.025001241851157013,
+        "scenario.seed": 243351836, "faults.force_noise_rel": 0.025871494993523134,
+        "faults.push_force": 2.578457585766996, "faults.push_time": 0.6107773885743604,
+        "faults.push_duration": 0.1, "scenario.duration": 5.2591467614977745,
+    }  # fmt: skip
+    run, torso = _run("pybullet", **case)
+    _assert_ends_upright(run, torso)
+    table3, torso3 = _run("pybullet", **case, **{"standing.torso.rho_E": 1.0, "standing.torso.delta_rho_E": 0.5})
+    assert table3.log.fall_reason is None and abs(torso3[-1]) > 5.0
+
+
 @pytest.mark.slow
 def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
     """The envelope's first 12 parameter sets in both engines, those on slopes under 6 degrees: every run succeeds.
