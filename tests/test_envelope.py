@@ -11,6 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from biped_slide.config import load_config
+from biped_slide.controller.torso import torso_recovery_coefficient
+from biped_slide.description import load_description
 from biped_slide.scenario import load_scenario, run_scenario
 from biped_slide.sweep.expand import expand
 from biped_slide.sweep.run import outcome, run_task
@@ -105,18 +108,15 @@ def test_the_standing_gate_is_open_for_the_return_the_recovery_commands() -> Non
     At the largest offset, beta_theta plus the integral's bound, the gate must still be fully open; Table 3's
     (shut at |E| = 1.0) throttled that return to nothing.  The same holds at the child's size.
     """
-    from biped_slide.config import load_config
-    from biped_slide.controller.torso import torso_recovery_coefficient
-    from biped_slide.description import load_description
-
     child = load_description("child_biped")
     for config in (load_config(), load_config(robot_values=child.controller, robot_departures=child.departures)):
         t, eps = config.standing.torso, config.standing.epsilon
         E = (t.beta_theta + t.integral_max) / eps
         assert torso_recovery_coefficient(E, 0.0, t) == (1.0, 1.0)
         assert torso_recovery_coefficient(-E, 0.0, t) == (1.0, 1.0)
-    paper = load_config(departures=False).standing
-    assert torso_recovery_coefficient(1.4, 0.0, paper.torso)[0] == 0.0  # 1.4 = (4 mm + 10 mm) / 0.01
+    default, paper = load_config().standing, load_config(departures=False).standing
+    E = (default.torso.beta_theta + default.torso.integral_max) / default.epsilon  # 1.4 kg m^2/s
+    assert torso_recovery_coefficient(E, 0.0, paper.torso)[0] == 0.0
 
 
 @pytest.mark.slow
