@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_slide.analysis.prediction import predict_scenario_stop, predict_stop
+from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop, predict_stop
 from biped_slide.cli import main
 from biped_slide.scenario import load_scenario, parse_value
 from biped_slide.sim.terrain import Friction, Terrain, TerrainError
@@ -119,6 +119,28 @@ def test_prediction_without_friction_is_capped_and_bad_input_is_refused() -> Non
         predict_stop(Terrain.flat(), Friction(0.1), -1.0)
     with pytest.raises(TerrainError, match="cap_s"):
         predict_stop(Terrain.flat(), Friction(0.1), 1.0, cap_s=0.0)
+
+
+def test_the_jump_of_mu_star_at_the_first_slope_change() -> None:
+    """Against Section 4.1's reported mu* (0.338 uphill, -0.025 downhill, from 0.15), and where no change is reached."""
+
+    def jump(**overrides: float) -> float:
+        s = load_scenario("trapezoid", overrides=overrides)
+        return mu_star_jump(s.terrain(), s.friction(), predict_scenario_stop(s))
+
+    assert jump() == pytest.approx(0.338 - 0.15, abs=0.005)  # the foot of the 10-degree uphill
+    assert jump(**{"terrain.slope_deg": -10.0}) == pytest.approx(-0.025 - 0.15, abs=0.005)  # a valley's landing
+    assert jump(**{"release.speed": 1.0}) == 0.0  # it stops 0.34 m into the 1.1 m run-in
+    assert jump(**{"terrain.slope_deg": 0.0}) == 0.0
+    # released on a 13-degree slope (mu 0.1 < tan 13): the first change ahead is its top, 2 m up
+    terrain, friction = Terrain.trapezoid(0.0, 2.0, 1.0, 2.0, 1.0, 13.0), Friction(0.1)
+    alpha = math.radians(13.0)
+    slow = predict_stop(terrain, friction, 3.0)  # up 1.42 m, then back down: the top is never reached
+    assert slow.slid_back and slow.s_max_m == pytest.approx(9.0 / (2 * G * (math.sin(alpha) + 0.1 * math.cos(alpha))))
+    assert mu_star_jump(terrain, friction, slow) == 0.0
+    fast = predict_stop(terrain, friction, 6.0)  # 5.7 m of climb if the slope went on: over the top
+    assert fast.s_max_m > 2.0
+    assert mu_star_jump(terrain, friction, fast) == pytest.approx(0.1 - math.tan(alpha + math.atan(0.1)), rel=1e-12)
 
 
 def test_prediction_against_a_simulated_slide() -> None:
@@ -466,7 +488,8 @@ def test_the_tables_hold_every_parameter_and_metric_in_parquet_and_csv(tiny) -> 
     table = pq.read_table(tiny["out"] / "runs.parquet")
     assert table.column_names == list(rows[0])
     for name in ("release.com_offset", "friction.amplitude", "scenario.duration", "terrain.kind", "max_abs_torso_deg",
-                 "fy_max_N", "qp_failures", "predicted_stop_s", "log_sha256", "command", "traceback"):  # fmt: skip
+                 "fy_max_N", "qp_failures", "predicted_stop_s", "mu_star_jump", "log_sha256", "command",
+                 "traceback"):  # fmt: skip
         assert name in table.column_names, name
     data = table.to_pylist()
     for r, p in zip(rows, data, strict=True):

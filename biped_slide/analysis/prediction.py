@@ -25,6 +25,10 @@ uniformly accelerated, and the integrator steps from event to event (a kink,
 a stop) exactly; with a sinusoidal mu(s) it takes classical Runge-Kutta
 steps of at most ``dt`` between the same events.  A slide that has not
 ended by ``cap_s`` (mu = 0 on flat ground never stops) is reported as capped.
+
+:func:`mu_star_jump` reads off the same slide how far the sliding balance
+line jumps at the first slope change it reaches, the quantity the envelope's
+failures follow (``docs/controller.md``).
 """
 
 from __future__ import annotations
@@ -57,6 +61,8 @@ class StopPrediction:
         True if it moved backwards at some time (stopped on a slope too steep for friction).
     capped : bool
         True if it was still moving at ``cap_s``.
+    s_max_m : float
+        The farthest point forward it reached, along the ground, m (at least 0, the release point).
     """
 
     t_stop_s: float
@@ -64,6 +70,7 @@ class StopPrediction:
     x_stop_m: float
     slid_back: bool
     capped: bool
+    s_max_m: float
 
 
 class _Profile:
@@ -137,6 +144,7 @@ def predict_stop(
     s, v, t = 0.0, float(speed), 0.0
     k = profile.piece(s)
     slid_back = False
+    s_max = 0.0
     max_step = dt if friction.amplitude > 0.0 else math.inf
 
     def accel(s_: float, direction: float) -> float:
@@ -146,13 +154,13 @@ def predict_stop(
         if v == 0.0:
             mu = friction(s)
             if mu * profile.cos[k] >= abs(profile.sin[k]):  # friction holds it: at rest for good
-                return StopPrediction(t, s, profile.x(s, k), slid_back, False)
+                return StopPrediction(t, s, profile.x(s, k), slid_back, False, s_max)
             direction = -math.copysign(1.0, profile.sin[k])  # slides down the slope
             slid_back = slid_back or direction < 0.0
         else:
             direction = math.copysign(1.0, v)
         if t >= cap_s:
-            return StopPrediction(cap_s, s, profile.x(s, k), slid_back, True)
+            return StopPrediction(cap_s, s, profile.x(s, k), slid_back, True, s_max)
         a0 = accel(s, direction)
         lo, hi = profile.bounds(k)
         tau_stop = -v / a0 if v != 0.0 and v * a0 < 0.0 else math.inf
@@ -167,6 +175,7 @@ def predict_stop(
         s_new = s + tau / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s)
         v_new = v + tau / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         t += tau
+        s_max = max(s_max, s_new, hi if event == "edge" and direction > 0.0 else s)
         if event == "stop" or v_new * direction <= 0.0:
             s, v = s_new, 0.0
         elif event == "edge":
@@ -177,6 +186,50 @@ def predict_stop(
             k_here = profile.piece(s)
             if k_here != k:  # a varying mu moved it just past an edge the constant-acceleration guess missed
                 k = k_here
+
+
+def mu_star_jump(terrain: Terrain, friction: Friction, prediction: StopPrediction) -> float:
+    """The jump of mu* at the first slope change the slide reaches: how far the sliding balance line jumps.
+
+    A foot sliding forward over ground of angle alpha with kinetic friction
+    mu reads mu* = -F_x / F_y = tan(alpha + atan mu) (Eq. 15 on a slope;
+    ``biped_slide.controller.ground``), and sliding balance (Eq. 11) holds the
+    CoM at x_com = -mu* y_com. Where the slope changes from alpha_0 to
+    alpha_1, mu* jumps by
+
+        tan(alpha_1 + atan mu) - tan(alpha_0 + atan mu),
+
+    mu taken where the slope changes, and the balance line by that times
+    y_com: positive at the foot of an uphill (Section 4.1: 0.338 - 0.15 on
+    10 degrees at mu 0.15), negative over a convex edge, where the foot lands
+    on the steeper ground after a flight. A sweep of the envelope fails
+    mostly beyond a jump of 0.1 (``docs/controller.md``).
+
+    Parameters
+    ----------
+    terrain, friction : Terrain, Friction
+        The ground and mu(s) along it.
+    prediction : StopPrediction
+        The slide's :func:`predict_stop`: the slope change counts as reached
+        when the slide's farthest point (``s_max_m``) is at or beyond it.
+
+    Returns
+    -------
+    float
+        The jump (dimensionless), 0.0 on ground without a slope change ahead
+        of the release point or when the slide stops before the first one.
+    """
+    profile = _Profile(terrain)
+    angles = [math.atan(k) for k in terrain.slopes]
+    for k in range(1, profile.n):
+        s_kink = float(profile.s_vertex[k])
+        if s_kink <= 0.0 or abs(angles[k] - angles[k - 1]) <= 1e-12:
+            continue
+        if prediction.s_max_m < s_kink:
+            return 0.0
+        friction_angle = math.atan(friction(s_kink))
+        return math.tan(angles[k] + friction_angle) - math.tan(angles[k - 1] + friction_angle)
+    return 0.0
 
 
 def predict_scenario_stop(scenario: Scenario, cap_s: float = CAP_S) -> StopPrediction:
