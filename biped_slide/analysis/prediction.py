@@ -175,7 +175,6 @@ def predict_stop(
         s_new = s + tau / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s)
         v_new = v + tau / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         t += tau
-        s_max = max(s_max, s_new, hi if event == "edge" and direction > 0.0 else s)
         if event == "stop" or v_new * direction <= 0.0:
             s, v = s_new, 0.0
         elif event == "edge":
@@ -186,6 +185,7 @@ def predict_stop(
             k_here = profile.piece(s)
             if k_here != k:  # a varying mu moved it just past an edge the constant-acceleration guess missed
                 k = k_here
+        s_max = max(s_max, s)
 
 
 def mu_star_jump(terrain: Terrain, friction: Friction, prediction: StopPrediction) -> float:
@@ -219,16 +219,14 @@ def mu_star_jump(terrain: Terrain, friction: Friction, prediction: StopPredictio
         The jump (dimensionless), 0.0 on ground without a slope change ahead
         of the release point or when the slide stops before the first one.
     """
-    profile = _Profile(terrain)
-    angles = [math.atan(k) for k in terrain.slopes]
-    for k in range(1, profile.n):
-        s_kink = float(profile.s_vertex[k])
-        if s_kink <= 0.0 or abs(angles[k] - angles[k - 1]) <= 1e-12:
+    for x, before, after in terrain.kinks:
+        s_kink = terrain.arc_length(x)
+        if s_kink <= 0.0:  # behind the release point
             continue
         if prediction.s_max_m < s_kink:
             return 0.0
         friction_angle = math.atan(friction(s_kink))
-        return math.tan(angles[k] + friction_angle) - math.tan(angles[k - 1] + friction_angle)
+        return math.tan(after + friction_angle) - math.tan(before + friction_angle)
     return 0.0
 
 

@@ -171,10 +171,17 @@ class Terrain:
         return self._arc_raw(x, self._s_vertex)
 
     @property
+    def kinks(self) -> list[tuple[float, float, float]]:
+        """(x, ground angle before, ground angle after) of the interior vertices where the slope changes: m, rad."""
+        change = np.flatnonzero(np.abs(np.diff(self.slopes)) > 1e-12)
+        return [
+            (float(self.vertices[k + 1, 0]), math.atan(self.slopes[k]), math.atan(self.slopes[k + 1])) for k in change
+        ]
+
+    @property
     def kinks_x(self) -> list[float]:
         """x of the interior vertices where the slope changes, m."""
-        change = np.abs(np.diff(self.slopes)) > 1e-12
-        return [float(x) for x in self.vertices[1:-1, 0][change]]
+        return [x for x, _, _ in self.kinks]
 
     @property
     def is_flat(self) -> bool:
