@@ -539,6 +539,7 @@ class BipedModel:
             G=self.gravity_vector(q),
             J=self.contact_jacobian(q),
             Jdot_v=self.contact_drift(q, v),
+            p_c=self.contact_point(q),
             J_pc=self.contact_point_jacobian(q),
             drift_pc=self.contact_point_drift(q, v),
             com_rel=self.com_relative(q),

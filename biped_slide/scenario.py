@@ -485,6 +485,7 @@ def run_scenario(
     controller = BalanceController(
         model, config, provider=provider, dt=scenario["scenario.dt"], mode=mode, equations=equations
     )
+    controller.set_ground_map(terrain.kinks)
     controller.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
     sim = make_engine(scenario, engine, model, terrain, gui, provider=provider)
     q0, v0 = release(scenario, model)

@@ -189,6 +189,7 @@ class SymbolicModel:
             "G": self.G,
             "J": self.J_contact,
             "Jdot_v": self.contact_drift,
+            "p_c": self.contact_point,
             "J_pc": self.J_contact_point,
             "drift_pc": self.contact_point_drift,
             "com_rel": self.com_relative,

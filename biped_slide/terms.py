@@ -49,6 +49,8 @@ class ModelTerms:
         (J of Eq. 38), (2, nq).
     Jdot_v : numpy.ndarray
         Its drift Jdot qd, (2,).
+    p_c : numpy.ndarray
+        The geometric contact point p_c(q) = [x, y] in the world's plane, (2,).
     J_pc : numpy.ndarray
         Jacobian of the geometric contact point p_c(q), (2, nq).
     drift_pc : numpy.ndarray
@@ -68,6 +70,7 @@ class ModelTerms:
     G: np.ndarray = field(metadata=_term(("nq",), "gravity vector G(q), Eq. (38) [N, N m]"))
     J: np.ndarray = field(metadata=_term((2, "nq"), "Jacobian of the material contact point (force), Eq. (38)"))
     Jdot_v: np.ndarray = field(metadata=_term((2,), "drift of the material contact point [m/s^2]"))
+    p_c: np.ndarray = field(metadata=_term((2,), "geometric contact point p_c(q) in the world's plane [m]"))
     J_pc: np.ndarray = field(metadata=_term((2, "nq"), "Jacobian of the geometric contact point p_c(q)"))
     drift_pc: np.ndarray = field(metadata=_term((2,), "drift of the geometric contact point [m/s^2]"))
     com_rel: np.ndarray = field(

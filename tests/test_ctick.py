@@ -24,6 +24,7 @@ from biped_slide.controller.formulation import Constraint
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.pd import saturated_pd, saturated_rate
+from biped_slide.controller.preview import MAP_MAX, SlopePreview
 from biped_slide.controller.rate import ParameterRate, stage_gain
 from biped_slide.controller.stopping import (
     ReversalBlend,
@@ -76,7 +77,15 @@ class _Stopping(ctypes.Structure):
 
 
 class _Ground(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("slope_speed", "stick_margin", "alpha")]
+    _fields_ = [(k, D) for k in ("slope_speed", "stick_margin", "alpha", "preview_duration")]
+
+
+class _Map(ctypes.Structure):
+    _fields_ = [("n", ctypes.c_int), ("x", D * MAP_MAX), ("before", D * MAP_MAX), ("after", D * MAP_MAX)]
+
+
+class _Preview(ctypes.Structure):
+    _fields_ = [("ahead", ctypes.c_int), ("direction", D), ("mu_last", D), ("t_cross", D), ("mu_before", D)]
 
 
 class _Reversal(ctypes.Structure):
@@ -127,6 +136,8 @@ def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
     lib.bs_ground_mu_star_after.argtypes = [D, D, D]
     lib.bs_reversal_reset.argtypes = [P(_Reversal)]
     lib.bs_reversal_update.argtypes = [P(_Stopping), P(_Reversal), D, D, D, D, D, D, ctypes.c_int, P(D)]
+    lib.bs_preview_reset.argtypes = [P(_Preview)]
+    lib.bs_preview_update.argtypes = [P(_Map), D, P(_Preview), D, D, D, D, D, P(D)]
     lib.bs_parameter_rate_reset.argtypes = [P(_ParameterRate)]
     lib.bs_parameter_rate_update.restype = D
     lib.bs_parameter_rate_update.argtypes = [P(_ParameterRate), D, D, D, D, ctypes.c_int]
@@ -295,6 +306,76 @@ def test_ground_estimate_is_the_python_twin(tick_lib, config) -> None:
                 assert _same(tick_lib.bs_ground_mu_star_after(slope, mu, direction), py.mu_star_after(direction))
         py.reset()
         assert math.isinf(py.mu) and py.can_stick and py.mu_star_after(1.0) == math.tan(0.0)
+
+
+def test_slope_preview_is_the_python_twin(tick_lib) -> None:
+    """SlopePreview.update on slides across the kinks of random maps, both ways, turning back, stopping, with
+    the friction unknown for a while, and on random inputs; its state after every tick too."""
+    rng = np.random.default_rng(11)
+    result = D()
+    n_previewed = 0
+    for run in range(40):
+        n = int(rng.integers(0, 6))
+        xs = np.sort(rng.choice(np.linspace(-3.0, 3.0, 61), n, replace=False))
+        kinks = [(float(x), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.3, 0.3))) for x in xs]
+        D_ = float(rng.choice([0.0, 0.1, 0.25]))
+        py = SlopePreview(D_, kinks)
+        cmap = _Map(n, (D * MAP_MAX)(*[k[0] for k in kinks]), (D * MAP_MAX)(*[k[1] for k in kinks]),
+                    (D * MAP_MAX)(*[k[2] for k in kinks]))  # fmt: skip
+        state = _Preview()
+        tick_lib.bs_preview_reset(state)
+        x, v, a = float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-4.0, 4.0)), float(rng.uniform(-3.0, 3.0))
+        noisy = run % 5 == 4
+        for k in range(1500):
+            t = 1e-3 * k
+            mu_est = float(rng.normal(0.2, 0.1))
+            mu_kin = math.inf if k < 100 and run % 3 == 0 else float(rng.uniform(-0.05, 0.3))
+            if noisy:
+                x, v = _specials(rng, 2, 2.0)
+            want = py.update(t, x, v, mu_est, mu_kin)
+            got = tick_lib.bs_preview_update(cmap, D_, state, t, x, v, mu_est, mu_kin, result)
+            assert (want is not None) == bool(got), (run, k)
+            if want is not None:
+                assert _same(result.value, want), (run, k)
+                n_previewed += 1
+            ahead = -1 if py._ahead is None else py._ahead
+            t_cross = math.nan if py.t_cross is None else py.t_cross
+            same_state = (state.ahead, state.direction, state.mu_last, state.mu_before) == (
+                ahead, py._direction, py._mu_last, py._mu_before)  # fmt: skip
+            assert same_state and _same(state.t_cross, t_cross), (run, k)
+            if not noisy:
+                x += v * 1e-3
+                v += a * 1e-3
+    assert n_previewed > 2000
+
+
+def test_the_ground_map_is_checked_and_kept_by_a_reset(model, config) -> None:
+    """bs_tick_set_ground_map refuses what SlopePreview.set_map refuses; the controller names the bad kink."""
+    ctrl = BalanceController(model, dataclasses.replace(
+        config, ground=dataclasses.replace(config.ground, preview_duration=0.2)), backend="c")  # fmt: skip
+    lib, state = ctrl._ctick.lib, ctrl._ctick.state
+    x, b, a = (D * 3)(0.0, 1.0, 2.0), (D * 3)(0.0, 0.1, 0.0), (D * 3)(0.1, 0.0, -0.1)
+    assert tick_lib_call(lib, state, 3, x, b, a) == 0
+    assert tick_lib_call(lib, state, 3, (D * 3)(0.0, 1.0, 1.0), b, a) == -1  # two at one x
+    assert tick_lib_call(lib, state, 3, (D * 3)(0.0, math.nan, 2.0), b, a) == -1
+    assert tick_lib_call(lib, state, 3, x, (D * 3)(0.0, 2.0, 0.0), a) == -1  # beyond 90 degrees
+    assert tick_lib_call(lib, state, MAP_MAX + 1, x, b, a) == -1
+    with pytest.raises(BipedSlideError, match=r"1\.0 m"):
+        ctrl.set_ground_map([(1.0, 0.0, 0.1), (1.0, 0.1, 0.0)])
+    with pytest.raises(BipedSlideError, match="at most"):
+        ctrl.set_ground_map([(float(k), 0.0, 0.1 * (k % 2)) for k in range(MAP_MAX + 1)])
+    ctrl.set_ground_map([(2.0, 0.2, 0.0), (1.0, 0.0, 0.2)])  # sorted on the way in
+    assert ctrl.preview.kinks == ((1.0, 0.0, 0.2), (2.0, 0.2, 0.0))
+    ctrl.reset()
+    assert ctrl.preview.kinks == ((1.0, 0.0, 0.2), (2.0, 0.2, 0.0))
+
+
+def tick_lib_call(lib, state, n: int, x, before, after) -> int:
+    """bs_tick_set_ground_map through ctypes."""
+    lib.bs_tick_set_ground_map.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
+                                           ctypes.c_void_p]  # fmt: skip
+    lib.bs_tick_set_ground_map.restype = ctypes.c_int
+    return lib.bs_tick_set_ground_map(state, n, x, before, after)
 
 
 def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
@@ -688,6 +769,7 @@ def replay_agreement(
     mode = Mode(sc["scenario.initial_mode"])
     c = BalanceController(py.model, dataclasses.replace(py.config, backend="c"), dt=sc["scenario.dt"], mode=mode,
                           equations=py.equations)  # fmt: skip
+    c.set_ground_map(run.terrain.kinks)  # the run's map (used with ground.preview_duration > 0)
     c.reset(mode, mu=run.friction(0.0) if mode is Mode.SLIDING else None)
     log = run.log
     qs, vs, fs = log.sensed_q or log.q, log.sensed_v or log.v, log.sensed_force or log.force
@@ -750,6 +832,21 @@ def test_a_slide_that_turns_back_c_tick_agrees(engine: str) -> None:
     blended = sum(1 for r in records if r.mode == "sliding" and r.mu_equation != r.mu_used)
     assert blended > 100  # the reversal blend ran (and the C tick gave the same mu_equation)
     assert min(r.foot_speed for r in records) < -0.5  # it slid back
+    assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
+    for rec_p, rec_c in zip(records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+def test_a_slope_preview_c_tick_agrees(engine: str) -> None:
+    """The paper's trapezoid with its ground map and ``ground.preview_duration`` 0.1 s: the sliding equation's
+    friction parameter turns around the two concave slope changes (the uphill's foot, the valley's floor), 0.1 s
+    each side. The C tick, given the same map, replays the Python run's inputs to 1e-9 N m, every record."""
+    out = replay_agreement("trapezoid", engine, duration=4.0, overrides={"controller.ground.preview_duration": 0.1})
+    records = out["run"].log.records
+    turned = sum(1 for r in records if r.mode == "sliding" and r.mu_equation != r.mu_used)
+    assert 300 < turned < 420  # 2 x 200 ticks, less the ticks where the blend meets mu* (the reversal's own none)
     assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
     for rec_p, rec_c in zip(records, out["records"], strict=True):
         _records_agree(rec_p, rec_c)

@@ -102,6 +102,18 @@ def test_a_slide_that_ends_on_a_rise_is_captured(engine: str) -> None:
     assert without.log.fall_reason is not None
 
 
+@pytest.mark.slow
+def test_with_a_map_the_stop_at_the_foot_of_a_rise_is_captured() -> None:
+    """mu 0.152 at 1.88 m/s onto a 2.8-degree rise, reference: the impact at the rise ends the slide within 0.1 s,
+    the CoM still on the old balance line, and the body spins back past 90 degrees. With the ground map and
+    ``ground.preview_duration`` 0.1 s the balance line has turned half-way by the rise: it stands."""
+    case = {"friction.mean": 0.152, "release.speed": 1.877, "terrain.slope_deg": 2.797, "scenario.duration": 5.5}
+    run, torso = _run("reference", **case, **{"controller.ground.preview_duration": 0.1})
+    _assert_ends_upright(run, torso)
+    _, torso_without = _run("reference", **case)
+    assert np.abs(torso).max() < 0.5 * np.abs(torso_without).max()
+
+
 def test_the_standing_gate_is_open_for_the_return_the_recovery_commands() -> None:
     """Standing on U_ref = -epsilon E + Delta U, the torso's return carries E = Delta U / epsilon (Eq. 21's input).
 

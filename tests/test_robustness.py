@@ -12,6 +12,7 @@ from biped_slide.config import load_config
 from biped_slide.controller import Mode
 from biped_slide.controller.friction import ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
+from biped_slide.controller.preview import SlopePreview
 from biped_slide.controller.stopping import ReversalBlend, should_prepare_stop
 from biped_slide.controller.torso import equilibrium_offset, torso_integral
 
@@ -143,3 +144,59 @@ def test_reversal_blend_turns_the_friction_parameter_smoothly() -> None:
     assert not blend.active
     stick = ReversalBlend(p)
     assert stick.update(0.0, 0.1, 0.1, -2.0, 0.2, 0.1, can_stick=True) is None  # a stop, not a reversal
+
+
+def _preview_blend(preview, kink_x: float, mu_before: float, mu_after: float, v: float, dt: float = 1e-3):
+    """Slide the foot at ``v`` across ``kink_x``; mu* jumps from mu_before to mu_after there.  The parameters seen."""
+    seen, x, t = [], kink_x - 2.0 * math.copysign(1.0, v), 0.0
+    while abs(x - kink_x) < 2.5:
+        mu_est = mu_before if (kink_x - x) * v > 0.0 else mu_after
+        got = preview.update(t, x, v, mu_est, 0.15)
+        seen.append(mu_est if got is None else got)
+        x += v * dt
+        t += dt
+    return np.array(seen)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_slope_preview_turns_the_friction_parameter_around_the_kink(direction: float) -> None:
+    """A slope change of the map ahead: mu_eq goes from mu*_before to mu*_after with no step, half-way at the
+    kink, over D on each side; the prediction of mu*_after is the Coulomb force's on the slope beyond."""
+    gamma = math.radians(10.0)
+    mu = 0.15
+    # uphill beyond the kink in the direction of motion: the angle after in +x, or before when moving in -x
+    kink = (1.0, 0.0, gamma) if direction > 0 else (1.0, -gamma, 0.0)
+    slope_beyond = gamma if direction > 0 else -gamma
+    fx, fy = _coulomb_force(slope_beyond, mu, direction)
+    mu_after = -fx / fy  # independent: the force of a foot sliding there
+    fx0, fy0 = _coulomb_force(0.0, mu, direction)
+    mu_before = -fx0 / fy0
+    D, v = 0.2, 2.0 * direction
+    preview = SlopePreview(D, [kink])
+    seen = _preview_blend(preview, 1.0, mu_before, mu_after, v)
+    assert seen[0] == mu_before and seen[-1] == mu_after
+    steps = np.abs(np.diff(seen))
+    assert np.max(steps) < 0.01 * abs(mu_after - mu_before)  # no step at the kink
+    changing = np.flatnonzero(steps > 1e-12)
+    assert (changing[-1] - changing[0] + 1) * 1e-3 == pytest.approx(2.0 * D, abs=3e-3)  # D on each side
+    middle = (changing[0] + changing[-1]) // 2
+    assert seen[middle] == pytest.approx(0.5 * (mu_before + mu_after), abs=0.01 * abs(mu_after - mu_before))
+    assert not preview.active
+
+
+def test_slope_preview_needs_a_map_a_speed_and_a_known_friction() -> None:
+    """No map, a stopped foot, an unknown friction, a kink behind or far ahead: no preview (None)."""
+    assert SlopePreview(0.2).update(0.0, 0.9, 2.0, 0.15, 0.15) is None
+    preview = SlopePreview(0.2, [(1.0, 0.0, 0.1)])
+    assert preview.update(0.0, 0.9, 0.0, 0.15, 0.15) is None  # not moving
+    assert preview.update(0.0, 0.9, 2.0, 0.15, math.inf) is None  # friction not yet estimated
+    assert preview.update(0.0, 0.9, -2.0, 0.15, 0.15) is None  # moving away from it
+    assert preview.update(0.0, 0.0, 2.0, 0.15, 0.15) is None  # 0.5 s away, D = 0.2 s
+    assert SlopePreview(0.0, [(1.0, 0.0, 0.1)]).update(0.0, 0.9, 2.0, 0.15, 0.15) is None  # off
+    convex = SlopePreview(0.2, [(1.0, 0.1, 0.0), (2.0, 0.0, -0.1)])  # the top of an uphill, a downhill's edge
+    assert convex.update(0.0, 0.9, 2.0, 0.4, 0.15) is None and convex.update(0.0, 1.9, 2.0, 0.15, 0.15) is None
+    assert convex.update(0.0, 1.1, -2.0, -0.1, 0.15) is None  # the same edge crossed downhill the other way
+    with pytest.raises(ValueError, match=r"-0\.1"):
+        SlopePreview(-0.1)
+    with pytest.raises(ValueError, match="inf"):
+        SlopePreview(0.2, [(math.inf, 0.0, 0.1)])

@@ -175,6 +175,9 @@ class GroundParams:
     slope_speed: float = _field(doc="m/s: the slope is read from the foot's velocity only above this speed")
     time_constant: float = _field(_NONNEGATIVE, "s: low-pass filter of the slope and friction estimates")
     stick_margin: float = _field(doc="a stopped foot stays when mu >= stick_margin tan|slope|")
+    preview_duration: float = _field(
+        _NONNEGATIVE, "s: the sliding target turns over this time on each side of a slope change of the ground map"
+    )
 
 
 @dataclass(frozen=True)

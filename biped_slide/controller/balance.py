@@ -68,6 +68,7 @@ from biped_slide.controller.modes import (
     torque_limits,
 )
 from biped_slide.controller.pd import saturated_pd, saturated_rate
+from biped_slide.controller.preview import SlopePreview
 from biped_slide.controller.rate import ParameterRate
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
 from biped_slide.controller.stopping import (
@@ -336,6 +337,7 @@ class BalanceController:
         self.switch = ModeSwitch(self.config.switch, mode)
         self.ground = GroundEstimate(self.config.ground, dt)
         self.reversal = ReversalBlend(self.config.stopping)
+        self.preview = SlopePreview(self.config.ground.preview_duration)
         self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
@@ -653,11 +655,32 @@ class BalanceController:
             return C_MODES[self._ctick.lib.bs_tick_mode(self._ctick.state)]
         return self.switch.mode
 
+    def set_ground_map(self, kinks: Sequence[tuple[float, float, float]] | None) -> None:
+        """Give the controller the ground ahead: the slope changes (x [m], angle before, angle after [rad]).
+
+        With ``ground.preview_duration`` > 0 the sliding target turns around each slope change instead of after
+        it (:class:`~biped_slide.controller.preview.SlopePreview`); :attr:`Terrain.kinks
+        <biped_slide.sim.terrain.Terrain.kinks>` is such a map.  None or empty: no map.  A reset keeps the map.
+
+        Raises
+        ------
+        BipedSlideError
+            For a bad map (a kink not finite, an angle beyond +-90 degrees, two at one x, more than
+            :data:`~biped_slide.controller.preview.MAP_MAX`), naming it.
+        """
+        try:
+            self.preview.set_map(kinks)
+        except (TypeError, ValueError) as exc:
+            raise BipedSlideError(f"bad ground map: {exc}") from None
+        if self._ctick is not None:
+            self._ctick.set_ground_map(self.preview.kinks)
+
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
         """Forget the history (filter, switch, last torque, previous U error)."""
         self.friction.reset(mu)
         self.ground.reset()
         self.reversal.reset()
+        self.preview.reset()
         self.switch.reset(mode)
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
@@ -803,8 +826,16 @@ class BalanceController:
             blended = self.reversal.update(t, com_speed, foot_speed, accel, mu_est, mu_after, can_stick)
             if blended is not None:  # a slide about to turn, or just turned: the balance line turns smoothly
                 mu_equation = blended
-        elif self.reversal.active:
-            self.reversal.reset()
+                self.preview.reset()
+            elif self.preview.kinks:  # a slope change of the ground map ahead or just crossed: the same
+                previewed = self.preview.update(t, float(terms.p_c[0]), com_speed, mu_est, self.ground.mu)
+                if previewed is not None:
+                    mu_equation = previewed
+        else:
+            if self.reversal.active:
+                self.reversal.reset()
+            if self.preview.active:
+                self.preview.reset()
         if friction_parameter is not None:
             eq_params[friction_parameter] = mu_equation
         eq = self._eq_terms[mode](qp_, dqp, eq_params)

@@ -39,6 +39,7 @@ import json
 import math
 import sys
 import sysconfig
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -261,19 +262,19 @@ def tick_sources(
         f"{_c(st.pace_speed)}, {_c(st.exit_duration)}, {_c(st.reversal_duration)}, "
         f"{_c(saturated_rate(mode_params(config, Mode.STOPPING).pd_U))}, {_c(st.capture_max_rate)}, "
         f"{_c(st.capture_max_accel)}}},\n"
-        f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}}},\n"
+        f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}, {_c(gr.preview_duration)}}},\n"
         "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
     )
     # kinematics
     mt = by_name[MODEL_FUNCTION]
     idx = out_index(mt)
     c.append(
-        "int bs_model_kinematics(const double *q, const double *v, double *J_pc, double *com_rel, double *J_com_rel,\n"
-        "                        double *Lc, long long *iw, double *w)\n{\n"
+        "int bs_model_kinematics(const double *q, const double *v, double *p_c, double *J_pc, double *com_rel,\n"
+        "                        double *J_com_rel, double *Lc, long long *iw, double *w)\n{\n"
         f"    const double *arg[{max(mt.sz_arg(), 2)}] = {{0}};\n"
         f"    double *res[{max(mt.sz_res(), mt.n_out())}] = {{0}};\n"
         "    arg[0] = q;\n    arg[1] = v;\n"
-        f"    res[{idx['J_pc']}] = J_pc;\n    res[{idx['com_rel']}] = com_rel;\n"
+        f"    res[{idx['p_c']}] = p_c;\n    res[{idx['J_pc']}] = J_pc;\n    res[{idx['com_rel']}] = com_rel;\n"
         f"    res[{idx['J_com_rel']}] = J_com_rel;\n    res[{idx['Lc']}] = Lc;\n"
         f"    return {MODEL_FUNCTION}(arg, res, iw, w, 0);\n}}\n\n"
     )
@@ -499,6 +500,8 @@ def _bind(path: str) -> ctypes.CDLL:
     lib.bs_tick_qp_buffers.restype = ctypes.c_int
     lib.bs_tick_mode.argtypes = [vp]
     lib.bs_tick_mode.restype = ctypes.c_int
+    lib.bs_tick_set_ground_map.argtypes = [vp, ctypes.c_int, vp, vp, vp]
+    lib.bs_tick_set_ground_map.restype = ctypes.c_int
     return lib
 
 
@@ -571,6 +574,20 @@ class CompiledTick:
     def reset(self, mode: Mode, mu: float | None) -> None:
         """bs_tick_reset."""
         self.lib.bs_tick_reset(self.state, MODES.index(mode), math.nan if mu is None else float(mu))
+
+    def set_ground_map(self, kinks: Sequence[tuple[float, float, float]]) -> None:
+        """bs_tick_set_ground_map with the kinks (x, angle before, angle after), x ascending.
+
+        Raises
+        ------
+        CodegenError
+            When the C tick refuses the map (the Python twin checks it first, with a message that names the kink).
+        """
+        x, before, after = (np.array([k[i] for k in kinks], dtype=float) for i in range(3))
+        rc = self.lib.bs_tick_set_ground_map(self.state, len(kinks), x.ctypes.data, before.ctypes.data,
+                                             after.ctypes.data)  # fmt: skip
+        if rc != 0:
+            raise CodegenError(f"the C tick refused the ground map {list(kinks)}")
 
     def step(self, t: float) -> int:
         """bs_tick_step on the contents of :attr:`q`, :attr:`v`, :attr:`force` at time t; returns its code."""

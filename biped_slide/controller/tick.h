@@ -75,8 +75,15 @@ typedef struct { double stop_speed, stop_time, slip_speed, stuck_time; } bs_swit
 typedef struct { int enabled, pace_shift, plan_shift, capture; double duration, pace_speed, exit_duration,
                  reversal_duration, plan_rate, capture_max_rate, capture_max_accel; } bs_stopping_params;
                  /* plan_rate: the stopping PD's saturated U rate (pd.saturated_rate) */
-typedef struct { double slope_speed, stick_margin, alpha; } bs_ground_params; /* alpha the filter's
-                 1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes it */
+typedef struct { double slope_speed, stick_margin, alpha, preview_duration; } bs_ground_params; /* alpha the
+                 filter's 1 - exp(-dt / time_constant) (1 without a filter), as biped_slide.controller.ground computes
+                 it; preview_duration [s], 0: no preview of the ground map */
+/* The ground map (preview.SlopePreview's kinks): n slope changes, x ascending [m], the ground's angle before and
+ * after each [rad]; at most BS_MAP_MAX. */
+#define BS_MAP_MAX 32
+typedef struct { int n; double x[BS_MAP_MAX], before[BS_MAP_MAX], after[BS_MAP_MAX]; } bs_ground_map;
+/* The state of preview.SlopePreview: ahead -1 for None, t_cross NAN for None. */
+typedef struct { int ahead; double direction, mu_last, t_cross, mu_before; } bs_preview;
 /* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
 typedef struct { double direction, t_reversal, mu_before, mu_before_last; } bs_reversal;
 /* The state of rate.ParameterRate: U_prev NAN before a tick of the mode. */
@@ -138,6 +145,10 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
 /* Replace the parameters (same sizes: a library generated for the same robot, equations and constraints), keeping
  * the history; the solver's hot start is dropped.  Returns 0, or -1 for a NULL argument. */
 int bs_tick_set_params(bs_tick *s, const bs_tick_params *params);
+/* Give the controller the ground map (SlopePreview.set_map): n kinks (0: none), x strictly ascending and finite
+ * [m], the ground's angle before and after each, within +-pi/2 [rad]; the preview under way is forgotten.  A reset
+ * keeps the map.  Returns 0, or -1 for a NULL state, n outside 0..BS_MAP_MAX or a bad kink (the map unchanged). */
+int bs_tick_set_ground_map(bs_tick *s, int n, const double *x, const double *before, const double *after);
 /* bs_tick_step with q, v, force and t packed in one buffer in = [q (BS_NQ), v (BS_NQ), fx, fy, t] (fewer arguments
  * for a foreign-function caller such as Python's ctypes).  record may be NULL. */
 int bs_tick_step_packed(bs_tick *s, const double *in, double *tau, bs_tick_record *record);
@@ -177,6 +188,11 @@ double bs_paced_target(const bs_stopping_params *p, double U_ref, double mu, dou
 void bs_reversal_reset(bs_reversal *r);
 int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, double com_speed, double foot_speed,
                        double accel, double mu_est, double mu_after, int can_stick, double *mu_equation);
+/* SlopePreview.reset and .update: 1 and *mu_equation written when the equation takes a previewed friction
+ * parameter this tick, 0 (None) when it takes mu*. */
+void bs_preview_reset(bs_preview *r);
+int bs_preview_update(const bs_ground_map *map, double duration, bs_preview *r, double t, double x_foot,
+                      double com_speed, double mu_est, double mu_kinetic, double *mu_equation);
 /* ParameterRate.reset and .update (alpha > 0): r after this tick, the part of U's rate from its parameters. */
 void bs_parameter_rate_reset(bs_parameter_rate *r);
 double bs_parameter_rate_update(bs_parameter_rate *r, double alpha, double dt, double U, double U_dot, int restart);
@@ -211,10 +227,10 @@ int bs_kkt_hot(const int *dims, void *const *p, double tol);
 int bs_stacks_ok(const int *dims, void *const *p);
 
 /* ---- generated glue (bs_tick_model.c) ---- */
-/* model_terms at (q, v): J_pc (2 x BS_NQ), com_rel (2), J_com_rel (2 x BS_NQ - BS_NBASE), the centroidal
- * angular momentum Lc (1). */
-int bs_model_kinematics(const double *q, const double *v, double *J_pc, double *com_rel, double *J_com_rel,
-                        double *Lc, long long *iw, double *w);
+/* model_terms at (q, v): the contact point p_c (2), J_pc (2 x BS_NQ), com_rel (2), J_com_rel
+ * (2 x BS_NQ - BS_NBASE), the centroidal angular momentum Lc (1). */
+int bs_model_kinematics(const double *q, const double *v, double *p_c, double *J_pc, double *com_rel,
+                        double *J_com_rel, double *Lc, long long *iw, double *w);
 /* The mode's convergence equation at (q_p, qd_p) with its friction parameter mu: E, U, J_U (n_posture). */
 int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, double *E, double *U, double *J_U,
                       long long *iw, double *w);

@@ -57,6 +57,7 @@ class BaselinePolicy:
             self.controller = BalanceController(
                 base.model, c.config, provider=base.provider, dt=base.dt, mode=base.initial_mode, equations=c.equations
             )
+            self.controller.set_ground_map(base.terrain.kinks)
         self.reset()
 
     def reset(self) -> None:

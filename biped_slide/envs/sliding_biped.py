@@ -231,6 +231,7 @@ class SlidingBipedEnv(gym.Env[np.ndarray, np.ndarray]):
         self.controller = BalanceController(
             m, controller_config, provider=self.provider, dt=self.dt, mode=self.initial_mode, equations=equations
         )
+        self.controller.set_ground_map(self.terrain.kinks)  # the map ahead (ground.preview_duration)
         self.estimator = FrictionEstimator(controller_config.friction, m.total_mass, m.gravity, self.dt)
         self.engine = make_engine(s, engine, self.model, self.terrain, provider=self.provider)
 

@@ -32,7 +32,7 @@ const casadi_int* model_terms_sparsity_out(casadi_int i);
 int model_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int model_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define model_terms_SZ_ARG 2
-#define model_terms_SZ_RES 11
+#define model_terms_SZ_RES 12
 #define model_terms_SZ_IW 0
 #define model_terms_SZ_W 0
 int sliding_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

@@ -39,6 +39,9 @@ struct bs_tick {
     /* GroundEstimate, ReversalBlend */
     double slope, ground_mu; /* ground_mu INFINITY: unknown */
     bs_reversal reversal;
+    /* SlopePreview: the ground map (kept by a reset) and the turn under way */
+    bs_ground_map map;
+    bs_preview preview;
     /* BalanceController */
     double u_error_prev, tau_last[BS_NACT], force_last[2], U_prev; /* U_prev NAN: None */
     double torso_integral;
@@ -46,7 +49,7 @@ struct bs_tick {
     int contact_seen;
     mode_qp qp[BS_N_MODES];
     /* work */
-    double J_pc[2 * BS_NQ], com_rel[2], J_com_rel[2 * (BS_NQ - BS_NBASE)], J_U[BS_NQ - BS_NBASE];
+    double p_c[2], J_pc[2 * BS_NQ], com_rel[2], J_com_rel[2 * (BS_NQ - BS_NBASE)], J_U[BS_NQ - BS_NBASE];
     double K[M_MAX * M_MAX], rhs[M_MAX], x_in[BS_N_MAX], qp_work[BS_QP_WORK(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)];
     int qp_iwork[BS_QP_IWORK(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)];
     long long iw[BS_CASADI_IW + 1];
@@ -277,6 +280,64 @@ int bs_reversal_update(const bs_stopping_params *p, bs_reversal *r, double t, do
     return 1;
 }
 
+/* preview.SlopePreview.reset. */
+void bs_preview_reset(bs_preview *r)
+{
+    r->ahead = -1;
+    r->direction = 0.0;
+    r->mu_last = 0.0;
+    r->t_cross = NAN;
+    r->mu_before = 0.0;
+}
+
+/* preview.SlopePreview.update (ahead -1 and t_cross NAN for None; 0 for None returned, else 1 and *mu_equation). */
+int bs_preview_update(const bs_ground_map *map, double duration, bs_preview *r, double t, double x_foot,
+                      double com_speed, double mu_est, double mu_kinetic, double *mu_equation)
+{
+    double D = duration, w, speed, s_, best_d, T, gamma_after;
+    int k, best;
+    if (D <= 0.0 || map->n == 0 || !(isfinite(x_foot) && isfinite(com_speed))) return 0;
+    if (!isnan(r->t_cross)) {
+        w = 0.5 + (t - r->t_cross) / (2.0 * D);
+        if (w < 1.0) {
+            *mu_equation = (1.0 - w) * r->mu_before + w * mu_est;
+            return 1;
+        }
+        r->t_cross = NAN;
+    }
+    if (r->ahead >= 0 && (map->x[r->ahead] - x_foot) * r->direction <= 0.0) { /* crossed */
+        r->ahead = -1;
+        r->t_cross = t, r->mu_before = r->mu_last;
+        *mu_equation = 0.5 * (r->mu_before + mu_est);
+        return 1;
+    }
+    speed = fabs(com_speed);
+    if (speed == 0.0 || !isfinite(mu_kinetic)) {
+        r->ahead = -1;
+        return 0;
+    }
+    s_ = com_speed > 0.0 ? 1.0 : -1.0;
+    best = -1, best_d = INFINITY; /* SlopePreview._next_kink */
+    for (k = 0; k < map->n; ++k) {
+        double d = (map->x[k] - x_foot) * s_;
+        if (0.0 < d && d < best_d) best = k, best_d = d;
+    }
+    if (best < 0) {
+        r->ahead = -1;
+        return 0;
+    }
+    T = (map->x[best] - x_foot) * s_ / speed;
+    if (T >= D || map->after[best] <= map->before[best]) { /* far, or a convex edge */
+        r->ahead = -1;
+        return 0;
+    }
+    gamma_after = s_ > 0.0 ? map->after[best] : map->before[best];
+    r->ahead = best, r->direction = s_, r->mu_last = mu_est;
+    w = 0.5 * (1.0 - T / D);
+    *mu_equation = (1.0 - w) * mu_est + w * tan(gamma_after + s_ * atan(mu_kinetic > 0.0 ? mu_kinetic : 0.0));
+    return 1;
+}
+
 /* rate.ParameterRate.reset. */
 void bs_parameter_rate_reset(bs_parameter_rate *r)
 {
@@ -416,7 +477,23 @@ int bs_tick_reset(bs_tick *s, int mode, double mu)
     s->slope = 0.0; /* GroundEstimate.reset: flat, the friction unknown */
     s->ground_mu = INFINITY;
     bs_reversal_reset(&s->reversal);
+    bs_preview_reset(&s->preview);
     for (m = 0; m < BS_N_MODES; ++m) s->qp[m].hot_valid = 0;
+    return 0;
+}
+
+int bs_tick_set_ground_map(bs_tick *s, int n, const double *x, const double *before, const double *after)
+{
+    int k;
+    const double half_pi = 1.5707963267948966;
+    if (!s || n < 0 || n > BS_MAP_MAX || (n > 0 && (!x || !before || !after))) return -1;
+    for (k = 0; k < n; ++k) {
+        if (!(isfinite(x[k]) && fabs(before[k]) < half_pi && fabs(after[k]) < half_pi)) return -1;
+        if (k > 0 && !(x[k] > x[k - 1])) return -1;
+    }
+    s->map.n = n;
+    for (k = 0; k < n; ++k) s->map.x[k] = x[k], s->map.before[k] = before[k], s->map.after[k] = after[k];
+    bs_preview_reset(&s->preview);
     return 0;
 }
 
@@ -535,7 +612,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         return BS_TICK_INVALID_INPUT;
     }
     /* model terms: the foot's and the CoM's horizontal speed */
-    bs_model_kinematics(q, v, s->J_pc, s->com_rel, s->J_com_rel, &Lc, s->iw, s->w);
+    bs_model_kinematics(q, v, s->p_c, s->J_pc, s->com_rel, s->J_com_rel, &Lc, s->iw, s->w);
     foot_speed = foot_vy = 0.0;
     for (j = 0; j < BS_NQ; ++j) {
         foot_speed += s->J_pc[2 * j] * v[j];
@@ -589,10 +666,16 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         double blended, accel = -mu_est * par->gravity; /* the CoM's, F_x / m with F_y ~ m g */
         double mu_after = bs_ground_mu_star_after(s->slope, s->ground_mu, com_speed);
         if (bs_reversal_update(&par->stopping, &s->reversal, t, com_speed, foot_speed, accel, mu_est, mu_after,
-                               can_stick, &blended))
+                               can_stick, &blended)) {
             mu_equation = blended;
-    } else if (s->reversal.direction != 0.0) {
-        bs_reversal_reset(&s->reversal);
+            bs_preview_reset(&s->preview);
+        } else if (s->map.n > 0 && bs_preview_update(&s->map, par->ground.preview_duration, &s->preview, t,
+                                                     s->p_c[0], com_speed, mu_est, s->ground_mu, &blended)) {
+            mu_equation = blended; /* a slope change of the ground map ahead or just crossed */
+        }
+    } else {
+        if (s->reversal.direction != 0.0) bs_reversal_reset(&s->reversal);
+        if (s->preview.ahead >= 0 || !isnan(s->preview.t_cross)) bs_preview_reset(&s->preview);
     }
     bs_model_equation(mode, q + BS_NBASE, v + BS_NBASE, mu_equation, &E, &U, s->J_U, s->iw, s->w);
     first_order = p->first_order;

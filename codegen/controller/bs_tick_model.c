@@ -28,7 +28,7 @@ const bs_tick_params bs_tick_default_params = {
     {0.15, 1.0, 0.9, 52.7778, 0.18126924692201818},
     {0.02, 0.005, 0.1, 0.2},
     {1, 1, 1, 1, 0.3, 0.2, 0.6, 0.6, 0.3076923076923077, 1.0, 20.0},
-    {0.2, 1.1, 0.048770575499285984},
+    {0.2, 1.1, 0.048770575499285984, 0.0},
     {
         { /* sliding */
             0.025, 0.5, 2.5,
@@ -57,17 +57,18 @@ const bs_tick_params bs_tick_default_params = {
     },
 };
 
-int bs_model_kinematics(const double *q, const double *v, double *J_pc, double *com_rel, double *J_com_rel,
-                        double *Lc, long long *iw, double *w)
+int bs_model_kinematics(const double *q, const double *v, double *p_c, double *J_pc, double *com_rel,
+                        double *J_com_rel, double *Lc, long long *iw, double *w)
 {
     const double *arg[2] = {0};
-    double *res[11] = {0};
+    double *res[12] = {0};
     arg[0] = q;
     arg[1] = v;
-    res[5] = J_pc;
-    res[7] = com_rel;
-    res[8] = J_com_rel;
-    res[10] = Lc;
+    res[5] = p_c;
+    res[6] = J_pc;
+    res[8] = com_rel;
+    res[9] = J_com_rel;
+    res[11] = Lc;
     return model_terms(arg, res, iw, w, 0);
 }
 
