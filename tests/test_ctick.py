@@ -720,6 +720,28 @@ def test_c_backend_takes_new_parameters_keeping_its_history(model) -> None:
         c.config = dataclasses.replace(c.config, sliding=dataclasses.replace(c.config.sliding, equation="standing"))
 
 
+def test_new_parameters_reach_the_python_estimators_keeping_their_state(model) -> None:
+    """A config assigned to a Python controller reaches its friction and ground estimates, the switch, the reversal
+    blend and the preview (the C tick's bs_tick_set_params replaces them all), and their state stays."""
+    ctrl = BalanceController(model, backend="python")
+    ctrl.reset(Mode.SLIDING, 0.17)
+    ctrl.ground.slope, ctrl.ground.mu = 0.1, 0.2
+    cfg = ctrl.config
+    new = dataclasses.replace(
+        cfg,
+        friction=dataclasses.replace(cfg.friction, time_constant=0.02),
+        ground=dataclasses.replace(cfg.ground, time_constant=0.05, preview_duration=0.2),
+        switch=dataclasses.replace(cfg.switch, stop_speed=0.03),
+        stopping=dataclasses.replace(cfg.stopping, reversal_duration=0.4),
+    )
+    ctrl.config = new
+    assert ctrl.friction.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.02)) and ctrl.friction.mu == 0.17
+    assert ctrl.ground.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.05))
+    assert (ctrl.ground.slope, ctrl.ground.mu) == (0.1, 0.2)
+    assert ctrl.switch.params == new.switch and ctrl.reversal.params == new.stopping
+    assert ctrl.preview.duration == 0.2
+
+
 # ----------------------------------------------------------------- artefacts
 def test_committed_controller_folder_is_up_to_date(model, config) -> None:
     """codegen/controller holds what ``biped-slide codegen --controller --no-compile --out codegen/controller``

@@ -626,6 +626,21 @@ class BalanceController:
         # the stopping phase runs the standing PD: its fastest U rate plans the shift
         self._stop_rate = saturated_rate(self._mode_params[Mode.STOPPING].pd_U)
         self._plans_capture = plans_capture(config)
+        if getattr(self, "preview", None) is not None:  # after construction: the estimators take the new values
+            self._retune_estimators(config)
+
+    def _retune_estimators(self, config: ControllerConfig) -> None:
+        """The friction estimate, the switch, the ground estimate, the reversal blend and the preview with the
+        parameters of ``config``, each keeping its state (as the C tick's bs_tick_set_params does)."""
+        m = self.model
+        friction = FrictionEstimator(config.friction, m.total_mass, m.gravity, self.dt)
+        friction.mu, friction.valid = self.friction.mu, self.friction.valid
+        ground = GroundEstimate(config.ground, self.dt)
+        ground.slope, ground.mu = self.ground.slope, self.ground.mu
+        self.friction, self.ground = friction, ground
+        self.switch.params = config.switch
+        self.reversal.params = config.stopping
+        self.preview.duration = config.ground.preview_duration
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
         old = self._config
