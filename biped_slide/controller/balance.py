@@ -94,7 +94,8 @@ class TickRecord:
 
     ``mu_est`` is mu* of Eq. (15); ``mu_used`` the coefficient the QP used;
     ``mu_equation`` the one the equation used (``mu_used`` but while a slide
-    turns, :class:`~biped_slide.controller.stopping.ReversalBlend`);
+    turns, :class:`~biped_slide.controller.stopping.ReversalBlend`, and around
+    a slope change of the ground map, :class:`~biped_slide.controller.preview.SlopePreview`);
     ``E``, ``U``, ``U_ref`` the mode's criterion, equilibrium variable and
     target; ``delta_U`` the torso offset of Eq. (25); ``beta_E``, ``beta_U``
     Eqs. (21)-(22) (``torso_coefficient`` their product); ``*_ref`` the PD
