@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from biped_slide.controller.ground import sliding_mu_star
 from biped_slide.scenario import Scenario, robot_model
 from biped_slide.sim.terrain import Friction, Terrain, TerrainError
 
@@ -225,8 +226,8 @@ def mu_star_jump(terrain: Terrain, friction: Friction, prediction: StopPredictio
             continue
         if prediction.s_max_m < s_kink:
             return 0.0
-        friction_angle = math.atan(friction(s_kink))
-        return math.tan(after + friction_angle) - math.tan(before + friction_angle)
+        mu = friction(s_kink)
+        return sliding_mu_star(after, mu, 1.0) - sliding_mu_star(before, mu, 1.0)
     return 0.0
 
 

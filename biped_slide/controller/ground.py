@@ -29,6 +29,12 @@ import math
 from biped_slide.config import GroundParams
 
 
+def sliding_mu_star(slope: float, mu: float, direction: float) -> float:
+    """mu* of Eq. (15) for a foot sliding in ``direction`` (its sign) on ground of angle ``slope`` (rad) with
+    kinetic friction ``mu``: tan(slope + s atan mu) (see the module docstring)."""
+    return math.tan(slope + math.copysign(1.0, direction) * math.atan(mu))
+
+
 class GroundEstimate:
     """Slope of the ground under the foot and its kinetic friction coefficient (see the module docstring).
 
@@ -65,7 +71,7 @@ class GroundEstimate:
     def mu_star_after(self, direction: float) -> float:
         """mu* of Eq. (15) once a slide in ``direction`` (the sign of v_x) has turned: tan(gamma - s atan mu)."""
         mu = 0.0 if math.isinf(self.mu) else self.mu
-        return math.tan(self.slope - math.copysign(1.0, direction) * math.atan(mu))
+        return sliding_mu_star(self.slope, mu, -direction)
 
     @property
     def can_stick(self) -> bool:

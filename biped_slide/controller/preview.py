@@ -46,6 +46,8 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
+from biped_slide.controller.ground import sliding_mu_star
+
 #: The most slope changes a ground map holds (the C tick's BS_MAP_MAX).
 MAP_MAX = 32
 
@@ -149,7 +151,7 @@ class SlopePreview:
             self._ahead = None
             return None
         gamma_after = after if s > 0.0 else before
-        mu_after = math.tan(gamma_after + s * math.atan(max(mu_kinetic, 0.0)))
+        mu_after = sliding_mu_star(gamma_after, max(mu_kinetic, 0.0), s)
         self._ahead, self._direction, self._mu_last = k, s, mu_est
         w = 0.5 * (1.0 - T / D)
         return (1.0 - w) * mu_est + w * mu_after
