@@ -726,16 +726,18 @@ def test_new_parameters_reach_the_python_estimators_keeping_their_state(model) -
     ctrl = BalanceController(model, backend="python")
     ctrl.reset(Mode.SLIDING, 0.17)
     ctrl.ground.slope, ctrl.ground.mu = 0.1, 0.2
+    ctrl.friction.valid = True
     cfg = ctrl.config
     new = dataclasses.replace(
         cfg,
-        friction=dataclasses.replace(cfg.friction, time_constant=0.02),
+        friction=dataclasses.replace(cfg.friction, time_constant=0.02, fy_min_ratio=0.3),
         ground=dataclasses.replace(cfg.ground, time_constant=0.05, preview_duration=0.2),
         switch=dataclasses.replace(cfg.switch, stop_speed=0.03),
         stopping=dataclasses.replace(cfg.stopping, reversal_duration=0.4),
     )
     ctrl.config = new
     assert ctrl.friction.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.02)) and ctrl.friction.mu == 0.17
+    assert ctrl.friction.fy_min == pytest.approx(0.3 * model.total_mass * model.gravity) and ctrl.friction.valid
     assert ctrl.ground.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.05))
     assert (ctrl.ground.slope, ctrl.ground.mu) == (0.1, 0.2)
     assert ctrl.switch.params == new.switch and ctrl.reversal.params == new.stopping

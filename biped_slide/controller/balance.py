@@ -633,12 +633,8 @@ class BalanceController:
     def _retune_estimators(self, config: ControllerConfig) -> None:
         """The friction estimate, the switch, the ground estimate, the reversal blend and the preview with the
         parameters of ``config``, each keeping its state (as the C tick's bs_tick_set_params does)."""
-        m = self.model
-        friction = FrictionEstimator(config.friction, m.total_mass, m.gravity, self.dt)
-        friction.mu, friction.valid = self.friction.mu, self.friction.valid
-        ground = GroundEstimate(config.ground, self.dt)
-        ground.slope, ground.mu = self.ground.slope, self.ground.mu
-        self.friction, self.ground = friction, ground
+        self.friction.set_params(config.friction)
+        self.ground.set_params(config.ground)
         self.switch.params = config.switch
         self.reversal.params = config.stopping
         self.preview.duration = config.ground.preview_duration

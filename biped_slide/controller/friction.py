@@ -28,10 +28,15 @@ class FrictionEstimator:
     """
 
     def __init__(self, params: FrictionParams, mass: float, gravity: float, dt: float) -> None:
-        self.params = params
-        self.fy_min = params.fy_min_ratio * mass * gravity
-        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-dt / params.time_constant)
+        self.mass, self.gravity, self.dt = mass, gravity, dt
+        self.set_params(params)
         self.reset()
+
+    def set_params(self, params: FrictionParams) -> None:
+        """Take new settings, keeping the estimate and its validity (the filter goes on from where it is)."""
+        self.params = params
+        self.fy_min = params.fy_min_ratio * self.mass * self.gravity
+        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-self.dt / params.time_constant)
 
     def reset(self, mu: float | None = None) -> None:
         """Restart from ``mu`` (default mu_0)."""

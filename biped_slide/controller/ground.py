@@ -47,9 +47,14 @@ class GroundEstimate:
     """
 
     def __init__(self, params: GroundParams, dt: float) -> None:
-        self.params = params
-        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-dt / params.time_constant)
+        self.dt = dt
+        self.set_params(params)
         self.reset()
+
+    def set_params(self, params: GroundParams) -> None:
+        """Take new settings, keeping the slope and friction estimates."""
+        self.params = params
+        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-self.dt / params.time_constant)
 
     def reset(self, mu: float | None = None) -> None:
         """Flat ground, and ``mu`` (None: unknown, taken as able to hold the foot) for the friction."""
