@@ -876,6 +876,19 @@ def test_a_slope_preview_c_tick_agrees(engine: str) -> None:
         _records_agree(rec_p, rec_c)
 
 
+@pytest.mark.slow
+def test_a_rolling_foot_c_tick_agrees() -> None:
+    """Section 4.3's standing recovery in PyBullet with ``controller.contact.rolling``: the standing QP's force map
+    and rows are the rolling foot's in the traced C assembly too, and the C tick replays the Python run to
+    1e-9 N m, every record."""
+    out = replay_agreement("stand-recovery", "pybullet", duration=2.0, overrides={"controller.contact.rolling": True})
+    records = out["run"].log.records
+    assert sum(r.mode == "standing" for r in records) > 1500
+    assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
+    for rec_p, rec_c in zip(records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
+
+
 def _metrics_agree(want, got, where: str = "") -> None:
     if isinstance(want, dict):
         assert set(want) == set(got), where

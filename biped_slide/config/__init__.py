@@ -181,6 +181,17 @@ class GroundParams:
 
 
 @dataclass(frozen=True)
+class ContactParams:
+    """The contact model of the standing QP (biped_slide's, not the paper's)."""
+
+    rolling: bool = _field(
+        doc="standing: the sphere foot rolls without slipping (the contact point moves as the foot turns) instead of "
+        "its centre staying fixed",
+        default=False,
+    )
+
+
+@dataclass(frozen=True)
 class FlightParams:
     """When the foot counts as off the ground (biped_slide's, not the paper's)."""
 
@@ -220,6 +231,7 @@ class ControllerConfig:
     ground: GroundParams
     flight: FlightParams
     solver: SolverParams
+    contact: ContactParams = ContactParams()
     backend: str = "auto"
 
 
@@ -476,9 +488,9 @@ def load_config(
     ctrl = {"backend": "auto", **tree["controller"]}
     _check_keys(
         ctrl,
-        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver"],
+        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver", "contact"],
         f"controller ({paths['controller']})",
-        optional=("departures",),
+        optional=("departures", "contact"),
     )
     backend = ctrl["backend"]
     if not isinstance(backend, str) or backend not in BACKEND_NAMES:
@@ -493,6 +505,7 @@ def load_config(
         ground=_build(GroundParams, ctrl["ground"], "controller.ground"),
         flight=_build(FlightParams, ctrl["flight"], "controller.flight"),
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
+        contact=_build(ContactParams, ctrl.get("contact", {}), "controller.contact"),
         backend=backend,
     )
     if config.stopping.exit_duration <= config.stopping.duration:  # no hysteresis: the mode flips every tick

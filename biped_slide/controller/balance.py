@@ -55,7 +55,7 @@ from biped_slide.controller.compiled_qp import (
 from biped_slide.controller.ctick import MODES as C_MODES
 from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
 from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
-from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem
+from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.modes import (
@@ -304,6 +304,7 @@ class BalanceController:
         )
         self.layout = self.formulations[Mode.SLIDING].layout
         self._sliding_contact = {mode_: not standing_contact(mode_) for mode_ in Mode}
+        self._rolling = {mode_: rolling_contact(f.constraints) for mode_, f in self.formulations.items()}
         self._slacks = {  # where each mode's task relaxations are in u
             mode_: (f.layout.blocks["delta_U"], f.layout.blocks["delta_q"]) for mode_, f in self.formulations.items()
         }
@@ -619,8 +620,9 @@ class BalanceController:
 
     @config.setter
     def config(self, config: ControllerConfig) -> None:
-        if self._ctick is not None:  # the C tick bakes its parameters in: the new ones' tick, the same history
+        if getattr(self, "_config", None) is not None:  # the QP's rows were built from the first config
             self._check_same_rows(config)
+        if self._ctick is not None:  # the C tick bakes its parameters in: the new ones' tick, the same history
             self._bind_tick(config)
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
@@ -653,8 +655,13 @@ class BalanceController:
                 raise BipedSlideError(
                     f"{role}: a new equation, its parameters, constraints or task weights need a new controller"
                 )
-        if (old.limits, old.solver, old.backend) != (config.limits, config.solver, config.backend):
-            raise BipedSlideError("new limits, solver or backend need a new controller")
+        if (old.limits, old.solver, old.backend, old.contact) != (
+            config.limits,
+            config.solver,
+            config.backend,
+            config.contact,
+        ):
+            raise BipedSlideError("new limits, solver, backend or contact model need a new controller")
 
     def params(self, mode: Mode) -> ModeParams:
         """The parameter set of a mode: Table 2 sliding, Table 3 stopping and standing."""
@@ -934,7 +941,7 @@ class BalanceController:
                 S, s0 = self._force_maps[mode]
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             else:
-                S, s0 = self.ctx.force_map(not sliding_contact)
+                S, s0 = self.ctx.force_map(not sliding_contact, self._rolling[mode])
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             self._tau_last = tau
             i_U, i_q = self._slacks[mode]

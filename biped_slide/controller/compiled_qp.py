@@ -38,7 +38,7 @@ import numpy as np
 from biped_slide.build import sha256
 from biped_slide.codegen import TermLibrary, load_functions, term_functions
 from biped_slide.config import ControllerConfig, load_config
-from biped_slide.controller.formulation import Formulation, QPContext
+from biped_slide.controller.formulation import Formulation, QPContext, rolling_contact
 from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role, standing_contact
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
@@ -189,7 +189,8 @@ def qp_function(
     mass, gravity : float
         Total mass and gravity (constants of the function).
     standing : bool
-        Which force map S, s0 (F = S qdd + s0) to output: the fixed foot's or the sliding one's.
+        Which force map S, s0 (F = S qdd + s0) to output: the fixed foot's or the sliding one's (standing, the
+        rolling foot's when the rows hold it rolling, ``controller.contact.rolling``).
 
     Raises
     ------
@@ -217,6 +218,7 @@ def qp_function(
         J=_as_objects(terms["J"]),
         J_pc=_as_objects(terms["J_pc"]),
         drift_pc=_as_objects(terms["drift_pc"])[:, 0],
+        Jdot_v=_as_objects(terms["Jdot_v"])[:, 0],
         J_rel=_as_objects(terms["J_com_rel"]),
         drift_rel=_as_objects(terms["com_rel_drift"])[:, 0],
         J_U=_as_objects(eq_out["task_row"])[0],
@@ -250,7 +252,7 @@ def qp_function(
             )
             error.constraint = c  # which one (the controller names its origin)
             raise error from None
-    S, s0 = ctx.force_map(standing)
+    S, s0 = ctx.force_map(standing, standing and rolling_contact(formulation.constraints))
     outputs = {"A": A, "b": b, "C": C, "l": lo, "u": hi, "S": S, "s0": s0}
     if formulation.cost_blocks:  # the weighted tasks: the objective changes each tick
         cost_A = np.zeros((formulation.n_cost, n), dtype=object)

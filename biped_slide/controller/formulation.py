@@ -49,6 +49,8 @@ class QPContext:
     J, J_pc, drift_pc : numpy.ndarray
         Material contact Jacobian (force), contact-point Jacobian (constraint)
         and its drift Jdot_pc qd.
+    Jdot_v : numpy.ndarray
+        The material point's drift Jdot qd (the rolling contact's row).
     J_rel, drift_rel : numpy.ndarray
         [J_x; J_y] (2 x n_posture) and [Jdot_x qd_p, Jdot_y qd_p].
     J_U : numpy.ndarray
@@ -97,6 +99,7 @@ class QPContext:
     equation: EquationTerms | None = None
     q: np.ndarray | None = None
     v: np.ndarray | None = None
+    Jdot_v: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @classmethod
     def zeros(cls, nq: int, n_act: int, n_posture_task: int = 1) -> QPContext:
@@ -122,20 +125,33 @@ class QPContext:
         self.J[:] = model.J
         self.J_pc[:] = model.J_pc
         self.drift_pc[:] = model.drift_pc
+        self.Jdot_v[:] = model.Jdot_v
         self.J_rel[:] = model.J_com_rel
         self.drift_rel[:] = model.com_rel_drift
         self.J_U[:] = equation.task_row
         self.Jdot_U_dqp = equation.task_drift
         self.model, self.equation = model, equation
 
-    def force_map(self, standing: bool) -> tuple[np.ndarray, np.ndarray]:
-        """F = S qdd + s0 (N) of the eliminated form: returns (S, s0), S of shape (2, nq)."""
+    def force_map(self, standing: bool, rolling: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """F = S qdd + s0 (N) of the eliminated form: returns (S, s0), S of shape (2, nq).
+
+        F = m (a_com + g) (Newton's law for the CoM), a_com the CoM's acceleration relative to the contact
+        point plus the contact point's own.  Standing, the contact point is held (the paper's Eqs. 43-46), or,
+        with ``rolling``, the sphere foot rolls on flat ground without slipping: the material point at the
+        contact has no horizontal acceleration (J_x qdd + Jdot_x qd = 0) and the sphere's lowest point
+        moves with the centre, a_pc,x = (J_pc - J)_x qdd + (Jdot_pc - Jdot)_x qd (-r times the foot's
+        angular acceleration).  Substituted into Eq. (38), either map makes the dynamics imply that contact.
+        Sliding, F_x = -mu F_y (Eqs. 39-42).
+        """
         nq = self.D.shape[0]
         m, g = self.mass, self.gravity
         S = np.zeros((2, nq), dtype=self.D.dtype)  # object dtype when traced symbolically
         if standing:
             S[:, N_BASE:] = m * self.J_rel
             s0 = m * (self.drift_rel + np.array([0.0, g]))
+            if rolling:
+                S[0, :] = S[0, :] + m * (self.J_pc[0] - self.J[0])
+                s0 = s0 + np.array([m * (self.drift_pc[0] - self.Jdot_v[0]), 0.0])
         else:
             row = m * self.J_rel[1]
             S[0, N_BASE:] = -self.mu * row
@@ -250,14 +266,15 @@ class EliminatedDynamics(Constraint):
 
     name = "dynamics"
 
-    def __init__(self, standing: bool) -> None:
+    def __init__(self, standing: bool, rolling: bool = False) -> None:
         self.standing = standing
+        self.rolling = rolling
 
     def size(self, layout: Layout) -> int:
         return layout.nq
 
     def fill(self, ctx, layout, A, lo, hi) -> None:
-        S, s0 = ctx.force_map(self.standing)
+        S, s0 = ctx.force_map(self.standing, self.rolling)
         JT = ctx.J.T
         A[:, layout.qdd] = ctx.D - JT @ S
         A[:, layout.tau] = -ctx.B
@@ -318,6 +335,25 @@ class FootFixed(Constraint):
     def fill(self, ctx, layout, A, lo, hi) -> None:
         A[:, layout.qdd] = ctx.J_pc
         lo[:] = -ctx.drift_pc
+        hi[:] = lo
+
+
+class FootRolling(Constraint):
+    """The sphere foot rolls on flat ground without slipping (explicit form, standing with ``contact.rolling``).
+
+    The material point at the contact has no horizontal acceleration, J_x qdd = -Jdot_x qd, and the sphere's
+    lowest point stays on the ground, J_pc,y qdd = -Jdot_pc,y qd.
+    """
+
+    name = "foot_rolling"
+
+    def size(self, layout: Layout) -> int:
+        return 2
+
+    def fill(self, ctx, layout, A, lo, hi) -> None:
+        A[0, layout.qdd] = ctx.J[0]
+        A[1, layout.qdd] = ctx.J_pc[1]
+        lo[0], lo[1] = -ctx.Jdot_v[0], -ctx.drift_pc[1]
         hi[:] = lo
 
 
@@ -467,6 +503,11 @@ class JointAccelerationBounds(Constraint):
             hi[k] = lim
 
 
+def rolling_contact(constraints: Sequence[Constraint]) -> bool:
+    """True when these rows hold the foot rolling (:class:`FootRolling`, or the eliminated dynamics' rolling map)."""
+    return any(isinstance(c, FootRolling) or (isinstance(c, EliminatedDynamics) and c.rolling) for c in constraints)
+
+
 def paper_constraints(
     standing: bool,
     posture_joints: Sequence[int],
@@ -474,14 +515,21 @@ def paper_constraints(
     rho_U: float = 1.0,
     rho_q: float = 1.0,
     slack_max: float = np.inf,
+    rolling: bool = False,
 ) -> list[Constraint]:
-    """The constraint list of the paper's QP for one mode (Eq. 29), the tasks weighted by rho_U, rho_q."""
+    """The constraint list of the paper's QP for one mode (Eq. 29), the tasks weighted by rho_U, rho_q.
+
+    ``rolling`` (standing only): the sphere foot rolls instead of its centre staying fixed
+    (:meth:`QPContext.force_map`, :class:`FootRolling`).
+    """
     tasks: list[Constraint] = [EquilibriumTask(rho_U, slack_max), PostureTask(posture_joints, rho_q, slack_max)]
+    rolling = rolling and standing
     if explicit_force:
-        contact: list[Constraint] = [FootFixed()] if standing else [CoulombSliding(), FootOnGround()]
+        held: Constraint = FootRolling() if rolling else FootFixed()
+        contact: list[Constraint] = [held] if standing else [CoulombSliding(), FootOnGround()]
         dynamics: list[Constraint] = [ExplicitDynamics(), *contact]
     else:
-        dynamics = [EliminatedDynamics(standing)]
+        dynamics = [EliminatedDynamics(standing, rolling)]
     inequalities: list[Constraint] = [NormalForceBounds()]
     if standing:
         inequalities.append(FrictionCone())

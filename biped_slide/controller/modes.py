@@ -111,7 +111,13 @@ def mode_formulations(
     for mode in Mode:
         qp = mode_params(config, mode).qp
         rows = paper_constraints(
-            standing_contact(mode), model.posture_joints, explicit_force, qp.rho_U, qp.rho_q, config.limits.slack_max
+            standing_contact(mode),
+            model.posture_joints,
+            explicit_force,
+            qp.rho_U,
+            qp.rho_q,
+            config.limits.slack_max,
+            rolling=config.contact.rolling,
         )
         extra = extra_constraints.get(mode, ()) if isinstance(extra_constraints, dict) else extra_constraints
         out[mode] = Formulation(Layout(model.nq, n_act, explicit_force), [*rows, *extra], lower, upper)
