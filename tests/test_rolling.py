@@ -14,6 +14,7 @@ from biped_slide.controller.formulation import (
     EliminatedDynamics,
     ExplicitDynamics,
     FootFixed,
+    FootOnGround,
     FootRolling,
     Layout,
     QPContext,
@@ -50,10 +51,10 @@ def _eliminated(ctx: QPContext, tau: np.ndarray, rolling: bool) -> tuple[np.ndar
     return qdd, S @ qdd + s0
 
 
-def _explicit(ctx: QPContext, tau: np.ndarray, contact) -> tuple[np.ndarray, np.ndarray]:
+def _explicit(ctx: QPContext, tau: np.ndarray, contact: list) -> tuple[np.ndarray, np.ndarray]:
     """qdd and F of Eq. (38) with F as unknowns and ``contact``'s rows: one square solve."""
     layout = Layout(ctx.D.shape[0], ctx.B.shape[1], True)
-    rows = [ExplicitDynamics(), contact]
+    rows = [ExplicitDynamics(), *contact]
     n = sum(r.size(layout) for r in rows)
     A, lo, hi = np.zeros((n, layout.n)), np.zeros(n), np.zeros(n)
     k = 0
@@ -71,7 +72,8 @@ def test_the_rolling_force_map_makes_the_dynamics_roll_the_foot(model: BipedMode
     held, the sphere's lowest point does not accelerate (J_pc qdd + Jdot_pc qd = 0); rolling, the material point
     at the contact has no horizontal acceleration (J_x qdd + Jdot_x qd = 0, Pinocchio's Jacobian of the foot's
     point) while the lowest point keeps its height, and that point then moves: at -r times the foot's angular
-    acceleration, which the held map forbids.  The explicit form with :class:`FootRolling` gives the same qdd
+    acceleration, which the held map forbids.  The explicit form with :class:`FootRolling` and
+    :class:`FootOnGround` gives the same qdd
     and F (two formulations, one solve each)."""
     rng = np.random.default_rng(3)
     r = model.foot_radius
@@ -86,7 +88,7 @@ def test_the_rolling_force_map_makes_the_dynamics_roll_the_foot(model: BipedMode
         assert abs(ctx.J_pc[1] @ qdd_r + ctx.drift_pc[1]) < 1e-8
         a_pc = ctx.J_pc[0] @ qdd_r + ctx.drift_pc[0]
         assert abs(a_pc) > 1e-6  # the rolling foot's lowest point does accelerate
-        for (want_qdd, want_F), contact in (((qdd, F), FootFixed()), ((qdd_r, F_r), FootRolling())):
+        for (want_qdd, want_F), contact in (((qdd, F), [FootFixed()]), ((qdd_r, F_r), [FootRolling(), FootOnGround()])):
             got_qdd, got_F = _explicit(ctx, tau, contact)
             assert np.allclose(got_qdd, want_qdd, rtol=1e-9, atol=1e-8)
             assert np.allclose(got_F, want_F, rtol=1e-9, atol=1e-7)

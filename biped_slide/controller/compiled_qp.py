@@ -252,7 +252,7 @@ def qp_function(
             )
             error.constraint = c  # which one (the controller names its origin)
             raise error from None
-    S, s0 = ctx.force_map(standing, standing and rolling_contact(formulation.constraints))
+    S, s0 = ctx.force_map(standing, rolling_contact(formulation.constraints))
     outputs = {"A": A, "b": b, "C": C, "l": lo, "u": hi, "S": S, "s0": s0}
     if formulation.cost_blocks:  # the weighted tasks: the objective changes each tick
         cost_A = np.zeros((formulation.n_cost, n), dtype=object)

@@ -341,20 +341,18 @@ class FootFixed(Constraint):
 class FootRolling(Constraint):
     """The sphere foot rolls on flat ground without slipping (explicit form, standing with ``contact.rolling``).
 
-    The material point at the contact has no horizontal acceleration, J_x qdd = -Jdot_x qd, and the sphere's
-    lowest point stays on the ground, J_pc,y qdd = -Jdot_pc,y qd.
+    The material point at the contact has no horizontal acceleration, J_x qdd = -Jdot_x qd; stacked with
+    :class:`FootOnGround`, which keeps the sphere's lowest point on the ground.
     """
 
     name = "foot_rolling"
 
     def size(self, layout: Layout) -> int:
-        return 2
+        return 1
 
     def fill(self, ctx, layout, A, lo, hi) -> None:
         A[0, layout.qdd] = ctx.J[0]
-        A[1, layout.qdd] = ctx.J_pc[1]
-        lo[0], lo[1] = -ctx.Jdot_v[0], -ctx.drift_pc[1]
-        hi[:] = lo
+        lo[0] = hi[0] = -ctx.Jdot_v[0]
 
 
 class EquilibriumTask(Constraint):
@@ -525,8 +523,10 @@ def paper_constraints(
     tasks: list[Constraint] = [EquilibriumTask(rho_U, slack_max), PostureTask(posture_joints, rho_q, slack_max)]
     rolling = rolling and standing
     if explicit_force:
-        held: Constraint = FootRolling() if rolling else FootFixed()
-        contact: list[Constraint] = [held] if standing else [CoulombSliding(), FootOnGround()]
+        if not standing:
+            contact: list[Constraint] = [CoulombSliding(), FootOnGround()]
+        else:
+            contact = [FootRolling(), FootOnGround()] if rolling else [FootFixed()]
         dynamics: list[Constraint] = [ExplicitDynamics(), *contact]
     else:
         dynamics = [EliminatedDynamics(standing, rolling)]
