@@ -193,9 +193,18 @@ class ContactParams:
 
 @dataclass(frozen=True)
 class FlightParams:
-    """When the foot counts as off the ground (biped_slide's, not the paper's)."""
+    """When the foot counts as off the ground, and what the joints do then (biped_slide's, not the paper's)."""
 
     fy_max: float = _field(_NONNEGATIVE, "N: measured F_y at or below this is flight")
+    landing: bool = _field(
+        doc="in flight the joints place the foot for the landing (the mode's U on its target, the leg extending); "
+        "false: zero torque",
+        default=False,
+    )
+    extension_rate: float = _field(_NONNEGATIVE, "m/s: with landing, the rate the leg extends at", default=1.0)
+    extension_max: float = _field(_NONNEGATIVE, "m: with landing, the leg's extension beyond take-off", default=0.15)
+    height_kp: float = _field(_NONNEGATIVE, "1/s^2: with landing, the leg length's PD", default=100.0)
+    height_kd: float = _field(_NONNEGATIVE, "1/s: with landing, the leg length's PD", default=20.0)
 
 
 #: The QP solvers a config may name (those of :mod:`biped_slide.controller.solvers`).

@@ -29,9 +29,11 @@ record says what happened and the torque falls back to the last good one
 (zero before any), clipped to the torque limits.
 
 While the foot is off the ground (measured F_y <= ``flight.fy_max`` after
-the first contact) the torque is zero: every mode's QP assumes the contact
-(Eqs. 39-47, P_sl = F_y > 0), so its torque would act on a force that does
-not exist (``docs/controller.md``, "Flight").
+the first contact) the QP's torque is not used: every mode's QP assumes the
+contact (Eqs. 39-47, P_sl = F_y > 0), so its torque would act on a force
+that does not exist.  With ``flight.landing`` the joints place the foot for
+the landing (:mod:`biped_slide.controller.flight`), otherwise the torque is
+zero (``docs/controller.md``, "Flight").
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ from biped_slide.controller.compiled_qp import (
 from biped_slide.controller.ctick import MODES as C_MODES
 from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
 from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
+from biped_slide.controller.flight import LandingLaw
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
 from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
 from biped_slide.controller.ground import GroundEstimate
@@ -340,6 +343,8 @@ class BalanceController:
         self.ground = GroundEstimate(self.config.ground, dt)
         self.reversal = ReversalBlend(self.config.stopping)
         self.preview = SlopePreview(self.config.ground.preview_duration)
+        self.landing = LandingLaw(self.config.flight, dt)
+        self._actuation = m.actuation_matrix()
         self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
@@ -640,6 +645,7 @@ class BalanceController:
         self.switch.params = config.switch
         self.reversal.params = config.stopping
         self.preview.duration = config.ground.preview_duration
+        self.landing.set_params(config.flight)
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
         old = self._config
@@ -700,6 +706,7 @@ class BalanceController:
         self.ground.reset()
         self.reversal.reset()
         self.preview.reset()
+        self.landing.reset()
         self.switch.reset(mode)
         self._u_error_prev = math.inf
         self._tau_last = np.zeros(len(self.tau_max))
@@ -950,8 +957,16 @@ class BalanceController:
             tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
             fx_pred = fy_pred = slack_U = _NAN
             slack_posture = (_NAN,) * len(self.posture_joints)
-        if flight:
-            tau = np.zeros_like(tau)
+        if flight:  # no contact: the landing law, or zero torque
+            if cfg.flight.landing:  # the equation of the tracked target (mu_equation; the QP's may be mu_used)
+                if friction_parameter is not None:
+                    eq_params[friction_parameter] = mu_equation
+                eq = self._eq_terms[mode](qp_, dqp, eq_params)
+                tau = self.landing.torque(terms, eq, dqp, task_ref, self._actuation, self.tau_max)
+            else:
+                tau = np.zeros_like(tau)
+        elif self.landing.ticks:
+            self.landing.reset()
         rec = TickRecord(
             t=t,
             mode=mode.value,

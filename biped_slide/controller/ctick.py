@@ -243,7 +243,9 @@ def tick_sources(
                                     friction_parameter[mode], dt)  # fmt: skip
         c.append(arrays)
         blocks.append(block)
-    fr, sw, st, gr = config.friction, config.switch, config.stopping, config.ground
+    fr, sw, st, gr, fl = config.friction, config.switch, config.stopping, config.ground, config.flight
+    B = model.actuation_matrix()
+    actuated = [int(np.flatnonzero(B[:, i])[0]) for i in range(n_act)]  # B's columns are unit vectors
     alpha = 1.0 if fr.time_constant == 0.0 else 1.0 - math.exp(-dt / fr.time_constant)  # FrictionEstimator
     alpha_ground = 1.0 if gr.time_constant == 0.0 else 1.0 - math.exp(-dt / gr.time_constant)  # GroundEstimate
     fy_min = fr.fy_min_ratio * model.total_mass * model.gravity
@@ -254,7 +256,10 @@ def tick_sources(
         f"    {{{', '.join(_c(x) for x in tau_max)}}},\n"
         f"    {{{', '.join(str(j) for j in model.posture_joints)}}},\n"
         f"    {{{', '.join(_c(x) for x in model.posture_references)}}},\n"
-        f"    {_c(config.flight.fy_max)},\n"
+        f"    {{{', '.join(str(j) for j in actuated)}}},\n"
+        f"    {_c(fl.fy_max)},\n"
+        f"    {{{int(fl.landing)}, {_c(fl.extension_rate)}, {_c(fl.extension_max)}, {_c(fl.height_kp)}, "
+        f"{_c(fl.height_kd)}}},\n"
         f"    {{{_c(fr.mu_0)}, {_c(fr.mu_abs_max)}, {_c(fr.friction_margin)}, {_c(fy_min)}, {_c(alpha)}}},\n"
         f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
         f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {int(plans_capture(config))}, "
@@ -304,6 +309,46 @@ def tick_sources(
             c.append(f"        arg[{2 + i}] = &par[{i}];\n")
         c.append(
             f"        res[{idx['E']}] = E;\n        res[{idx['U']}] = U;\n        res[{idx['J_U']}] = J_U;\n"
+            + ("        (void)mu;\n" if eq.friction_parameter is None else "")
+            + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
+        )
+    c.append("    default:\n        return -1;\n    }\n}\n\n")
+    # the terms of the landing law (flight.flight_task_map)
+    idx = out_index(mt)
+    c.append(
+        "int bs_model_flight(int mode, const double *q, const double *v, double mu, double *D, double *h,\n"
+        "                    double *com_rel_drift, double *task_row, double *task_drift, long long *iw, double *w)\n"
+        f"{{\n    double G[{nq}];\n    int i, rc;\n"
+        "    {\n"
+        f"        const double *arg[{max(mt.sz_arg(), 2)}] = {{0}};\n"
+        f"        double *res[{max(mt.sz_res(), mt.n_out())}] = {{0}};\n"
+        "        arg[0] = q;\n        arg[1] = v;\n"
+        f"        res[{idx['D']}] = D;\n        res[{idx['Cv']}] = h;\n        res[{idx['G']}] = G;\n"
+        f"        res[{idx['com_rel_drift']}] = com_rel_drift;\n"
+        f"        rc = {MODEL_FUNCTION}(arg, res, iw, w, 0);\n"
+        "        if (rc) return rc;\n"
+        "    }\n"
+        f"    for (i = 0; i < {nq}; ++i) h[i] += G[i];\n"
+        "    switch (mode) {\n"
+    )
+    for k, mode in enumerate(Mode):
+        eq = equations.role(mode_role(mode))
+        fn = by_name[eq.function().name()]
+        values = dict(mode_params(config, mode).parameters)
+        pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
+        idx = out_index(fn)
+        c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
+        if pars:
+            c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
+        c.append(
+            f"        const double *arg[{max(fn.sz_arg(), fn.n_in())}] = {{0}};\n"
+            f"        double *res[{max(fn.sz_res(), fn.n_out())}] = {{0}};\n"
+            f"        arg[0] = q + {N_BASE};\n        arg[1] = v + {N_BASE};\n"
+        )
+        for i in range(len(pars)):
+            c.append(f"        arg[{2 + i}] = &par[{i}];\n")
+        c.append(
+            f"        res[{idx['task_row']}] = task_row;\n        res[{idx['task_drift']}] = task_drift;\n"
             + ("        (void)mu;\n" if eq.friction_parameter is None else "")
             + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
         )

@@ -33,9 +33,9 @@ enum { BS_SLIDING = 0, BS_STOPPING = 1, BS_STANDING = 2, BS_N_MODES = 3 };
 
 /* Return codes of bs_tick_step. */
 enum {
-    BS_TICK_OK = 0,            /* the QP was solved; tau is its torque (zero in flight) */
+    BS_TICK_OK = 0,            /* the QP was solved; tau is its torque (in flight the landing law's, or zero) */
     BS_TICK_INVALID_INPUT = 1, /* q, v or t not finite: tau is the last good torque, clipped; no state changed */
-    BS_TICK_QP_FAILED = 2,     /* the QP failed: tau is the last good torque, clipped (zero in flight) */
+    BS_TICK_QP_FAILED = 2,     /* the QP failed: tau is the last good torque, clipped (in flight as BS_TICK_OK) */
     BS_TICK_NULL_ARGUMENT = -1 /* a NULL pointer was passed; nothing written but a zero tau if tau was given */
 };
 
@@ -86,6 +86,10 @@ typedef struct { int n; double x[BS_MAP_MAX], before[BS_MAP_MAX], after[BS_MAP_M
 typedef struct { int ahead; double direction, mu_last, t_cross, mu_before; } bs_preview;
 /* The state of stopping.ReversalBlend: direction 0 when no reversal is expected, t_reversal NAN before it. */
 typedef struct { double direction, t_reversal, mu_before, mu_before_last; } bs_reversal;
+/* flight (config.FlightParams): landing 1 for the landing law (flight.LandingLaw), 0 for zero torque; the leg's
+ * extension_rate [m/s] and extension_max [m], the PD on the CoM's height above the foot height_kp [1/s^2],
+ * height_kd [1/s]. */
+typedef struct { int landing; double extension_rate, extension_max, height_kp, height_kd; } bs_flight_params;
 /* The state of rate.ParameterRate: U_prev NAN before a tick of the mode. */
 typedef struct { double U_prev, U_dot_prev, stage1, value; } bs_parameter_rate;
 
@@ -115,7 +119,9 @@ typedef struct {
     double tau_max[BS_NACT];
     int posture_joints[BS_NPOSTURE];
     double posture_refs[BS_NPOSTURE];
+    int actuated[BS_NACT];         /* the coordinate each actuator drives (B of Eq. 38: B[actuated[i]][i] = 1) */
     double fy_flight;              /* flight.fy_max [N] */
+    bs_flight_params flight;
     bs_friction_params friction;
     bs_switch_params sw;
     bs_stopping_params stopping;
@@ -205,6 +211,12 @@ double bs_torso_integral(const bs_torso_params *p, double integral, double theta
                          double dt, double thetadot);                          /* torso.torso_integral */
 void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot, double *xdot_ref,
                      double *xddot_ref);                                       /* pd.saturated_pd */
+/* flight.flight_task_map and flight.landing_torque: the torque that puts [task; y_dd] = target in free flight, from
+ * D (BS_NQ x BS_NQ, symmetric), h = C qd + G (BS_NQ), the actuated coordinates, the equation's task row (n_posture)
+ * and drift, J_com_rel (2 x n_posture, column-major: its second row is the CoM height's) and that row's drift
+ * Jdot_y qd_p; regularised least squares, clipped to +-tau_max; zero when not finite.  Returns 0, -1 if zero. */
+int bs_flight_torque(const double *D, const double *h, const int *actuated, const double *task_row, double task_drift,
+                     const double *J_com_rel, double drift_y, const double *target, const double *tau_max, double *tau);
 /* The fallback torque: tau = clip(tau_last, -tau_max, tau_max) (BalanceController._fallback). */
 void bs_fallback_torque(const double *tau_last, const double *tau_max, double *tau);
 
@@ -234,6 +246,10 @@ int bs_model_kinematics(const double *q, const double *v, double *p_c, double *J
 /* The mode's convergence equation at (q_p, qd_p) with its friction parameter mu: E, U, J_U (n_posture). */
 int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, double *E, double *U, double *J_U,
                       long long *iw, double *w);
+/* In flight (flight.flight_task_map's terms): model_terms' D (BS_NQ x BS_NQ), h = C qd + G (BS_NQ) and com_rel_drift
+ * (2) at (q, v), and the mode's equation's task_row (n_posture) and task_drift (1) with friction parameter mu. */
+int bs_model_flight(int mode, const double *q, const double *v, double mu, double *D, double *h, double *com_rel_drift,
+                    double *task_row, double *task_drift, long long *iw, double *w);
 /* The mode's QP assembly (compiled_qp.qp_function): p = mu, U task reference, posture accelerations, alpha_min,
  * alpha_max (the equation's own parameters are baked in); writes A, b, C, l, u, the force map S (2 x BS_NQ), s0 (2),
  * and H, g when the mode's cost is variable. */

@@ -13,6 +13,7 @@
 
 #define ACTIVE_TOL 1e-7 /* solvers.ACTIVE_TOL */
 #define QP_MAX_ITER 100
+#define FLIGHT_RIDGE 1e-8 /* flight.RIDGE */
 
 #define M_MAX BS_QP_M(BS_N_MAX, BS_NEQ_MAX, BS_NIN_MAX)
 
@@ -47,6 +48,8 @@ struct bs_tick {
     double torso_integral;
     bs_parameter_rate rate; /* ParameterRate */
     int contact_seen;
+    double flight_takeoff; /* LandingLaw: the CoM's height above the contact point at take-off, NAN on the ground */
+    int flight_ticks;
     mode_qp qp[BS_N_MODES];
     /* work */
     double p_c[2], J_pc[2 * BS_NQ], com_rel[2], J_com_rel[2 * (BS_NQ - BS_NBASE)], J_U[BS_NQ - BS_NBASE];
@@ -408,6 +411,79 @@ void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot,
 }
 
 /* BalanceController._fallback's torque: np.clip(tau_last, -tau_max, tau_max). */
+int bs_flight_torque(const double *D, const double *h, const int *actuated, const double *task_row, double task_drift,
+                     const double *J_com_rel, double drift_y, const double *target, const double *tau_max, double *tau)
+{
+    double X[(BS_NACT + 1) * BS_NQ], K[BS_NQ * BS_NQ], A[2 * BS_NACT], b[2], r[2], M[BS_NACT * BS_NACT], trace, ridge;
+    int i, j, c, ok = 1;
+    /* X = D^-1 [B, h]: B's columns are unit vectors at the actuated coordinates */
+    for (c = 0; c <= BS_NACT && ok; ++c) {
+        double *x = X + c * BS_NQ;
+        for (j = 0; j < BS_NQ; ++j) x[j] = c < BS_NACT ? (j == actuated[c] ? 1.0 : 0.0) : h[j];
+        memcpy(K, D, sizeof(K));
+        ok = bs_lu_solve(K, x, BS_NQ, BS_NQ) == 0;
+    }
+    /* A = [task_row; J_y] qdd_p per unit torque, b = the same at zero torque (qdd_p = -X_h) + the drifts */
+    for (c = 0; c <= BS_NACT && ok; ++c) {
+        const double *x = X + c * BS_NQ + BS_NBASE;
+        double a0 = 0.0, a1 = 0.0;
+        for (j = 0; j < BS_NQ - BS_NBASE; ++j) {
+            a0 += task_row[j] * (c < BS_NACT ? x[j] : -x[j]);
+            a1 += J_com_rel[2 * j + 1] * (c < BS_NACT ? x[j] : -x[j]);
+        }
+        if (c < BS_NACT)
+            A[2 * c] = a0, A[2 * c + 1] = a1;
+        else
+            b[0] = a0 + task_drift, b[1] = a1 + drift_y;
+    }
+    if (ok) {
+        /* (A^T A + ridge I) tau = A^T (target - b), ridge = FLIGHT_RIDGE trace(A^T A) */
+        trace = 0.0;
+        for (i = 0; i < BS_NACT; ++i)
+            for (j = 0; j < BS_NACT; ++j) {
+                M[i + BS_NACT * j] = A[2 * i] * A[2 * j] + A[2 * i + 1] * A[2 * j + 1];
+                if (i == j) trace += M[i + BS_NACT * j];
+            }
+        ridge = FLIGHT_RIDGE * trace;
+        if (!(ridge > 0.0)) ridge = FLIGHT_RIDGE;
+        for (i = 0; i < BS_NACT; ++i) M[i + BS_NACT * i] += ridge;
+        r[0] = target[0] - b[0], r[1] = target[1] - b[1];
+        for (i = 0; i < BS_NACT; ++i) tau[i] = A[2 * i] * r[0] + A[2 * i + 1] * r[1];
+        ok = bs_lu_solve(M, tau, BS_NACT, BS_NACT) == 0;
+    }
+    for (i = 0; i < BS_NACT && ok; ++i) ok = isfinite(tau[i]);
+    for (i = 0; i < BS_NACT; ++i) {
+        double x = ok ? tau[i] : 0.0;
+        x = x > -tau_max[i] ? x : -tau_max[i]; /* np.minimum(np.maximum(tau, -tau_max), tau_max) */
+        tau[i] = x < tau_max[i] ? x : tau_max[i];
+    }
+    return ok ? 0 : -1;
+}
+
+/* LandingLaw.torque: the take-off height read on the flight's first tick, the leg's height reference, the torque. */
+static void flight_landing(bs_tick *s, int mode, const double *q, const double *v, double mu, double task_ref,
+                           double *tau)
+{
+    const bs_tick_params *par = &s->par;
+    const bs_flight_params *f = &par->flight;
+    double D[BS_NQ * BS_NQ], h[BS_NQ], drift[2], task_row[BS_NQ - BS_NBASE], task_drift, target[2], y, y_dot, y_ref;
+    double extension;
+    int i, j;
+    y = s->com_rel[1];
+    if (isnan(s->flight_takeoff)) s->flight_takeoff = y, s->flight_ticks = 0;
+    s->flight_ticks += 1;
+    for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+    if (!isfinite(task_ref)) return;
+    y_dot = 0.0;
+    for (j = 0; j < BS_NQ - BS_NBASE; ++j) y_dot += s->J_com_rel[2 * j + 1] * v[BS_NBASE + j];
+    extension = f->extension_rate * s->flight_ticks * par->dt;
+    y_ref = s->flight_takeoff + (f->extension_max <= extension ? f->extension_max : extension);
+    target[0] = task_ref;
+    target[1] = f->height_kp * (y_ref - y) - f->height_kd * y_dot;
+    if (bs_model_flight(mode, q, v, mu, D, h, drift, task_row, &task_drift, s->iw, s->w) != 0) return;
+    bs_flight_torque(D, h, par->actuated, task_row, task_drift, s->J_com_rel, drift[1], target, par->tau_max, tau);
+}
+
 void bs_fallback_torque(const double *tau_last, const double *tau_max, double *tau)
 {
     int i;
@@ -478,6 +554,8 @@ int bs_tick_reset(bs_tick *s, int mode, double mu)
     s->ground_mu = INFINITY;
     bs_reversal_reset(&s->reversal);
     bs_preview_reset(&s->preview);
+    s->flight_takeoff = NAN; /* LandingLaw.reset */
+    s->flight_ticks = 0;
     for (m = 0; m < BS_N_MODES; ++m) s->qp[m].hot_valid = 0;
     return 0;
 }
@@ -739,8 +817,15 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         fx_pred = fy_pred = slack_U = NAN;
         for (i = 0; i < BS_NPOSTURE; ++i) slack_posture[i] = NAN;
     }
-    if (flight)
-        for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+    if (flight) { /* no contact: the landing law, or zero torque */
+        if (par->flight.landing)
+            flight_landing(s, mode, q, v, mu_equation, task_ref, tau);
+        else
+            for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+    } else if (s->flight_ticks) {
+        s->flight_takeoff = NAN; /* LandingLaw.reset */
+        s->flight_ticks = 0;
+    }
     if (record) {
         bs_tick_record *r = record;
         r->t = t, r->foot_speed = foot_speed, r->mu_est = mu_est, r->mu_used = mu_used, r->mu_equation = mu_equation;

@@ -24,7 +24,9 @@ const bs_tick_params bs_tick_default_params = {
     {150.0, 150.0},
     {4},
     {-1.5707963267948966},
+    {3, 4},
     1.0,
+    {1, 1.0, 0.15, 100.0, 20.0},
     {0.15, 1.0, 0.9, 52.7778, 0.18126924692201818},
     {0.02, 0.005, 0.1, 0.2},
     {1, 1, 1, 1, 0.3, 0.2, 0.6, 0.6, 0.3076923076923077, 1.0, 20.0},
@@ -107,6 +109,61 @@ int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, 
         res[0] = E;
         res[1] = U;
         res[3] = J_U;
+        (void)mu;
+        return standing_terms(arg, res, iw, w, 0);
+    }
+    default:
+        return -1;
+    }
+}
+
+int bs_model_flight(int mode, const double *q, const double *v, double mu, double *D, double *h,
+                    double *com_rel_drift, double *task_row, double *task_drift, long long *iw, double *w)
+{
+    double G[5];
+    int i, rc;
+    {
+        const double *arg[2] = {0};
+        double *res[12] = {0};
+        arg[0] = q;
+        arg[1] = v;
+        res[0] = D;
+        res[1] = h;
+        res[2] = G;
+        res[10] = com_rel_drift;
+        rc = model_terms(arg, res, iw, w, 0);
+        if (rc) return rc;
+    }
+    for (i = 0; i < 5; ++i) h[i] += G[i];
+    switch (mode) {
+    case 0: { /* sliding: sliding_terms */
+        const double par[1] = {mu};
+        const double *arg[3] = {0};
+        double *res[10] = {0};
+        arg[0] = q + 2;
+        arg[1] = v + 2;
+        arg[2] = &par[0];
+        res[8] = task_row;
+        res[9] = task_drift;
+        return sliding_terms(arg, res, iw, w, 0);
+    }
+    case 1: { /* stopping: standing_terms */
+        const double *arg[2] = {0};
+        double *res[10] = {0};
+        arg[0] = q + 2;
+        arg[1] = v + 2;
+        res[8] = task_row;
+        res[9] = task_drift;
+        (void)mu;
+        return standing_terms(arg, res, iw, w, 0);
+    }
+    case 2: { /* standing: standing_terms */
+        const double *arg[2] = {0};
+        double *res[10] = {0};
+        arg[0] = q + 2;
+        arg[1] = v + 2;
+        res[8] = task_row;
+        res[9] = task_drift;
         (void)mu;
         return standing_terms(arg, res, iw, w, 0);
     }

@@ -1,0 +1,153 @@
+"""Flight: the foot off the ground, placed by the joints for the landing (biped_slide's, not the paper's).
+
+Off the ground there is no contact force, so Eq. (38) is the free-floating
+
+    D(q) qdd + C(q, qd) qd + G(q) = B tau,
+
+and the joint torques change neither the CoM's parabola nor the angular
+momentum about it: only where the foot is relative to the CoM.  That is
+what the landing needs.  The mode's equilibrium variable U (Eq. 1) is the
+CoM's place relative to the contact point (for sliding, Eq. 11, the sliding
+balance line through the foot), and a landing on a sliding foot is an
+impulse along the friction cone's edge, the line that U = 0 puts through
+the CoM.  So in flight the torques keep U on its target, as the QP does on
+the ground, and set the CoM's height above the foot: from its take-off
+value, rising at ``extension_rate`` up to ``extension_max`` more, so that a
+leg that would otherwise fold or stay retracted reaches the ground sooner
+(the ground falls away beyond a convex edge).
+
+Both are accelerations affine in tau:
+
+    qdd = D^-1 (B tau - C qd - G),
+    [task; y_dd] = T_p qdd_p + [task_drift; Jdot_y qd_p] = A tau + b,
+
+T_p the equation's task row (U's acceleration for an equation of order 2,
+its rate for one of order 1) and the CoM height's row J_y (Eq. 8), and the
+torque is the regularised least-squares solution of A tau = [task_ref;
+y_dd_ref] - b, clipped to the limits.  :func:`flight_task_map` is the map,
+:class:`LandingLaw` the stateful law; ``controller/tick.c`` holds the C twin
+(``bs_flight_torque``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from biped_slide.config import FlightParams
+from biped_slide.conventions import N_BASE
+from biped_slide.terms import EquationTerms, ModelTerms
+
+#: The least-squares regularisation, relative to trace(A^T A): it keeps a singular A (a straight leg) finite.
+RIDGE = 1e-8
+
+
+def flight_task_map(terms: ModelTerms, equation: EquationTerms, actuation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A and b of [task; y_dd] = A tau + b in free flight (no contact force in Eq. 38).
+
+    Parameters
+    ----------
+    terms : ModelTerms
+        The model's terms at (q, qd): D, C qd, G, the CoM's place relative to the contact point and its drift.
+    equation : EquationTerms
+        The mode's equation at (q_p, qd_p): its task row and drift (U's acceleration, or its rate for an equation
+        of order 1).
+    actuation : numpy.ndarray
+        B of Eq. (38), nq x n_act.
+
+    Returns
+    -------
+    A : numpy.ndarray
+        2 x n_act: the rows of the task and of the CoM's height above the contact point (m/s^2 per N m).
+    b : numpy.ndarray
+        (2,): both at zero torque.
+    """
+    n_act = actuation.shape[1]
+    X = np.linalg.solve(terms.D, np.column_stack([actuation, terms.Cv + terms.G]))
+    qdd_tau, qdd_0 = X[N_BASE:, :n_act], -X[N_BASE:, n_act]
+    rows = np.vstack([equation.task_row, terms.J_com_rel[1]])
+    A = rows @ qdd_tau
+    b = rows @ qdd_0 + np.array([equation.task_drift, terms.com_rel_drift[1]])
+    return A, b
+
+
+def height_reference(takeoff_height: float, ticks: int, dt: float, params: FlightParams) -> float:
+    """The CoM's height above the contact point asked ``ticks`` ticks into a flight, m.
+
+    The take-off height plus min(``extension_max``, ``extension_rate`` ticks dt).
+    """
+    return takeoff_height + min(params.extension_max, params.extension_rate * ticks * dt)
+
+
+def landing_torque(A: np.ndarray, b: np.ndarray, target: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
+    """The torque of A tau = target - b in the least-squares sense (regularised by :data:`RIDGE`), clipped.
+
+    Zero when it is not finite (a model that is not).
+    """
+    M = A.T @ A
+    ridge = RIDGE * float(np.trace(M))
+    M = M + (ridge if ridge > 0.0 else RIDGE) * np.eye(M.shape[0])
+    try:
+        tau = np.linalg.solve(M, A.T @ (target - b))
+    except np.linalg.LinAlgError:
+        return np.zeros_like(tau_max)
+    if not np.isfinite(tau).all():
+        return np.zeros_like(tau_max)
+    return np.minimum(np.maximum(tau, -tau_max), tau_max)
+
+
+class LandingLaw:
+    """The joints in flight: the mode's U on its target, the leg extending for the landing.
+
+    Parameters
+    ----------
+    params : FlightParams
+        ``extension_rate`` (m/s), ``extension_max`` (m), ``height_kp`` (1/s^2), ``height_kd`` (1/s).
+    dt : float
+        The control period, s.
+    """
+
+    def __init__(self, params: FlightParams, dt: float) -> None:
+        self.params = params
+        self.dt = float(dt)
+        self.reset()
+
+    def set_params(self, params: FlightParams) -> None:
+        """New settings; a flight under way keeps its take-off height."""
+        self.params = params
+
+    def reset(self) -> None:
+        """On the ground: the next flight reads its take-off height anew."""
+        #: The CoM's height above the contact point at take-off (m), NaN on the ground.
+        self.takeoff_height = math.nan
+        #: Ticks into the flight.
+        self.ticks = 0
+
+    def torque(
+        self,
+        terms: ModelTerms,
+        equation: EquationTerms,
+        qd_p: np.ndarray,
+        task_ref: float,
+        actuation: np.ndarray,
+        tau_max: np.ndarray,
+    ) -> np.ndarray:
+        """One flight tick's torque (N m), within +-``tau_max``.
+
+        ``task_ref`` is the equilibrium task's reference the ground tick would give the QP (U_ddot_ref of
+        Eqs. 36-37, or U_dot_ref for an equation of order 1); a non-finite one gives zero torque.
+        """
+        y = float(terms.com_rel[1])
+        if math.isnan(self.takeoff_height):
+            self.takeoff_height = y
+            self.ticks = 0
+        self.ticks += 1
+        if not math.isfinite(task_ref):
+            return np.zeros_like(tau_max)
+        p = self.params
+        y_dot = float(terms.J_com_rel[1] @ qd_p)
+        y_ref = height_reference(self.takeoff_height, self.ticks, self.dt, p)
+        target = np.array([task_ref, p.height_kp * (y_ref - y) - p.height_kd * y_dot])
+        A, b = flight_task_map(terms, equation, actuation)
+        return landing_torque(A, b, target, tau_max)
