@@ -228,9 +228,10 @@ def write_report(
         "- Choices the paper leaves open (`controller.toml`, `docs/controller.md`): the knee reference (-90 deg),",
         "  torque, acceleration and slack limits, the mu* filter and F_y guard, the sliding/standing switch,",
         "  the stopping phase (the last 0.3 s of a predicted slide runs the standing equation, its target paced",
-        "  by the CoM's remaining slide), and flight:",
-        "  zero torque while the measured F_y <= 1 N (the paper's QP assumes contact throughout; without this",
-        "  rule the trapezoid falls after the foot's 15-100 ms flight over the convex kink to the flat top).",
+        "  by the CoM's remaining slide), and flight: while the measured F_y <= 1 N the QP's torque is not used",
+        "  (the paper's QP assumes contact throughout; with its torque the trapezoid falls after the foot's",
+        "  15-100 ms flight over the convex kink to the flat top), and the joints place the foot for the landing",
+        "  (the mode's U on its target, the leg extending; `flight.landing`).",
         "- Terrain: a 1.1 m run-in (puts the first slope change at the paper's 0.23 s), slope lengths along the",
         "  slope; the foot is a 0.02 m sphere (the paper's point foot has no radius).",
     ]
