@@ -410,7 +410,8 @@ void bs_saturated_pd(const bs_pd_params *p, double x_ref, double x, double xdot,
     *xddot_ref = p->kp2 * clamp((r - xdot) / p->delta_xdot, -1.0, 1.0);
 }
 
-/* BalanceController._fallback's torque: np.clip(tau_last, -tau_max, tau_max). */
+/* flight.flight_task_map and flight.landing_torque: the free-flight map [task; y_dd] = A tau + b and its
+ * regularised least-squares torque, clipped; zero (and -1) when not finite. */
 int bs_flight_torque(const double *D, const double *h, const int *actuated, const double *task_row, double task_drift,
                      const double *J_com_rel, double drift_y, const double *target, const double *tau_max, double *tau)
 {
@@ -484,6 +485,7 @@ static void flight_landing(bs_tick *s, int mode, const double *q, const double *
     bs_flight_torque(D, h, par->actuated, task_row, task_drift, s->J_com_rel, drift[1], target, par->tau_max, tau);
 }
 
+/* BalanceController._fallback's torque: np.clip(tau_last, -tau_max, tau_max). */
 void bs_fallback_torque(const double *tau_last, const double *tau_max, double *tau)
 {
     int i;
