@@ -117,6 +117,8 @@ def test_the_law_reads_take_off_once_per_flight(model: BipedModel, sliding) -> N
     law.torque(model.terms(q + 0.01, v), eq, v[N_BASE:], 0.0, B, tau_max)
     assert law.takeoff_height == terms.com_rel[1] and law.ticks == 2
     np.testing.assert_array_equal(law.torque(terms, eq, v[N_BASE:], math.nan, B, tau_max), np.zeros(2))
+    law.set_params(dataclasses.replace(law.params, extension_max=0.05))  # new settings keep the flight
+    assert law.takeoff_height == terms.com_rel[1] and law.ticks == 3 and law.params.extension_max == 0.05
     law.reset()
     assert math.isnan(law.takeoff_height) and law.ticks == 0
 
