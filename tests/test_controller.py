@@ -131,8 +131,10 @@ def test_infeasible_qp_is_reported_and_falls_back(model: BipedModel) -> None:
 
 
 @pytest.mark.slow
-def test_fuzz_never_nan_never_out_of_limits(model: BipedModel) -> None:
-    ctrl = BalanceController(model)
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_fuzz_never_nan_never_out_of_limits(model: BipedModel, backend: str) -> None:
+    """Random, huge and non-finite inputs; about half the forces are flights (F_y <= 1 N): the landing law too."""
+    ctrl = BalanceController(model, dataclasses.replace(load_config(), backend=backend))
     rng = np.random.default_rng(99)
     specials = [np.nan, np.inf, -np.inf, 1e300, -1e300]
     for k in range(300):
