@@ -128,7 +128,7 @@ def test_trapezoid_crossed_without_a_fall_then_stands(reproduced, engine: str) -
     assert m["max_abs_torso_deg"] < 60.0  # the paper: within 60 degrees
     assert all(0.0 <= r < 0.25 for r in m["u_recovery_times_s"])  # the paper: 0.12-0.18 s
     assert m["fy_p1_N"] > 0.5 * MG * 0.95 and m["fy_p99_N"] < 2.5 * MG * 1.05  # [132, 659] N but impacts
-    assert 0.0 < m["airborne_s"] < 0.3  # brief flights over the convex kinks, zero torque (docs/controller.md)
+    assert 0.0 < m["airborne_s"] < 0.3  # brief flights over the convex kinks, the landing law (docs/controller.md)
     assert abs(m["final_torso_deg"]) < 2.0
     cols, _ = read_log(out / "trapezoid" / engine / "log.npz")
     mode = cols["mode"]
