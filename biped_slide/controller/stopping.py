@@ -163,7 +163,8 @@ def capture_rate(
     mass, gravity : float
         kg, m/s^2.
     """
-    s = 1.0 if com_speed >= 0.0 else -1.0
+    x, Lc, com_speed, mu, y = float(x), float(Lc), float(com_speed), float(mu), float(y)  # no NumPy scalars:
+    s = 1.0 if com_speed >= 0.0 else -1.0  # garbage states overflow to inf without a warning, as in C
     speed, mu_s = s * com_speed, s * mu
     if not (mu_s > 0.0 and y > 0.0 and speed > 0.0 and gravity > 0.0):
         return math.nan
