@@ -156,7 +156,7 @@ def test_bs_flight_torque_is_the_python_twin(model: BipedModel, sliding) -> None
     lib.bs_flight_torque.restype = ctypes.c_int
     lib.bs_flight_torque.argtypes = [P(D), P(D), P(ctypes.c_int), P(D), D, P(D), D, P(D), P(D), P(D)]
     B = model.actuation_matrix()
-    actuated = np.array([int(np.flatnonzero(B[:, i])[0]) for i in range(B.shape[1])], dtype=np.int32)
+    actuated = np.array(model.actuated, dtype=np.int32)
     tau_max = np.array([150.0, 150.0])
     rng = np.random.default_rng(13)
     for q, v in random_states(9, 20):

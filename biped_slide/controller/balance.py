@@ -844,6 +844,7 @@ class BalanceController:
 
         qp_, dqp = q[N_BASE:], v[N_BASE:]
         eq_params = self._eq_params[mode]
+        eq_tracked = True  # eq holds the tracked target's equation (mu_equation) after the QP
         friction_parameter = self._friction_parameter[mode]
         mu_equation = mu_used
         if mode is Mode.SLIDING and friction_parameter is not None:
@@ -925,7 +926,8 @@ class BalanceController:
             ctx = self.ctx
             if mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
                 eq_params[friction_parameter] = mu_used
-                eq = self._eq_terms[mode](qp_, dqp, eq_params)
+                eq = self._eq_terms[mode](qp_, dqp, eq_params)  # (the provider's buffers: the tracked one is gone)
+                eq_tracked = False
             ctx.set_terms(terms, eq)
             ctx.q, ctx.v = q, v
             ctx.U_ddot_ref = task_ref
@@ -958,10 +960,10 @@ class BalanceController:
             fx_pred = fy_pred = slack_U = _NAN
             slack_posture = (_NAN,) * len(self.posture_joints)
         if flight:  # no contact: the landing law, or zero torque
-            if cfg.flight.landing:  # the equation of the tracked target (mu_equation; the QP's may be mu_used)
-                if friction_parameter is not None:
+            if cfg.flight.landing:
+                if not eq_tracked:  # the law follows the tracked target's equation, not the QP rows' (mu_used)
                     eq_params[friction_parameter] = mu_equation
-                eq = self._eq_terms[mode](qp_, dqp, eq_params)
+                    eq = self._eq_terms[mode](qp_, dqp, eq_params)
                 tau = self.landing.torque(terms, eq, dqp, task_ref, self._actuation, self.tau_max)
             else:
                 tau = np.zeros_like(tau)

@@ -167,6 +167,40 @@ def _mode_block(
     return arrays, block
 
 
+def _equation_cases(
+    equations: ModeEquations, config: ControllerConfig, by_name: dict, qp: str, dqp: str, outputs: Sequence[str]
+) -> list[str]:
+    """The ``case`` of each mode calling its equation's function at (``qp``, ``dqp``) (C expressions), its friction
+    parameter the variable ``mu`` and its other parameters baked in, writing each of ``outputs`` to the C
+    variable of that name."""
+    c = []
+    for k, mode in enumerate(Mode):
+        eq = equations.role(mode_role(mode))
+        fn = by_name[eq.function().name()]
+        values = dict(mode_params(config, mode).parameters)
+        missing = [n for n in eq.parameters if n != eq.friction_parameter and n not in values]
+        if missing:
+            raise BipedSlideError(f"equation {eq.name!r} needs {mode_role(mode)}.parameters {missing}")
+        pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
+        idx = {fn.name_out(i): i for i in range(fn.n_out())}
+        c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
+        if pars:
+            c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
+        c.append(
+            f"        const double *arg[{max(fn.sz_arg(), fn.n_in())}] = {{0}};\n"
+            f"        double *res[{max(fn.sz_res(), fn.n_out())}] = {{0}};\n"
+            f"        arg[0] = {qp};\n        arg[1] = {dqp};\n"
+        )
+        for i in range(len(pars)):
+            c.append(f"        arg[{2 + i}] = &par[{i}];\n")
+        c.append(
+            "".join(f"        res[{idx[name]}] = {name};\n" for name in outputs)
+            + ("        (void)mu;\n" if eq.friction_parameter is None else "")
+            + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
+        )
+    return c
+
+
 def tick_sources(
     model: BipedModel,
     config: ControllerConfig,
@@ -244,8 +278,6 @@ def tick_sources(
         c.append(arrays)
         blocks.append(block)
     fr, sw, st, gr, fl = config.friction, config.switch, config.stopping, config.ground, config.flight
-    B = model.actuation_matrix()
-    actuated = [int(np.flatnonzero(B[:, i])[0]) for i in range(n_act)]  # B's columns are unit vectors
     alpha = 1.0 if fr.time_constant == 0.0 else 1.0 - math.exp(-dt / fr.time_constant)  # FrictionEstimator
     alpha_ground = 1.0 if gr.time_constant == 0.0 else 1.0 - math.exp(-dt / gr.time_constant)  # GroundEstimate
     fy_min = fr.fy_min_ratio * model.total_mass * model.gravity
@@ -256,7 +288,7 @@ def tick_sources(
         f"    {{{', '.join(_c(x) for x in tau_max)}}},\n"
         f"    {{{', '.join(str(j) for j in model.posture_joints)}}},\n"
         f"    {{{', '.join(_c(x) for x in model.posture_references)}}},\n"
-        f"    {{{', '.join(str(j) for j in actuated)}}},\n"
+        f"    {{{', '.join(str(j) for j in model.actuated)}}},\n"
         f"    {_c(fl.fy_max)},\n"
         f"    {{{int(fl.landing)}, {_c(fl.extension_rate)}, {_c(fl.extension_max)}, {_c(fl.height_kp)}, "
         f"{_c(fl.height_kd)}}},\n"
@@ -288,30 +320,7 @@ def tick_sources(
         "int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, double *E, double *U,\n"
         "                      double *J_U, long long *iw, double *w)\n{\n    switch (mode) {\n"
     )
-    for k, mode in enumerate(Mode):
-        eq = equations.role(mode_role(mode))
-        fn = by_name[eq.function().name()]
-        values = dict(mode_params(config, mode).parameters)
-        missing = [n for n in eq.parameters if n != eq.friction_parameter and n not in values]
-        if missing:
-            raise BipedSlideError(f"equation {eq.name!r} needs {mode_role(mode)}.parameters {missing}")
-        pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
-        idx = out_index(fn)
-        c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
-        if pars:
-            c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
-        c.append(
-            f"        const double *arg[{max(fn.sz_arg(), fn.n_in())}] = {{0}};\n"
-            f"        double *res[{max(fn.sz_res(), fn.n_out())}] = {{0}};\n"
-            "        arg[0] = qp;\n        arg[1] = dqp;\n"
-        )
-        for i in range(len(pars)):
-            c.append(f"        arg[{2 + i}] = &par[{i}];\n")
-        c.append(
-            f"        res[{idx['E']}] = E;\n        res[{idx['U']}] = U;\n        res[{idx['J_U']}] = J_U;\n"
-            + ("        (void)mu;\n" if eq.friction_parameter is None else "")
-            + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
-        )
+    c += _equation_cases(equations, config, by_name, "qp", "dqp", ("E", "U", "J_U"))
     c.append("    default:\n        return -1;\n    }\n}\n\n")
     # the terms of the landing law (flight.flight_task_map)
     idx = out_index(mt)
@@ -331,27 +340,7 @@ def tick_sources(
         f"    for (i = 0; i < {nq}; ++i) h[i] += G[i];\n"
         "    switch (mode) {\n"
     )
-    for k, mode in enumerate(Mode):
-        eq = equations.role(mode_role(mode))
-        fn = by_name[eq.function().name()]
-        values = dict(mode_params(config, mode).parameters)
-        pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
-        idx = out_index(fn)
-        c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
-        if pars:
-            c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
-        c.append(
-            f"        const double *arg[{max(fn.sz_arg(), fn.n_in())}] = {{0}};\n"
-            f"        double *res[{max(fn.sz_res(), fn.n_out())}] = {{0}};\n"
-            f"        arg[0] = q + {N_BASE};\n        arg[1] = v + {N_BASE};\n"
-        )
-        for i in range(len(pars)):
-            c.append(f"        arg[{2 + i}] = &par[{i}];\n")
-        c.append(
-            f"        res[{idx['task_row']}] = task_row;\n        res[{idx['task_drift']}] = task_drift;\n"
-            + ("        (void)mu;\n" if eq.friction_parameter is None else "")
-            + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
-        )
+    c += _equation_cases(equations, config, by_name, f"q + {N_BASE}", f"v + {N_BASE}", ("task_row", "task_drift"))
     c.append("    default:\n        return -1;\n    }\n}\n\n")
     # QP assembly
     c.append(
