@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop, predict_stop
+from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop, predict_stop, stop_margin_deg
 from biped_slide.cli import main
 from biped_slide.scenario import load_scenario, parse_value
 from biped_slide.sim.terrain import Friction, Terrain, TerrainError
@@ -141,6 +141,23 @@ def test_the_jump_of_mu_star_at_the_first_slope_change() -> None:
     fast = predict_stop(terrain, friction, 6.0)  # 5.7 m of climb if the slope went on: over the top
     assert fast.s_max_m > 2.0
     assert mu_star_jump(terrain, friction, fast) == pytest.approx(0.1 - math.tan(alpha + math.atan(0.1)), rel=1e-12)
+
+
+def test_the_friction_angle_left_where_the_slide_stops() -> None:
+    """atan(mu) - |alpha| at the predicted stop: all of atan(mu) on flat ground, a sliver on a slope that barely
+    holds the robot, and flat ground's again when the slide goes back down a slope that cannot."""
+    flat = predict_stop(Terrain.flat(), Friction(0.15), 2.0)
+    assert stop_margin_deg(Terrain.flat(), Friction(0.15), flat) == pytest.approx(math.degrees(math.atan(0.15)))
+    terrain = Terrain.trapezoid(1.0, 3.0, 1.0, 3.0, 1.0, 10.0)  # run-in, uphill, top, downhill, run-out
+    holds = predict_stop(terrain, Friction(0.2), 3.0)  # tan 10 degrees = 0.176 < 0.2: it stops on the uphill
+    assert not holds.slid_back and terrain.slope_angle(holds.x_stop_m) == pytest.approx(math.radians(10.0))
+    assert stop_margin_deg(terrain, Friction(0.2), holds) == pytest.approx(math.degrees(math.atan(0.2)) - 10.0)
+    back = predict_stop(terrain, Friction(0.1), 3.0)  # 0.1 < tan 10 degrees: back down onto the run-in
+    assert back.slid_back and terrain.slope_angle(back.x_stop_m) == 0.0
+    assert stop_margin_deg(terrain, Friction(0.1), back) == pytest.approx(math.degrees(math.atan(0.1)))
+    wavy = Friction(0.15, 0.1, 2.0, 0.7)  # mu where it stops, not the mean
+    p = predict_stop(Terrain.flat(), wavy, 5.0)
+    assert stop_margin_deg(Terrain.flat(), wavy, p) == pytest.approx(math.degrees(math.atan(wavy(p.s_stop_m))))
 
 
 def test_prediction_against_a_simulated_slide() -> None:
@@ -488,8 +505,8 @@ def test_the_tables_hold_every_parameter_and_metric_in_parquet_and_csv(tiny) -> 
     table = pq.read_table(tiny["out"] / "runs.parquet")
     assert table.column_names == list(rows[0])
     for name in ("release.com_offset", "friction.amplitude", "scenario.duration", "terrain.kind", "max_abs_torso_deg",
-                 "fy_max_N", "qp_failures", "predicted_stop_s", "mu_star_jump", "log_sha256", "command",
-                 "traceback"):  # fmt: skip
+                 "fy_max_N", "qp_failures", "predicted_stop_s", "mu_star_jump", "stop_margin_deg", "log_sha256",
+                 "command", "traceback"):  # fmt: skip
         assert name in table.column_names, name
     data = table.to_pylist()
     for r, p in zip(rows, data, strict=True):

@@ -27,8 +27,9 @@ steps of at most ``dt`` between the same events.  A slide that has not
 ended by ``cap_s`` (mu = 0 on flat ground never stops) is reported as capped.
 
 :func:`mu_star_jump` reads off the same slide how far the sliding balance
-line jumps at the first slope change it reaches, the quantity the envelope's
-failures follow (``docs/controller.md``).
+line jumps at the first slope change it reaches, and :func:`stop_margin_deg`
+how much of the friction angle is left where it stops: the two quantities
+the envelope's failures follow (``docs/controller.md``).
 """
 
 from __future__ import annotations
@@ -229,6 +230,36 @@ def mu_star_jump(terrain: Terrain, friction: Friction, prediction: StopPredictio
         mu = friction(s_kink)
         return sliding_mu_star(after, mu, 1.0) - sliding_mu_star(before, mu, 1.0)
     return 0.0
+
+
+def stop_margin_deg(terrain: Terrain, friction: Friction, prediction: StopPrediction) -> float:
+    """The friction angle left where the slide is predicted to stop: atan(mu) - |alpha| there, degrees.
+
+    A point foot stands on ground of angle alpha only while its contact force
+    lies within the friction cone about the ground's normal, within atan(mu)
+    of it; held up by gravity, the force is vertical, alpha from the normal.
+    So the robot standing still where the slide ends has atan(mu) - |alpha|
+    of the force's angle to balance with: all of atan(mu) on flat ground,
+    next to nothing on a slope whose friction barely holds it.  The point
+    mass of :func:`predict_stop` stops for good only where |tan(alpha)| <= mu
+    (static friction taken as the kinetic), so the margin is not negative.
+    The envelope's failures concentrate where it is small
+    (``docs/controller.md``, "Where the envelope's edge is").
+
+    Parameters
+    ----------
+    terrain, friction : Terrain, Friction
+        The ground and mu(s) along it.
+    prediction : StopPrediction
+        The slide's :func:`predict_stop`: where it stops (``x_stop_m``, ``s_stop_m``).
+
+    Returns
+    -------
+    float
+        The margin, degrees.
+    """
+    alpha = terrain.slope_angle(prediction.x_stop_m)
+    return math.degrees(math.atan(friction(prediction.s_stop_m)) - abs(alpha))
 
 
 def predict_scenario_stop(scenario: Scenario, cap_s: float = CAP_S) -> StopPrediction:

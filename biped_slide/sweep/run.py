@@ -24,7 +24,7 @@ from typing import Any
 
 from biped_slide.analysis.log import log_columns
 from biped_slide.analysis.metrics import compute_metrics
-from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop
+from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop, stop_margin_deg
 from biped_slide.analysis.report import log_digest
 from biped_slide.scenario import load_scenario, run_scenario
 from biped_slide.sweep.expand import RunTask
@@ -97,6 +97,7 @@ def run_task(task: RunTask) -> dict[str, Any]:
             row["predicted_slid_back"] = prediction.slid_back
             row["predicted_capped"] = prediction.capped
             row["mu_star_jump"] = mu_star_jump(scenario.terrain(), scenario.friction(), prediction)
+            row["stop_margin_deg"] = stop_margin_deg(scenario.terrain(), scenario.friction(), prediction)
             overrides["scenario.duration"] = prediction.t_stop_s + task.duration["settle_s"]
             scenario = load_scenario(task.scenario, overrides=overrides)
         row["command"] = simulate_command(task.scenario, task.engine, overrides)

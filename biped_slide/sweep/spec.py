@@ -76,7 +76,7 @@ _OPS: dict[str, Callable[[Any, Any], bool]] = {
     ">": operator.gt,
 }
 #: Columns other than swept keys that a heat map may use.
-EXTRA_AXES = ("scenario", "engine", "predicted_stop_s", "mu_star_jump")
+EXTRA_AXES = ("scenario", "engine", "predicted_stop_s", "mu_star_jump", "stop_margin_deg")
 
 
 def sweep_names() -> list[str]:
