@@ -242,7 +242,8 @@ def stop_margin_deg(terrain: Terrain, friction: Friction, prediction: StopPredic
     of the force's angle to balance with: all of atan(mu) on flat ground,
     next to nothing on a slope whose friction barely holds it.  The point
     mass of :func:`predict_stop` stops for good only where |tan(alpha)| <= mu
-    (static friction taken as the kinetic), so the margin is not negative.
+    (static friction taken as the kinetic), so the margin is not negative,
+    except where a capped prediction (``capped``) leaves it still sliding.
     The envelope's failures concentrate where it is small
     (``docs/controller.md``, "Where the envelope's edge is").
 
