@@ -240,6 +240,25 @@ def _build_parser() -> _Parser:
     bn.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR", help="output directory (default: bench)")
     bn.add_argument("--quick", action="store_true", help="few samples (seconds, for CI); numbers are rough")
 
+    sp = sub.add_parser(
+        "stop-plan",
+        help="can the robot still stop and stand from a run's state? an offline plan of the stop",
+        description="From the state a 'biped-slide simulate' folder logged at --time, search torques and contact "
+        "forces (the robot's own dynamics, IPOPT) for a slide that ends and a stance that comes to rest with the "
+        "torso near upright, on the ground and friction the log records under the foot; write DIR/plan.json and "
+        "DIR/plan.npz. A plan found shows a stop exists; none found is evidence, not proof, that none does.",
+    )
+    sp.add_argument("run", type=Path, metavar="RUN", help="a folder written by 'biped-slide simulate'")
+    sp.add_argument("--time", type=float, required=True, metavar="S", help="the state's time in the run [s]")
+    sp.add_argument("--torso-max", type=_positive_float, default=80.0, metavar="DEG",
+                    help="|torso angle| bound along the way (default: 80)")  # fmt: skip
+    sp.add_argument("--end-torso", type=_positive_float, default=5.0, metavar="DEG",
+                    help="|torso angle| bound at rest (default: 5)")  # fmt: skip
+    sp.add_argument("--slide-knots", type=int, default=40, metavar="N", help="knots of the slide (default: 40)")
+    sp.add_argument("--stick-knots", type=int, default=50, metavar="N", help="knots of the stance (default: 50)")
+    sp.add_argument("--out", type=Path, default=Path("stop-plan"), metavar="DIR",
+                    help="output folder (default: stop-plan)")  # fmt: skip
+
     sw = sub.add_parser(
         "sweep",
         help="the operating envelope: a grid and seeded samples of any key, in both engines",
@@ -463,6 +482,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_stop_plan(args: argparse.Namespace) -> int:
+    import math
+
+    from biped_slide.analysis.stop_plan import plan_stop, problem_from_log, write_plan
+    from biped_slide.files import prepare_output_dir
+
+    model, problem = problem_from_log(
+        args.run, args.time, slide_knots=args.slide_knots, stick_knots=args.stick_knots,
+        torso_max=math.radians(args.torso_max), end_torso=math.radians(args.end_torso),
+    )  # fmt: skip
+    prepare_output_dir(args.out)
+    plan = plan_stop(model, problem)
+    path = write_plan(plan, problem, args.out)
+    outcome = "a stop found" if plan.found else "no stop found"
+    print(
+        f"wrote {path}: {outcome}; slide {plan.slide_time_s:.3f} s, stance {plan.stance_time_s:.3f} s, "
+        f"torso peak {plan.torso_peak_deg:.1f} deg, constraint violation {plan.max_violation:.1e} "
+        f"(IPOPT: {plan.status})"
+    )
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from biped_slide.files import prepare_output_dir
     from biped_slide.sweep.backends import check_backend
@@ -504,6 +545,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "compare": _cmd_compare,
         "bench": _cmd_bench,
         "sweep": _cmd_sweep,
+        "stop-plan": _cmd_stop_plan,
     }
     try:
         return commands[args.command](args)
