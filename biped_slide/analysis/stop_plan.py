@@ -301,6 +301,9 @@ def problem_from_log(run_dir: Path, time_s: float, **bounds: float | int) -> tup
     robot = meta.get("scenario", {}).get("robot", {}).get("description", "point_foot_biped")
     model = BipedModel.from_description(robot)
     names = joint_columns(model)
+    missing = [c for c in (*names["q"], *names["v"], "ground_angle_deg", "mu_true") if c not in cols]
+    if missing:
+        raise BipedSlideError(f"stop plan: the log in {str(run_dir)!r} has no column {', '.join(missing)}")
     q0 = np.array([cols[c][k] for c in names["q"]], dtype=float)
     v0 = np.array([cols[c][k] for c in names["v"]], dtype=float)
     slope = math.radians(float(cols["ground_angle_deg"][k]))
