@@ -41,6 +41,12 @@ def _free_flight(model: BipedModel, q: np.ndarray, v: np.ndarray, tau: np.ndarra
     return pin.aba(model.model, model.data, q, v, model.actuation_matrix() @ tau)
 
 
+def _applied(terms, eq, qdd: np.ndarray) -> np.ndarray:
+    """[task; y_dd] of Pinocchio's qdd: the equation's task row and the CoM height's row, with their drifts."""
+    rows = np.vstack([eq.task_row, terms.J_com_rel[1]])
+    return rows @ qdd[N_BASE:] + [eq.task_drift, terms.com_rel_drift[1]]
+
+
 def _along(f, q: np.ndarray, v: np.ndarray, qdd: np.ndarray, h: float = 1e-4) -> float:
     """d^2/dt^2 of f(q(t)) at t = 0 on q(t) = q + v t + qdd t^2 / 2 (central differences)."""
     at = [f(q + v * s + 0.5 * qdd * s * s) for s in (-h, 0.0, h)]
@@ -66,8 +72,7 @@ def test_the_flight_map_is_free_flight(robot: str) -> None:
         qdd = _free_flight(model, q, v, tau)
         got = A @ tau + b
         # exactly the rows applied to Pinocchio's qdd (before the next evaluations reuse the terms' buffers)
-        rows = np.vstack([eq.task_row, terms.J_com_rel[1]])
-        np.testing.assert_allclose(got, rows @ qdd[N_BASE:] + [eq.task_drift, terms.com_rel_drift[1]], atol=1e-9)
+        np.testing.assert_allclose(got, _applied(terms, eq, qdd), atol=1e-9)
         U = _along(lambda x, v=v, mu=mu: float(sliding(x, v, mu).U), q, v, qdd)
         y = _along(lambda x, v=v: float(model.terms(x, v).com_rel[1]), q, v, qdd)
         np.testing.assert_allclose(got, [U, y], rtol=1e-5, atol=1e-4)
@@ -87,9 +92,7 @@ def test_the_landing_torque_reaches_its_targets(model: BipedModel, sliding) -> N
         tau = landing_torque(A, b, target, big)
         if np.linalg.cond(A) < 1e4:
             qdd = _free_flight(model, q, v, tau)
-            rows = np.vstack([eq.task_row, terms.J_com_rel[1]])
-            got = rows @ qdd[N_BASE:] + [eq.task_drift, terms.com_rel_drift[1]]
-            np.testing.assert_allclose(got, target, atol=1e-5)
+            np.testing.assert_allclose(_applied(terms, eq, qdd), target, atol=1e-5)
             reached += 1
         limited = landing_torque(A, b, target * 1e4, np.array([150.0, 150.0]))
         assert np.all(np.abs(limited) <= 150.0)

@@ -344,7 +344,6 @@ class BalanceController:
         self.reversal = ReversalBlend(self.config.stopping)
         self.preview = SlopePreview(self.config.ground.preview_duration)
         self.landing = LandingLaw(self.config.flight, dt)
-        self._actuation = m.actuation_matrix()
         self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
@@ -964,7 +963,7 @@ class BalanceController:
                 if not eq_tracked:  # the law follows the tracked target's equation, not the QP rows' (mu_used)
                     eq_params[friction_parameter] = mu_equation
                     eq = self._eq_terms[mode](qp_, dqp, eq_params)
-                tau = self.landing.torque(terms, eq, dqp, task_ref, self._actuation, self.tau_max)
+                tau = self.landing.torque(terms, eq, dqp, task_ref, self.ctx.B, self.tau_max)
             else:
                 tau = np.zeros_like(tau)
         elif self.landing.ticks:

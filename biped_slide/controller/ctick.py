@@ -167,6 +167,11 @@ def _mode_block(
     return arrays, block
 
 
+def _out_index(fn: ca.Function) -> dict[str, int]:
+    """A CasADi function's output positions by name."""
+    return {fn.name_out(i): i for i in range(fn.n_out())}
+
+
 def _equation_cases(
     equations: ModeEquations, config: ControllerConfig, by_name: dict, qp: str, dqp: str, outputs: Sequence[str]
 ) -> list[str]:
@@ -182,7 +187,7 @@ def _equation_cases(
         if missing:
             raise BipedSlideError(f"equation {eq.name!r} needs {mode_role(mode)}.parameters {missing}")
         pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
-        idx = {fn.name_out(i): i for i in range(fn.n_out())}
+        idx = _out_index(fn)
         c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
         if pars:
             c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
@@ -237,9 +242,6 @@ def tick_sources(
     files = dict(generate_sources(functions))
     nq, n_act, n_posture = model.nq, model.actuation_matrix().shape[1], len(model.posture_joints)
     by_name = {fn.name(): fn for fn in functions}
-
-    def out_index(fn: ca.Function) -> dict[str, int]:
-        return {fn.name_out(i): i for i in range(fn.n_out())}
 
     # ---- bs_tick_config.h
     n_max = max(f.layout.n for f in formulations.values())
@@ -304,7 +306,7 @@ def tick_sources(
     )
     # kinematics
     mt = by_name[MODEL_FUNCTION]
-    idx = out_index(mt)
+    idx = _out_index(mt)
     c.append(
         "int bs_model_kinematics(const double *q, const double *v, double *p_c, double *J_pc, double *com_rel,\n"
         "                        double *J_com_rel, double *Lc, long long *iw, double *w)\n{\n"
@@ -323,7 +325,7 @@ def tick_sources(
     c += _equation_cases(equations, config, by_name, "qp", "dqp", ("E", "U", "J_U"))
     c.append("    default:\n        return -1;\n    }\n}\n\n")
     # the terms of the landing law (flight.flight_task_map)
-    idx = out_index(mt)
+    idx = _out_index(mt)
     c.append(
         "int bs_model_flight(int mode, const double *q, const double *v, double mu, double *D, double *h,\n"
         "                    double *com_rel_drift, double *task_row, double *task_drift, long long *iw, double *w)\n"
@@ -355,7 +357,7 @@ def tick_sources(
         names = qp_parameter_names(n_posture, eq)
         slot = {n: i for i, n in enumerate(names)}
         values = dict(mode_params(config, mode).parameters)
-        idx = out_index(fn)
+        idx = _out_index(fn)
         c.append(
             f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n"
             f"        double p[{len(names)}];\n"

@@ -453,12 +453,17 @@ int bs_flight_torque(const double *D, const double *h, const int *actuated, cons
         ok = bs_lu_solve(M, tau, BS_NACT, BS_NACT) == 0;
     }
     for (i = 0; i < BS_NACT && ok; ++i) ok = isfinite(tau[i]);
-    for (i = 0; i < BS_NACT; ++i) {
-        double x = ok ? tau[i] : 0.0;
-        x = x > -tau_max[i] ? x : -tau_max[i]; /* np.minimum(np.maximum(tau, -tau_max), tau_max) */
-        tau[i] = x < tau_max[i] ? x : tau_max[i];
-    }
+    if (!ok)
+        for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
+    bs_fallback_torque(tau, tau_max, tau); /* np.minimum(np.maximum(tau, -tau_max), tau_max) */
     return ok ? 0 : -1;
+}
+
+/* LandingLaw.reset: on the ground, the next flight reads its take-off height anew. */
+static void flight_reset(bs_tick *s)
+{
+    s->flight_takeoff = NAN;
+    s->flight_ticks = 0;
 }
 
 /* LandingLaw.torque: the take-off height read on the flight's first tick, the leg's height reference, the torque. */
@@ -556,8 +561,7 @@ int bs_tick_reset(bs_tick *s, int mode, double mu)
     s->ground_mu = INFINITY;
     bs_reversal_reset(&s->reversal);
     bs_preview_reset(&s->preview);
-    s->flight_takeoff = NAN; /* LandingLaw.reset */
-    s->flight_ticks = 0;
+    flight_reset(s);
     for (m = 0; m < BS_N_MODES; ++m) s->qp[m].hot_valid = 0;
     return 0;
 }
@@ -825,8 +829,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
         else
             for (i = 0; i < BS_NACT; ++i) tau[i] = 0.0;
     } else if (s->flight_ticks) {
-        s->flight_takeoff = NAN; /* LandingLaw.reset */
-        s->flight_ticks = 0;
+        flight_reset(s);
     }
     if (record) {
         bs_tick_record *r = record;
