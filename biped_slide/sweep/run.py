@@ -96,8 +96,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
             row["predicted_stop_s"] = prediction.t_stop_s
             row["predicted_slid_back"] = prediction.slid_back
             row["predicted_capped"] = prediction.capped
-            row["mu_star_jump"] = mu_star_jump(scenario.terrain(), scenario.friction(), prediction)
-            row["stop_margin_deg"] = stop_margin_deg(scenario.terrain(), scenario.friction(), prediction)
+            terrain, friction = scenario.terrain(), scenario.friction()
+            row["mu_star_jump"] = mu_star_jump(terrain, friction, prediction)
+            row["stop_margin_deg"] = stop_margin_deg(terrain, friction, prediction)
             overrides["scenario.duration"] = prediction.t_stop_s + task.duration["settle_s"]
             scenario = load_scenario(task.scenario, overrides=overrides)
         row["command"] = simulate_command(task.scenario, task.engine, overrides)
