@@ -30,6 +30,7 @@ import numpy as np
 
 from biped_slide.config import ConfigError, ControllerConfig, load_config
 from biped_slide.controller import BalanceController, Mode
+from biped_slide.controller.stop_mpc import StopMPC, StopMPCConfig
 from biped_slide.description import RobotDescription, load_description
 from biped_slide.equations import names_other_equations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, ModelError
@@ -96,10 +97,12 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 #: Keys whose value is a table of the user's own (joint name -> value), kept whole.
 _TABLE_KEYS = ("release.joints",)
 #: Keys a scenario may set that the shipped ones leave out: the robot's foot (its description's
-#: otherwise) and the faults (:mod:`biped_slide.sim.faults`, all off by default).
+#: otherwise), the faults (:mod:`biped_slide.sim.faults`, all off by default) and the receding-horizon
+#: stop (:mod:`biped_slide.controller.stop_mpc`, off by default).
 _OPTIONAL_KEYS: dict[str, Any] = {
     "robot.foot_radius": 0.0,
     **{f"faults.{name}": value for name, value in FaultConfig().__dict__.items()},
+    **{f"stop_mpc.{name}": value for name, value in StopMPCConfig().__dict__.items()},
 }
 
 
@@ -197,6 +200,13 @@ class Scenario:
         """The sensor and actuator faults and the push (``[faults]``; all off unless set)."""
         try:
             return FaultConfig.from_values(self.values)
+        except BipedSlideError as exc:
+            raise ScenarioError(f"scenario key {exc}") from None
+
+    def stop_mpc(self) -> StopMPCConfig:
+        """The receding-horizon stop's settings (``[stop_mpc]``; off unless ``stop_mpc.enabled``)."""
+        try:
+            return StopMPCConfig.from_values(self.values)
         except BipedSlideError as exc:
             raise ScenarioError(f"scenario key {exc}") from None
 
@@ -306,6 +316,7 @@ def _validate(s: Scenario) -> None:
     s.terrain()
     s.friction()
     s.faults()
+    s.stop_mpc()
     s.robot()
     try:
         config = s.controller_config()
@@ -345,6 +356,9 @@ class ScenarioRun:
         Every tick.
     q0, v0 : numpy.ndarray
         The release state.
+    stop_mpc : dict or None
+        With ``stop_mpc.enabled``, the receding-horizon stop's report
+        (:meth:`~biped_slide.controller.stop_mpc.StopMPC.report`); None otherwise.
     """
 
     scenario: Scenario
@@ -356,6 +370,7 @@ class ScenarioRun:
     log: RunLog
     q0: np.ndarray
     v0: np.ndarray
+    stop_mpc: dict | None = None
 
     @property
     def wall_time_s(self) -> float:
@@ -489,11 +504,19 @@ def run_scenario(
     controller.reset(mode, mu=friction(0.0) if mode is Mode.SLIDING else None)
     sim = make_engine(scenario, engine, model, terrain, gui, provider=provider)
     q0, v0 = release(scenario, model)
+    settings = scenario.stop_mpc()
+    stop = None
+    if settings.enabled:  # the stop planned with the whole body (in Python: it has no C tick)
+        stop = StopMPC(controller, terrain.vertices, friction.on(terrain), settings)
     try:
         sim.reset(q0, v0)
         log = run_closed_loop(
-            controller, sim, duration, progress, engine=engine, faults=scenario.faults(), seed=scenario["scenario.seed"]
-        )
+            stop or controller, sim, duration, progress, engine=engine, faults=scenario.faults(),
+            seed=scenario["scenario.seed"],
+        )  # fmt: skip
     finally:
         sim.close()
-    return ScenarioRun(copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, q0, v0)
+    return ScenarioRun(
+        copy.deepcopy(scenario), engine, model, terrain, friction, controller, log, q0, v0,
+        stop_mpc=stop.report() if stop is not None else None,
+    )  # fmt: skip

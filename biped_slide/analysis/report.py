@@ -108,6 +108,8 @@ def simulate(
     write_log(cols, out, meta)
     (out / "scenario.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n")
+    if run.stop_mpc is not None:
+        (out / "stop_mpc.json").write_text(json.dumps(run.stop_mpc, indent=2, default=_json_default) + "\n")
     write_figures(cols, out, f"{scenario.name} ({engine})")
     title = f"{scenario.name} ({engine})"
     if video:

@@ -244,6 +244,25 @@ class ControllerConfig:
     backend: str = "auto"
 
 
+def settings_from_keys(cls: type, table: str, values: Mapping[str, Any], what: str) -> Any:
+    """A dataclass ``cls`` from a scenario's flat keys ``<table>.<field>``; absent keys keep their default.
+
+    ``what`` names the keys in the error for a key that is no field of ``cls``.
+
+    Raises
+    ------
+    BipedSlideError
+        Naming the unknown keys and the known ones.
+    """
+    names = {f.name for f in fields(cls)}
+    prefix = f"{table}."
+    given = {k.removeprefix(prefix): v for k, v in values.items() if k.startswith(prefix)}
+    unknown = sorted(set(given) - names)
+    if unknown:
+        raise BipedSlideError(f"unknown {what} key(s) {[prefix + u for u in unknown]}; they are {sorted(names)}")
+    return cls(**given)
+
+
 def default_path(name: str) -> Path:
     """Path of a shipped parameter file (``sliding``, ``standing``, ``controller`` or ``departures``)."""
     return Path(str(resources.files("biped_slide.config") / f"{name}.toml"))

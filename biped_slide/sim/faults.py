@@ -37,6 +37,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pinocchio as pin
 
+from biped_slide.config import settings_from_keys
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import BipedModel
 
@@ -79,12 +80,7 @@ class FaultConfig:
     @classmethod
     def from_values(cls, values: dict[str, object]) -> FaultConfig:
         """From a scenario's flat keys (``faults.<name>``); absent keys keep their default."""
-        names = {f.name for f in fields(cls)}
-        given = {k.removeprefix("faults."): v for k, v in values.items() if k.startswith("faults.")}
-        unknown = sorted(set(given) - names)
-        if unknown:
-            raise BipedSlideError(f"unknown fault key(s) {['faults.' + u for u in unknown]}; they are {sorted(names)}")
-        return cls(**given)
+        return settings_from_keys(cls, "faults", values, "fault")
 
     @property
     def sensors_faulty(self) -> bool:

@@ -109,6 +109,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
         row.update({k: _cell(v) for k, v in sorted(scenario.controller_overrides.items())})
         row.update({k: _cell(v) for k, v in metrics.items() if k not in NONDETERMINISTIC and k not in _IDENTITY})
         row["final_mode"] = str(cols["mode"][-1]) if len(cols["mode"]) else None
+        if run.stop_mpc is not None:  # the receding-horizon stop's plans; their wall times are the machine's
+            for key, value in run.stop_mpc.items():
+                (timing if "wall" in key else row)[f"stop_mpc_{key}"] = _cell(value)
         row["log_sha256"] = log_digest(cols)
         row["error"] = None
         row["traceback"] = None
