@@ -221,21 +221,22 @@ class PlanTracker:
         p = self.problem
         p.g[:] = 0.0
         p.g[:nq] = -self._weights * target
-        A = np.zeros((nq + 2, nq + na + 2))
+        A, b, C = p.A, p.b, p.C  # refilled in place each tick
+        A[:] = 0.0
         A[:nq, :nq] = m.mass_matrix(q)
         A[:nq, nq : nq + na] = -self.B
         A[:nq, nq + na] = -(J.T @ t_hat)
         A[:nq, nq + na + 1] = -(J.T @ n_hat)
-        b = np.zeros(nq + 2)
+        b[:] = 0.0
         b[:nq] = -(m.coriolis_vector(q, v) + m.gravity_vector(q))
-        C = np.zeros((2, nq + na + 2))
-        lo, hi = np.full(2, -1e20), np.full(2, 1e20)
+        C[:] = 0.0
         speed = float(t_hat @ (J_c @ v))
         if sliding:
             A[nq, :nq] = n_hat @ J_c
             b[nq] = -(n_hat @ drift_c)
             A[nq + 1, nq + na] = 1.0
             A[nq + 1, nq + na + 1] = (1.0 if speed >= 0.0 else -1.0) * mu
+            p.u[:] = 1e20  # no cone rows: the force is on its edge
         else:
             centre_v = J_c @ v
             for row, d in ((nq, t_hat), (nq + 1, n_hat)):
@@ -243,8 +244,7 @@ class PlanTracker:
                 b[row] = -(d @ drift_c) - 20.0 * (d @ centre_v)
             C[0, nq + na], C[0, nq + na + 1] = 1.0, -mu  # F_t - mu F_n <= 0
             C[1, nq + na], C[1, nq + na + 1] = -1.0, -mu  # -F_t - mu F_n <= 0
-            hi[:] = 0.0
-        p.A[:], p.b[:], p.C[:], p.l[:], p.u[:] = A, b, C, lo, hi
+            p.u[:] = 0.0
         solution = self.solver.solve(p)
         if not solution.ok or not np.all(np.isfinite(solution.x)):
             return None
@@ -312,28 +312,24 @@ class StopMPC:
         """No C tick: the loop runs in Python."""
         return None
 
-    def _problem(self, q: np.ndarray, v: np.ndarray, slide_knots: int) -> StopProblem:
-        x = float(self.model.contact_point(q)[0])
-        angle = _profile_angle(self.ground, x)
+    def _problem(self, q: np.ndarray, v: np.ndarray, slide_knots: int, angle: float, mu: float) -> StopProblem:
         c = self.config
         return StopProblem(
-            q0=q, v0=v, slope=angle, mu=float(self.friction(x)), slide_knots=slide_knots, stick_knots=c.stance_knots,
+            q0=q, v0=v, slope=angle, mu=mu, slide_knots=slide_knots, stick_knots=c.stance_knots,
             ground=None if self._straight else self.ground, settle_weight=c.settle_weight,
         )  # fmt: skip
 
-    def _plan(self, q: np.ndarray, v: np.ndarray, t: float, speed: float) -> bool:
+    def _plan(self, q: np.ndarray, v: np.ndarray, t: float, speed: float, angle: float, mu: float) -> bool:
         c = self.config
         n1 = c.slide_knots if self._first_stop is None and abs(speed) > c.slide_plan_speed else 0
-        guess = None
-        if self.plan is not None:
-            guess = resampled_guess(self.plan, self._plan_time(t), n1, c.stance_knots)
         start = time.perf_counter()
-        plan = plan_stop(self.model, self._problem(q, v, n1), max_iter=c.max_iter if guess else 6 * c.max_iter,
-                         guess=guess)  # fmt: skip
-        if not plan.found and n1:  # a foot at a crawl may stop at once: IPOPT finds that without a slide
-            guess = resampled_guess(self.plan, self._plan_time(t), 0, c.stance_knots) if self.plan else None
-            plan = plan_stop(self.model, self._problem(q, v, 0), max_iter=c.max_iter if guess else 6 * c.max_iter,
-                             guess=guess)  # fmt: skip
+        # a foot at a crawl may stop at once: IPOPT finds that without a slide, so a plan with one is retried without
+        for knots in (n1, 0) if n1 else (0,):
+            guess = resampled_guess(self.plan, self._plan_time(t), knots, c.stance_knots) if self.plan else None
+            max_iter = c.max_iter if guess is not None else 6 * c.max_iter
+            plan = plan_stop(self.model, self._problem(q, v, knots, angle, mu), max_iter=max_iter, guess=guess)
+            if plan.found:
+                break
         self.summary["plan_wall_s"].append(time.perf_counter() - start)
         self.summary["plans"] += 1
         self._last_plan = t
@@ -361,7 +357,7 @@ class StopMPC:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return tau, record
         x = float(self.model.contact_point(q)[0])
-        angle = _profile_angle(self.ground, x)
+        angle, mu = _profile_angle(self.ground, x), float(self.friction(x))
         speed = float(np.array([math.cos(angle), math.sin(angle)]) @ (self.model.contact_point_jacobian(q) @ v))
         sliding = self._first_stop is None and abs(speed) > self.config.stop_speed
         if not sliding and self._first_stop is None:
@@ -370,7 +366,7 @@ class StopMPC:
                 self._origin = t - self.plan.slide_time_s
         if self.state == "waiting":
             self.summary["start_s"] = t
-            found = self._plan(q, v, t, speed)
+            found = self._plan(q, v, t, speed, angle, mu)
             self.summary["first_plan_found"] = found
             if not found:
                 self.state = "done"
@@ -378,7 +374,7 @@ class StopMPC:
                 return tau, record
             self.state = "tracking"
         elif t - self._last_plan >= self.config.replan_period - 1e-9:
-            self._plan(q, v, t, speed)
+            self._plan(q, v, t, speed, angle, mu)
         c = self.config
         if self._first_stop is not None and t - self._first_stop >= c.settle_time:
             still = abs(q[N_BASE]) < math.radians(c.still_torso_deg) and float(np.linalg.norm(v)) < c.still_speed
@@ -387,7 +383,7 @@ class StopMPC:
                 self.summary["end_s"] = t
                 return tau, record
         reference = _reference(self.plan, self._plan_time(t))
-        tracked = self.tracker.torque(q, v, reference, angle, float(self.friction(x)), sliding)
+        tracked = self.tracker.torque(q, v, reference, angle, mu, sliding)
         if tracked is None:
             self.summary["tracker_failures"] += 1
             return tau, record
