@@ -163,3 +163,27 @@ def test_a_non_finite_problem_is_a_failure_not_nan(problems) -> None:
         p.b[0] = np.nan
         sol = make_solver(name, p).solve(p)
         assert not sol.ok and sol.status == "non_finite_qp"
+
+
+def test_a_polish_on_a_row_the_iterate_left_just_inside_its_bound_is_refined_to_the_solution() -> None:
+    """min (x0 - 1)^2 + (x1 - 1)^2 with x0 + x1 = 2 and x0 <= 1.5: the solution (1, 1) leaves the row inactive.
+    An iterate 1e-8 short of the bound makes the polish take the row as active and return a feasible point
+    that is not the solution (its multiplier has the wrong sign); the refinement drops the row and returns (1, 1)
+    with the row's multiplier 0, whatever the iterate's last digits."""
+    from biped_slide.controller import kkt
+
+    lib = kkt.library()
+    if lib is None:
+        pytest.skip("no C compiler for the KKT helper")
+    f = np.asfortranarray
+    p = QPProblem(H=f(2.0 * np.eye(2)), g=np.array([-2.0, -2.0]), A=f([[1.0, 1.0]]), b=np.array([2.0]),
+                  C=f([[1.0, 0.0]]), l=np.array([-1e20]), u=np.array([1.5]), lower=np.full(2, -1e20),
+                  upper=np.full(2, 1e20))  # fmt: skip
+    helper = kkt.KKTHelper(lib, p)
+    x = np.array([1.5 - 1e-8, 0.5 + 1e-8])
+    assert helper.polish(x, 1e-7)  # accepted: feasible and near the iterate
+    assert np.allclose(helper.x, [1.5, 0.5]) and helper.duals[1] < 0.0  # at the upper bound, a multiplier < 0
+    assert helper.refine(1e-7)
+    assert np.allclose(helper.x, [1.0, 1.0], atol=1e-12) and helper.duals[1] == 0.0 and helper.active[0] == 0
+    assert helper.polish(np.array([1.0, 1.0]), 1e-7) and helper.refine(1e-7)  # an optimal set stays as it is
+    assert np.allclose(helper.x, [1.0, 1.0], atol=1e-12)

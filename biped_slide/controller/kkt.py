@@ -101,3 +101,27 @@ class KKTHelper:
     def hot(self, tol: float) -> bool:
         """Re-solve on the last polish's active set; True when it is the QP's exact solution."""
         return self._lib.bs_kkt_hot(*self.args, tol) == 0
+
+    def refine(self, tol: float) -> bool:
+        """After a :meth:`polish`, make its active set optimal; True when the set is, with its solution in place.
+
+        The polish takes the rows within ``tol`` of a bound at the solver's iterate; a row that the iterate
+        leaves just inside ``tol`` without being active gives a feasible point that is not the QP's solution
+        (its multiplier has the wrong sign), and which rows those are depends on the iterate's last digits.
+        Each round solves the set (:meth:`hot`'s test) and drops the active rows whose multiplier has the wrong
+        sign, until every multiplier has the right sign at a feasible point (a KKT point: the QP's exact
+        solution, the same whatever the iterate); False when a set is singular or its point infeasible.
+        """
+        n_eq = int(self.dims[1])
+        for _ in range(len(self.active) + 1):
+            code = self._lib.bs_kkt_hot(*self.args, tol)
+            if code == 0:
+                return True
+            if code != 4:  # singular or not finite
+                return False
+            z = self.duals[n_eq:]  # the inequality rows' multipliers, then the box's: the order of active
+            wrong = ((self.active == 1) & (z > 0.0)) | ((self.active == 2) & (z < 0.0))
+            if not wrong.any():  # right-signed multipliers: a KKT point if feasible (hot also asks inactive rows
+                return bool(self.stats[0] <= 1e-8 and self.stats[1] <= 1e-8)  # tol inside, which is stricter)
+            self.active[wrong] = 0
+        return False

@@ -330,7 +330,7 @@ class ProxSuiteSolver:
         self._polished = False
         if status == "PROXQP_SOLVED" and np.isfinite(x).all():
             if self.polish and self._kkt is not None:
-                if self._kkt.polish(x, ACTIVE_TOL):
+                if self._kkt.polish(x, ACTIVE_TOL) and self._kkt.refine(ACTIVE_TOL):
                     self._polished = True
                     return self._from_helper(p, status, iterations)
             elif self.polish:
