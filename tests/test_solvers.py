@@ -187,3 +187,28 @@ def test_a_polish_on_a_row_the_iterate_left_just_inside_its_bound_is_refined_to_
     assert np.allclose(helper.x, [1.0, 1.0], atol=1e-12) and helper.duals[1] == 0.0 and helper.active[0] == 0
     assert helper.polish(np.array([1.0, 1.0]), 1e-7) and helper.refine(1e-7)  # an optimal set stays as it is
     assert np.allclose(helper.x, [1.0, 1.0], atol=1e-12)
+
+
+def test_the_numpy_polish_refines_its_active_set_as_the_compiled_one_does() -> None:
+    """The QP above: an iterate 1e-8 short of x0 <= 1.5 puts the row in the first active set, whose point (1.5, 0.5)
+    is feasible but has the row's multiplier below 0; the NumPy polish drops the row as the compiled refinement
+    does and returns the solution (1, 1), with every multiplier of the right sign."""
+    f = np.asfortranarray
+    p = QPProblem(H=f(2.0 * np.eye(2)), g=np.array([-2.0, -2.0]), A=f([[1.0, 1.0]]), b=np.array([2.0]),
+                  C=f([[1.0, 0.0]]), l=np.array([-1e20]), u=np.array([1.5]), lower=np.full(2, -1e20),
+                  upper=np.full(2, 1e20))  # fmt: skip
+    sol = polish_numpy(p, np.array([1.5 - 1e-8, 0.5 + 1e-8]))
+    assert sol is not None and sol.ok
+    np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=1e-12)
+    assert sol.z[0] == 0.0 and sol.dual_residual < 1e-12
+    # -x0 >= -1.5, the same row held at its lower side
+    lower_side = dataclasses.replace(p, C=f([[-1.0, 0.0]]), l=np.array([-1.5]), u=np.array([1e20]))
+    sol = polish_numpy(lower_side, np.array([1.5 - 1e-8, 0.5 + 1e-8]))
+    assert sol is not None
+    np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=1e-12)
+    no_rows = {"C": np.zeros((0, 2), order="F"), "l": np.zeros(0), "u": np.zeros(0)}
+    bound = dataclasses.replace(p, **no_rows, upper=np.array([1.5, 1e20]))  # the same bound as a box bound
+    sol = polish_numpy(bound, np.array([1.5 - 1e-8, 0.5 + 1e-8]))
+    assert sol is not None
+    np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=1e-12)
+    assert sol.z_box[0] == 0.0

@@ -107,26 +107,12 @@ class QPSolver(Protocol):
 
 
 # ----------------------------------------------------------------- polish
-def polish_numpy(problem: QPProblem, x: np.ndarray, tol: float = ACTIVE_TOL) -> QPSolution | None:
-    """Re-solve on x's active set with LAPACK: the exact KKT solution, bit-for-bit reproducible.
-
-    An iterative solver's answer depends, at the 1e-12 level, on things such
-    as the alignment of its buffers, so two identical runs could drift apart
-    in closed loop.  Solving the equality-constrained KKT system of the
-    active constraints (``dgesv``) gives the same bits for the same inputs
-    and satisfies the active rows to machine precision.  Returns None (keep
-    the solver's x) if the polished point is not feasible or not near x.
-    ``kkt.c`` is the compiled twin of this function.
-    """
-    p = problem
+def _solve_active_set(
+    p: QPProblem, rows: list[int], rows_hi: list[bool], box: list[int], box_hi: list[bool]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The KKT solve of one active set (``dgesv``): x, y, and the multipliers z, z_box (0 off the set); None if
+    singular or not finite.  A row or bound is held at its upper side where ``*_hi`` says so, else its lower."""
     n, n_eq = p.n, p.n_eq
-    cx = p.C @ x
-    act_lo = cx - p.l < tol
-    act_hi = p.u - cx < tol
-    box_lo = x - p.lower < tol
-    box_hi = p.upper - x < tol
-    rows = [i for i in range(p.n_in) if act_lo[i] or act_hi[i]]
-    box = [i for i in range(n) if box_lo[i] or box_hi[i]]
     m = n + n_eq + len(rows) + len(box)
     K = np.zeros((m, m), order="F")
     rhs = np.zeros(m)
@@ -136,30 +122,73 @@ def polish_numpy(problem: QPProblem, x: np.ndarray, tol: float = ACTIVE_TOL) -> 
     K[:n, n:k] = p.A.T
     rhs[:n] = -p.g
     rhs[n:k] = p.b
-    for i in rows:
+    for i, hi in zip(rows, rows_hi, strict=True):
         K[k, :n] = p.C[i]
         K[:n, k] = p.C[i]
-        rhs[k] = p.l[i] if act_lo[i] else p.u[i]
+        rhs[k] = p.u[i] if hi else p.l[i]
         k += 1
-    for i in box:
+    for i, hi in zip(box, box_hi, strict=True):
         K[k, i] = K[i, k] = 1.0
-        rhs[k] = p.lower[i] if box_lo[i] else p.upper[i]
+        rhs[k] = p.upper[i] if hi else p.lower[i]
         k += 1
     _, _, sol, info = lapack.dgesv(K, rhs)
-    if info != 0:
+    if info != 0 or not np.isfinite(sol[:n]).all():
         return None
-    xp = sol[:n]
-    if not np.isfinite(xp).all():
-        return None
-    eq_res, viol = p.residuals(xp)
-    if eq_res > 1e-8 or viol > 1e-8 or np.abs(xp - x).max() > 1e-4 * (1.0 + np.abs(x).max()):
-        return None
-    y = sol[n : n + n_eq].copy()
     z = np.zeros(p.n_in)
     z[rows] = sol[n + n_eq : n + n_eq + len(rows)]
     z_box = np.zeros(n)
     z_box[box] = sol[n + n_eq + len(rows) :]
-    return QPSolution(True, "", xp.copy(), 0, eq_res, viol, y, z, z_box, p.dual_residual(xp, y, z, z_box))
+    return sol[:n].copy(), sol[n : n + n_eq].copy(), z, z_box
+
+
+def polish_numpy(problem: QPProblem, x: np.ndarray, tol: float = ACTIVE_TOL) -> QPSolution | None:
+    """Re-solve on x's active set with LAPACK, refined until optimal: the exact solution, bit-for-bit reproducible.
+
+    An iterative solver's answer depends, at the 1e-12 level, on things such
+    as the alignment of its buffers, so two identical runs could drift apart
+    in closed loop.  Solving the equality-constrained KKT system of the
+    active constraints (``dgesv``) gives the same bits for the same inputs
+    and satisfies the active rows to machine precision.  The active set is
+    the rows within ``tol`` of a bound at x; a row that x leaves just inside
+    ``tol`` without being active gives a feasible point that is not the QP's
+    solution (its multiplier has the wrong sign, for H x + g + C^T z = 0:
+    z <= 0 at a lower bound, z >= 0 at an upper one), so such rows are
+    dropped and the set solved again until every multiplier has the right
+    sign.  Returns None (keep the solver's x) if the first polished point is
+    not feasible or not near x, or a refined one is not feasible.
+    ``kkt.c`` (``bs_kkt_polish``, then :meth:`~biped_slide.controller.kkt.KKTHelper.refine`)
+    is the compiled twin of this function.
+    """
+    p = problem
+    cx = p.C @ x
+    act_lo = cx - p.l < tol
+    act_hi = ~act_lo & (p.u - cx < tol)
+    box_lo = x - p.lower < tol
+    box_hi = ~box_lo & (p.upper - x < tol)
+    rows = [i for i in range(p.n_in) if act_lo[i] or act_hi[i]]
+    box = [i for i in range(p.n) if box_lo[i] or box_hi[i]]
+    solved = _solve_active_set(p, rows, [bool(act_hi[i]) for i in rows], box, [bool(box_hi[i]) for i in box])
+    if solved is None:
+        return None
+    xp = solved[0]
+    eq_res, viol = p.residuals(xp)
+    if eq_res > 1e-8 or viol > 1e-8 or np.abs(xp - x).max() > 1e-4 * (1.0 + np.abs(x).max()):
+        return None
+    for _ in range(len(rows) + len(box) + 1):
+        xp, y, z, z_box = solved
+        wrong_rows = {i for i in rows if (z[i] < 0.0 if act_hi[i] else z[i] > 0.0)}
+        wrong_box = {i for i in box if (z_box[i] < 0.0 if box_hi[i] else z_box[i] > 0.0)}
+        if not wrong_rows and not wrong_box:
+            eq_res, viol = p.residuals(xp)
+            if eq_res > 1e-8 or viol > 1e-8:
+                return None
+            return QPSolution(True, "", xp, 0, eq_res, viol, y, z, z_box, p.dual_residual(xp, y, z, z_box))
+        rows = [i for i in rows if i not in wrong_rows]
+        box = [i for i in box if i not in wrong_box]
+        solved = _solve_active_set(p, rows, [bool(act_hi[i]) for i in rows], box, [bool(box_hi[i]) for i in box])
+        if solved is None:
+            return None
+    return None
 
 
 # -------------------------------------------------------------- ProxSuite
