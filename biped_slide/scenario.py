@@ -507,7 +507,7 @@ def run_scenario(
     settings = scenario.stop_mpc()
     stop = None
     if settings.enabled:  # the stop planned with the whole body (in Python: it has no C tick)
-        stop = StopMPC(controller, terrain.vertices, friction.on(terrain), settings)
+        stop = StopMPC(controller, terrain, friction.on(terrain), settings)
     try:
         sim.reset(q0, v0)
         log = run_closed_loop(

@@ -27,6 +27,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from biped_slide.conventions import N_BASE
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import BipedModel
 
-__all__ = ["PlanTracker", "StopMPC", "StopMPCConfig", "resampled_guess"]
+__all__ = ["GroundProfile", "PlanTracker", "StopMPC", "StopMPCConfig", "resampled_guess"]
 
 
 @dataclass(frozen=True)
@@ -164,11 +165,17 @@ def resampled_guess(plan: StopPlan, elapsed: float, slide_knots: int, stance_kno
     )
 
 
-def _profile_angle(ground: np.ndarray, x: float) -> float:
-    """The angle of the piecewise-linear profile at x, rad (its end pieces continued beyond the ends)."""
-    k = int(np.clip(np.searchsorted(ground[:, 0], x, side="right") - 1, 0, len(ground) - 2))
-    dx, dz = ground[k + 1] - ground[k]
-    return math.atan2(dz, dx)
+class GroundProfile(Protocol):
+    """The ground as the stop reads it (a simulation's terrain has both): its profile and its angle."""
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """The piecewise-linear profile's vertices (x, z), m, x increasing."""
+        ...
+
+    def slope_angle(self, x: float) -> float:
+        """The ground's angle at x, rad (positive uphill)."""
+        ...
 
 
 class PlanTracker:
@@ -272,8 +279,8 @@ class StopMPC:
     ----------
     controller : BalanceController
         The balance controller.
-    ground : numpy.ndarray
-        The ground's profile, vertices (x, z), m.
+    ground : GroundProfile
+        The ground: its profile's vertices and its angle at a point (a scenario's terrain).
     friction : callable
         mu(x): the ground's friction at the contact point's x.
     config : StopMPCConfig
@@ -282,21 +289,22 @@ class StopMPC:
     def __init__(
         self,
         controller: BalanceController,
-        ground: np.ndarray,
+        ground: GroundProfile,
         friction: Callable[[float], float],
         config: StopMPCConfig,
     ) -> None:
-        ground = np.asarray(ground, dtype=float)
-        if ground.ndim != 2 or ground.shape[1] != 2 or len(ground) < 2 or np.any(np.diff(ground[:, 0]) <= 0.0):
+        vertices = np.asarray(ground.vertices, dtype=float)
+        if vertices.ndim != 2 or vertices.shape[1] != 2 or len(vertices) < 2 or np.any(np.diff(vertices[:, 0]) <= 0.0):
             raise BipedSlideError(
-                f"stop_mpc: the ground must be (n >= 2, 2) vertices with x increasing, got {ground!r}"
+                f"stop_mpc: the ground must be (n >= 2, 2) vertices with x increasing, got {vertices!r}"
             )
         self.controller = controller
         self.model: BipedModel = controller.model
         self.dt = controller.dt
         self.tau_max = controller.tau_max
-        self.ground = ground
-        self._straight = bool(np.allclose(np.diff(np.diff(ground[:, 1]) / np.diff(ground[:, 0])), 0.0))
+        self.ground = vertices
+        self.slope_angle = ground.slope_angle
+        self._straight = bool(np.allclose(np.diff(np.diff(vertices[:, 1]) / np.diff(vertices[:, 0])), 0.0))
         self.friction = friction
         self.config = config
         self.tracker = PlanTracker(self.model, config.kp, config.kd)
@@ -357,7 +365,7 @@ class StopMPC:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return tau, record
         x = float(self.model.contact_point(q)[0])
-        angle, mu = _profile_angle(self.ground, x), float(self.friction(x))
+        angle, mu = float(self.slope_angle(x)), float(self.friction(x))
         speed = float(np.array([math.cos(angle), math.sin(angle)]) @ (self.model.contact_point_jacobian(q) @ v))
         sliding = self._first_stop is None and abs(speed) > self.config.stop_speed
         if not sliding and self._first_stop is None:
