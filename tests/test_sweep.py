@@ -10,6 +10,7 @@ case against its row's log digest; the Ray table against the local one.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import tomllib
@@ -27,7 +28,7 @@ from biped_slide.sweep.driver import run_sweep
 from biped_slide.sweep.expand import RunTask, expand, run_id
 from biped_slide.sweep.journal import Journal
 from biped_slide.sweep.outputs import axis_cells, wilson_interval
-from biped_slide.sweep.run import outcome, run_task, toml_value
+from biped_slide.sweep.run import outcome, run_task, task_scenario, toml_value
 from biped_slide.sweep.spec import SuccessRule, SweepSpecError, check_keys, load_spec, sweep_names
 
 G = 9.81
@@ -225,6 +226,21 @@ def test_shipped_specs_load_and_the_envelope_covers_what_it_must() -> None:
     assert max(abs(f) for f in values["faults.push_force"]) > 9.0
     env.random = {k: v for k, v in env.random.items() if not k.startswith("faults.")}
     check_keys(env)  # every other key checks against the scenario today
+
+
+def test_the_envelope_below_6_degrees_is_the_envelope_on_gentler_slopes_with_samples_of_its_own() -> None:
+    env, held = load_spec("envelope", validate=False), load_spec("envelope-held", validate=False)
+    assert held.name == "envelope-held" and held.seed != env.seed
+    for field in ("scenarios", "engines", "samples", "constraints", "fixed", "grid", "duration", "success", "heatmaps"):
+        assert getattr(held, field) == getattr(env, field), field
+    assert {k: v for k, v in held.random.items() if k != "terrain.slope_deg"} == {
+        k: v for k, v in env.random.items() if k != "terrain.slope_deg"
+    }
+    tasks = expand(held)
+    slopes = [t.overrides["terrain.slope_deg"] for t in tasks]
+    assert max(map(abs, slopes)) <= 6.0 and min(slopes) < -5.8 and max(slopes) > 5.8 and slopes.count(0.0) > 50
+    ids = {t.run_id for t in expand(env)}
+    assert not ids & {t.run_id for t in tasks}  # none of its runs is one of the envelope's
 
 
 @pytest.mark.parametrize(
@@ -617,3 +633,18 @@ def test_the_quick_sweep_gives_the_same_table_locally_and_on_ray(tmp_path: Path)
     assert pq.read_table(tmp_path / "local" / "runs.parquet").equals(pq.read_table(tmp_path / "ray" / "runs.parquet"))
     pids = {r["pid"] for r in _csv_rows(tmp_path / "ray" / "timings.csv")}
     assert len(pids) >= 1 and str(__import__("os").getpid()) not in pids  # the runs ran in Ray's workers
+
+
+def test_the_scenario_of_one_run_is_the_one_its_command_repeats() -> None:
+    """task_scenario: the task's keys, the duration of its rule (the predicted stop plus settle_s), the extra keys."""
+    spec = load_spec("envelope-held")
+    task = expand(spec, samples=1)[0]
+    scenario, prediction = task_scenario(task)
+    assert prediction is not None
+    assert scenario["scenario.duration"] == prediction.t_stop_s + spec.duration.settle_s
+    assert all(scenario[k] == v for k, v in task.overrides.items())
+    cone, again = task_scenario(task, {"controller.friction.slid_mu": 0.0})
+    assert again == prediction and cone.controller_overrides["controller.friction.slid_mu"] == 0.0
+    fixed = dataclasses.replace(task, duration={"predicted": False})
+    plain, none = task_scenario(fixed)
+    assert none is None and plain["scenario.duration"] == load_scenario("trapezoid")["scenario.duration"]

@@ -24,6 +24,7 @@ _EXPORTS: dict[str, str] = {
     "RunTask": "biped_slide.sweep.expand",
     "expand": "biped_slide.sweep.expand",
     "run_task": "biped_slide.sweep.run",
+    "task_scenario": "biped_slide.sweep.run",
     "outcome": "biped_slide.sweep.run",
     "simulate_command": "biped_slide.sweep.run",
     "BACKENDS": "biped_slide.sweep.backends",

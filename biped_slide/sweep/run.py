@@ -24,9 +24,9 @@ from typing import Any
 
 from biped_slide.analysis.log import log_columns
 from biped_slide.analysis.metrics import compute_metrics
-from biped_slide.analysis.prediction import mu_star_jump, predict_scenario_stop, stop_margin_deg
+from biped_slide.analysis.prediction import StopPrediction, mu_star_jump, predict_scenario_stop, stop_margin_deg
 from biped_slide.analysis.report import log_digest
-from biped_slide.scenario import load_scenario, run_scenario
+from biped_slide.scenario import Scenario, load_scenario, run_scenario
 from biped_slide.sweep.expand import RunTask
 from biped_slide.sweep.spec import SuccessRule
 
@@ -78,6 +78,30 @@ def _cell(value: Any) -> Any:
     return json.dumps(value, sort_keys=True, default=lambda x: x.item() if hasattr(x, "item") else str(x))
 
 
+def task_scenario(task: RunTask, overrides: dict[str, Any] | None = None) -> tuple[Scenario, StopPrediction | None]:
+    """The scenario one run of a sweep runs, and the stop prediction its duration came from (None without one).
+
+    Parameters
+    ----------
+    task : RunTask
+    overrides : dict, optional
+        Keys set over the task's own (a controller key, say), before the prediction.
+
+    Returns
+    -------
+    scenario : Scenario
+        With a predicted duration rule, ``scenario.duration`` is the predicted stop plus ``settle_s``.
+    prediction : StopPrediction or None
+    """
+    values = {**task.overrides, **(overrides or {})}
+    scenario = load_scenario(task.scenario, overrides=values)
+    if not task.duration.get("predicted", False):
+        return scenario, None
+    prediction = predict_scenario_stop(scenario, cap_s=task.duration["cap_s"])
+    values["scenario.duration"] = prediction.t_stop_s + task.duration["settle_s"]
+    return load_scenario(task.scenario, overrides=values), prediction
+
+
 def run_task(task: RunTask) -> dict[str, Any]:
     """Run one task; return ``{"run_id", "row", "timing"}`` (a failure row on any exception).
 
@@ -90,17 +114,15 @@ def run_task(task: RunTask) -> dict[str, Any]:
     row.update({k: _cell(v) for k, v in overrides.items()})
     timing: dict[str, Any] = {"run_id": task.run_id, "engine": task.engine, "pid": os.getpid()}
     try:
-        scenario = load_scenario(task.scenario, overrides=overrides)
-        if task.duration.get("predicted", False):
-            prediction = predict_scenario_stop(scenario, cap_s=task.duration["cap_s"])
+        scenario, prediction = task_scenario(task)
+        if prediction is not None:
             row["predicted_stop_s"] = prediction.t_stop_s
             row["predicted_slid_back"] = prediction.slid_back
             row["predicted_capped"] = prediction.capped
             terrain, friction = scenario.terrain(), scenario.friction()
             row["mu_star_jump"] = mu_star_jump(terrain, friction, prediction)
             row["stop_margin_deg"] = stop_margin_deg(terrain, friction, prediction)
-            overrides["scenario.duration"] = prediction.t_stop_s + task.duration["settle_s"]
-            scenario = load_scenario(task.scenario, overrides=overrides)
+            overrides["scenario.duration"] = scenario["scenario.duration"]
         row["command"] = simulate_command(task.scenario, task.engine, overrides)
         run = run_scenario(scenario, task.engine)
         cols = log_columns(run.log, run.scenario, run.model)
