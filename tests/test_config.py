@@ -82,7 +82,7 @@ def test_departures_are_named_and_applied_over_the_tables_only(tmp_path: Path) -
 
     def get(config, key):
         node = config
-        for part in key.split("."):
+        for part in key.removeprefix("controller.").split("."):
             node = getattr(node, part)
         return node
 

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from biped_slide.config import load_config
+from biped_slide.config import ConfigError, load_config
 from biped_slide.controller import BalanceController, Mode
-from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.friction import FrictionEstimator, ModeSwitch, standing_friction
+from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.pd import saturated_pd
 from biped_slide.controller.torso import equilibrium_offset, torso_recovery_coefficient
 from biped_slide.convergence import Contact, ConvergenceEquation
@@ -212,7 +213,7 @@ def slide_log(model: BipedModel) -> RunLog:
 
 
 @pytest.mark.slow
-def test_slide_from_release_posture_stops_and_stays_balanced(slide_log: RunLog) -> None:
+def test_slide_from_release_posture_stops_and_stays_balanced(model: BipedModel, slide_log: RunLog) -> None:
     log = slide_log
     assert log.fall_reason is None and len(log.records) == 7000
     mode = log.column("mode")
@@ -222,10 +223,15 @@ def test_slide_from_release_posture_stops_and_stays_balanced(slide_log: RunLog) 
     t_stand = log.t[i_stand]
     assert 3.0 < t_stand < 3.8
     assert np.all(mode[i_stand:] == "standing")
-    # the switch comes as the foot speed falls below stop_speed; within 50 ms it has stuck, and stays stuck
+    # the switch comes as the foot speed falls below stop_speed; standing after the slide, the QP may ask for
+    # more friction than the ground's 0.15 (the cone of controller.friction.slid_mu, 0.225), and the foot creeps
+    # by under a millimetre, well under the slip speed, before it sticks within 0.3 s and stays stuck
     speeds = np.abs(log.column("foot_speed")[i_stand:])
     assert speeds[0] < load_config().switch.stop_speed
-    assert np.max(speeds[50:]) < 1e-5
+    assert np.max(speeds) < 0.2 * load_config().switch.slip_speed
+    assert np.max(speeds[300:]) < 1e-5
+    creep = [model.contact_point(qk)[0] for qk in log.q[i_stand:]]
+    assert np.ptp(creep) < 1e-3
     foot_x = np.array([qk[0] for qk in log.q[i_stand + 50 :]])  # any slip would move the hip with the foot
     assert np.ptp(foot_x) < 0.2  # the robot stands where it stopped (hip sway only)
     theta = np.degrees(log.theta)
@@ -321,3 +327,21 @@ def test_stopping_mode_uses_standing_equation_with_sliding_contact(model: BipedM
     assert rec.mode == "stopping" and rec.switched and rec.qp_ok
     assert rec.U == pytest.approx(-model.com_relative(q)[0], abs=1e-12)  # U_st = -x_com, Eq. (19)
     assert rec.fx_pred == pytest.approx(-rec.mu_used * rec.fy_pred, abs=1e-9)  # sliding contact
+
+
+def test_the_standing_cone_takes_slid_mu_once_the_ground_is_read(model: BipedModel) -> None:
+    """Eq. (51)'s cone: friction_margin mu_0 on ground not yet read (a robot that starts standing, Section 4.3), and
+    friction_margin slid_mu once the foot has slid (the ground's friction estimated); slid_mu 0 is mu_0 always."""
+    fr = load_config().friction
+    assert standing_friction(fr, False) == pytest.approx(0.9 * 0.15)
+    assert standing_friction(fr, True) == pytest.approx(0.9 * 0.25)
+    paper = load_config(departures=False).friction
+    assert paper.slid_mu == 0.0 and standing_friction(paper, True) == standing_friction(paper, False)
+    ground = GroundEstimate(load_config().ground, 1e-3)
+    assert not ground.read
+    ground.update(0.1, 0.0, 0.15, True)  # slower than slope_speed: nothing is read
+    assert not ground.read
+    ground.update(1.0, 0.0, 0.15, True)
+    assert ground.read and ground.mu == pytest.approx(0.15)
+    with pytest.raises(ConfigError, match=r"controller\.friction\.slid_mu"):
+        load_config(overrides={"controller.friction.slid_mu": -0.1})

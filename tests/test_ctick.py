@@ -62,7 +62,7 @@ class _PD(ctypes.Structure):
 
 
 class _Friction(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("mu_0", "mu_abs_max", "friction_margin", "fy_min", "alpha")]
+    _fields_ = [(k, D) for k in ("mu_0", "mu_abs_max", "friction_margin", "fy_min", "alpha", "slid_mu")]
 
 
 class _Switch(ctypes.Structure):
@@ -164,7 +164,7 @@ def test_friction_update_is_the_python_twin(tick_lib, model, config) -> None:
     for time_constant in (0.005, 0.0):
         params = dataclasses.replace(config.friction, time_constant=time_constant)
         py = FrictionEstimator(params, model.total_mass, model.gravity, 1e-3)
-        c = _Friction(params.mu_0, params.mu_abs_max, params.friction_margin, py.fy_min, py.alpha)
+        c = _Friction(params.mu_0, params.mu_abs_max, params.friction_margin, py.fy_min, py.alpha, params.slid_mu)
         mu, valid = D(py.mu), ctypes.c_int(0)
         fx, fy = _specials(rng, 400, 60.0), rng.normal(50.0, 60.0, 400)
         for a, b in zip(fx, fy, strict=True):

@@ -16,7 +16,7 @@ from biped_slide.controller.torso import torso_recovery_coefficient
 from biped_slide.description import load_description
 from biped_slide.scenario import load_scenario, run_scenario
 from biped_slide.sweep.expand import expand
-from biped_slide.sweep.run import outcome, run_task
+from biped_slide.sweep.run import outcome, run_task, task_scenario
 from biped_slide.sweep.spec import load_spec
 
 ENGINES = ("reference", "pybullet")
@@ -137,7 +137,8 @@ def test_after_a_stop_on_a_10_degree_uphill_the_torso_is_back_within_the_run() -
 
     With Table 3's gate (Eq. 21) shut by that swing's angular momentum, the recovery did not act, and PyBullet's
     run ended 8.8 degrees off upright, 4 s after the predicted stop; with the gate open for the return the
-    recovery commands, it ends upright.
+    recovery commands, it ends upright.  The standing cone after a slide (controller.friction.slid_mu) brings it
+    back as well, with the gate shut: the gate's counterfactual keeps Table 3's cone.
     """
     case = {
         "friction.mean": 0.22958146562924148, "release.speed": 4.508812559547415,
@@ -148,7 +149,8 @@ def test_after_a_stop_on_a_10_degree_uphill_the_torso_is_back_within_the_run() -
     }  # fmt: skip
     run, torso = _run("pybullet", **case)
     _assert_ends_upright(run, torso)
-    table3, torso3 = _run("pybullet", **case, **{"standing.torso.rho_E": 1.0, "standing.torso.delta_rho_E": 0.5})
+    gate = {"standing.torso.rho_E": 1.0, "standing.torso.delta_rho_E": 0.5, "controller.friction.slid_mu": 0.0}
+    table3, torso3 = _run("pybullet", **case, **gate)
     assert table3.log.fall_reason is None and abs(torso3[-1]) > 5.0
 
 
@@ -156,8 +158,9 @@ def test_after_a_stop_on_a_10_degree_uphill_the_torso_is_back_within_the_run() -
 def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
     """The envelope's first 12 parameter sets in both engines, those on slopes under 6 degrees: every run succeeds.
 
-    Under 6 degrees 605 of the whole envelope's 612 runs succeed (docs/controller.md); steeper slopes are
-    where most failures are.  Runs of the sweep itself (faults, pushes, predicted durations).
+    Under 6 degrees 607 of the whole envelope's 612 runs succeed, and 1024 of the 1040 of envelope-held, a sample
+    of its own (docs/controller.md); steeper slopes are where most failures are.  Runs of the sweep itself
+    (faults, pushes, predicted durations).
     """
     spec = load_spec("envelope")
     tasks = [t for t in expand(spec, samples=12) if abs(t.overrides.get("terrain.slope_deg", 0.0)) < 6.0]
@@ -169,3 +172,44 @@ def test_the_envelope_below_6_degrees_holds_in_a_sample() -> None:
         if not ok:
             failures.append(f"{cause} ({row.get('traceback') or row['command']})")
     assert not failures, failures
+
+
+#: Two PyBullet runs of the envelope below 6 degrees (docs/envelope-held/) that Table 3's standing cone loses:
+#: their sample in the sweep ``envelope-held``, and its mean friction and slope (degrees).
+_SLID_CASES = {
+    # flat, mu 0.080 with a sine of 0.069: the foot stops where mu is 0.027; the torso swings, growing to 18 degrees
+    "a low-friction stop": (416, 0.0797, 0.0),
+    # a 3.6-degree valley, mu 0.214: the foot stops on the exit slope and the torso falls forward past 90 degrees
+    "a valley's exit": (255, 0.2136, -3.59),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(_SLID_CASES))
+def test_standing_after_a_slide_the_foot_may_slip(case: str) -> None:
+    """Standing after a slide the cone of Eq. (51) takes slid_mu (0.9 x 0.25) for Table 3's ground (0.9 x 0.15).
+
+    The QP takes the foot as fixed; where the ground holds less, the foot slips towards the CoM by millimetres,
+    and the robot stands.  With Table 3's cone the valley's exit falls and the low-friction stop swings by 18
+    degrees to its end, growing; with slid_mu's, by 6 degrees over the last 2 s, shrinking (docs/controller.md,
+    "The operating envelope").
+    """
+    sample, mu, slope = _SLID_CASES[case]
+    task = next(t for t in expand(load_spec("envelope-held")) if t.sample == sample and t.engine == "pybullet")
+    assert task.overrides["friction.mean"] == pytest.approx(mu, abs=1e-4)
+    assert task.overrides["terrain.slope_deg"] == pytest.approx(slope, abs=0.01)
+
+    def run(slid_mu: float):
+        scenario, _ = task_scenario(task, {"controller.friction.slid_mu": slid_mu})
+        out = run_scenario(scenario, task.engine)
+        return out, np.degrees(out.log.theta)
+
+    shipped, torso = run(0.25)
+    _assert_ends_upright(shipped, torso)
+    standing = np.array([r.mode == "standing" for r in shipped.log.records])
+    mu_used = np.array([r.mu_used for r in shipped.log.records])
+    assert np.allclose(mu_used[standing], 0.9 * 0.25)
+    table3, torso3 = run(0.0)
+    assert np.allclose([r.mu_used for r in table3.log.records if r.mode == "standing"], 0.9 * 0.15)
+    if table3.log.fall_reason is None:  # the swing over the last 2 s: a third of Table 3's
+        assert np.max(np.abs(torso[-2000:])) < np.max(np.abs(torso3[-2000:])) / 2.5 and abs(torso3[-1]) > 5.0

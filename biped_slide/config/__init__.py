@@ -140,6 +140,11 @@ class FrictionParams:
     time_constant: float = _field(_NONNEGATIVE, "s")
     mu_abs_max: float = _field()
     friction_margin: float = _field()
+    slid_mu: float = _field(
+        _NONNEGATIVE,
+        "the standing cone's mu once the foot has slid and the ground's friction is read (0: mu_0 always)",
+        default=0.0,
+    )
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,7 @@ from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
 from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
 from biped_slide.controller.flight import LandingLaw
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
-from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
+from biped_slide.controller.friction import FrictionEstimator, ModeSwitch, standing_friction
 from biped_slide.controller.ground import GroundEstimate
 from biped_slide.controller.modes import (
     Mode,
@@ -837,7 +837,7 @@ class BalanceController:
         p = self._mode_params[mode]
         fr = cfg.friction
         sliding_contact = self._sliding_contact[mode]
-        mu_used = mu_est if sliding_contact else fr.friction_margin * fr.mu_0
+        mu_used = mu_est if sliding_contact else standing_friction(fr, self.ground.read)
         if marks is not None:
             marks.append(_ns())
 

@@ -8,6 +8,17 @@ from biped_slide.config import FrictionParams, SwitchParams
 from biped_slide.controller.modes import Mode
 
 
+def standing_friction(params: FrictionParams, ground_read: bool) -> float:
+    """The standing friction cone's coefficient of Eq. (51): friction_margin times mu_0, or times slid_mu.
+
+    ``ground_read`` says the foot has slid on this ground (its friction is read,
+    :class:`~biped_slide.controller.ground.GroundEstimate`); then ``slid_mu``, where it is set (> 0), takes the
+    place of Table 3's reference ground mu_0 (docs/controller.md, "The operating envelope").
+    """
+    mu = params.slid_mu if ground_read and params.slid_mu > 0.0 else params.mu_0
+    return params.friction_margin * mu
+
+
 class FrictionEstimator:
     """mu* = -F_x / F_y from the measured contact force (Eq. 15), filtered.
 

@@ -79,6 +79,11 @@ class GroundEstimate:
         return sliding_mu_star(self.slope, mu, -direction)
 
     @property
+    def read(self) -> bool:
+        """True once the foot has slid on this ground (its friction is estimated)."""
+        return not math.isinf(self.mu)
+
+    @property
     def can_stick(self) -> bool:
         """True when a stopped foot can stay stopped: mu >= stick_margin tan|slope|."""
         return self.mu >= self.params.stick_margin * math.tan(abs(self.slope))

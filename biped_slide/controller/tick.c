@@ -121,6 +121,12 @@ int bs_mode_switch(const bs_switch_params *p, int *mode, double *slow_since, dou
     return 0;
 }
 
+/* friction.standing_friction: friction_margin times mu_0, or times slid_mu (> 0) once the ground is read. */
+static double bs_standing_friction(const bs_friction_params *p, int ground_read)
+{
+    return p->friction_margin * (ground_read && p->slid_mu > 0.0 ? p->slid_mu : p->mu_0);
+}
+
 /* ground.GroundEstimate.update. */
 void bs_ground_update(const bs_ground_params *p, double *slope, double *mu, double foot_vx, double foot_vy,
                       double mu_star, int in_contact)
@@ -743,7 +749,7 @@ int bs_tick_step(bs_tick *s, const double *q, const double *v, const double *for
     p = &par->mode[mode];
     L = &p->qp;
     Q = &s->qp[mode];
-    mu_used = p->sliding_contact ? mu_est : par->friction.friction_margin * par->friction.mu_0;
+    mu_used = p->sliding_contact ? mu_est : bs_standing_friction(&par->friction, !isinf(s->ground_mu));
     /* the mode's convergence equation, its friction parameter blended while a slide turns (ReversalBlend) */
     mu_equation = mu_used;
     if (mode == BS_SLIDING && p->equation_friction) {

@@ -69,7 +69,7 @@ typedef struct {
 typedef struct { double rho_E, delta_rho_E, rho_U, delta_rho_U, delta_theta, delta_thetadot, beta_theta, beta_thetadot,
                  theta_ref, integral_rate, integral_max, integral_hold_time; } bs_torso_params;
 typedef struct { double kp1, delta_x, kd1, kc, kp2, delta_xdot; } bs_pd_params;
-typedef struct { double mu_0, mu_abs_max, friction_margin, fy_min, alpha; } bs_friction_params; /* fy_min [N], alpha
+typedef struct { double mu_0, mu_abs_max, friction_margin, fy_min, alpha, slid_mu; } bs_friction_params; /* fy_min [N], alpha
                  the filter's 1 - exp(-dt / T) (1 without a filter), as biped_slide.controller.friction computes them */
 typedef struct { double stop_speed, stop_time, slip_speed, stuck_time; } bs_switch_params;
 typedef struct { int enabled, pace_shift, plan_shift, capture; double duration, pace_speed, exit_duration,
