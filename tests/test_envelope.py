@@ -189,8 +189,8 @@ _SLID_CASES = {
 def test_standing_after_a_slide_the_foot_may_slip(case: str) -> None:
     """Standing after a slide the cone of Eq. (51) takes slid_mu (0.9 x 0.25) for Table 3's ground (0.9 x 0.15).
 
-    The QP takes the foot as fixed; where the ground holds less, the foot slips towards the CoM by millimetres,
-    and the robot stands.  With Table 3's cone the valley's exit falls and the low-friction stop swings by 18
+    The QP takes the foot as fixed; where the ground holds less, the foot slips by millimetres, and the robot
+    stands.  With Table 3's cone the valley's exit falls and the low-friction stop swings by 18
     degrees to its end, growing; with slid_mu's, by 6 degrees over the last 2 s, shrinking (docs/controller.md,
     "The operating envelope").
     """
