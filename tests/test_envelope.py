@@ -211,5 +211,5 @@ def test_standing_after_a_slide_the_foot_may_slip(case: str) -> None:
     assert np.allclose(mu_used[standing], 0.9 * 0.25)
     table3, torso3 = run(0.0)
     assert np.allclose([r.mu_used for r in table3.log.records if r.mode == "standing"], 0.9 * 0.15)
-    if table3.log.fall_reason is None:  # the swing over the last 2 s: a third of Table 3's
+    if table3.log.fall_reason is None:  # the swing over the last 2 s: under 40 % of Table 3's (6 against 18 degrees)
         assert np.max(np.abs(torso[-2000:])) < np.max(np.abs(torso3[-2000:])) / 2.5 and abs(torso3[-1]) > 5.0
