@@ -71,11 +71,11 @@ class GroundEstimate:
         self.slope += self.alpha * (raw - self.slope)
         s = 1.0 if foot_velocity_x > 0.0 else -1.0
         mu = max(s * math.tan(math.atan(mu_star) - self.slope), 0.0)
-        self.mu = mu if math.isinf(self.mu) else self.mu + self.alpha * (mu - self.mu)
+        self.mu = self.mu + self.alpha * (mu - self.mu) if self.read else mu
 
     def mu_star_after(self, direction: float) -> float:
         """mu* of Eq. (15) once a slide in ``direction`` (the sign of v_x) has turned: tan(gamma - s atan mu)."""
-        mu = 0.0 if math.isinf(self.mu) else self.mu
+        mu = self.mu if self.read else 0.0
         return sliding_mu_star(self.slope, mu, -direction)
 
     @property

@@ -167,7 +167,11 @@ def polish_numpy(problem: QPProblem, x: np.ndarray, tol: float = ACTIVE_TOL) -> 
     box_hi = ~box_lo & (p.upper - x < tol)
     rows = [i for i in range(p.n_in) if act_lo[i] or act_hi[i]]
     box = [i for i in range(p.n) if box_lo[i] or box_hi[i]]
-    solved = _solve_active_set(p, rows, [bool(act_hi[i]) for i in rows], box, [bool(box_hi[i]) for i in box])
+
+    def solve() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        return _solve_active_set(p, rows, [bool(act_hi[i]) for i in rows], box, [bool(box_hi[i]) for i in box])
+
+    solved = solve()
     if solved is None:
         return None
     xp = solved[0]
@@ -185,7 +189,7 @@ def polish_numpy(problem: QPProblem, x: np.ndarray, tol: float = ACTIVE_TOL) -> 
             return QPSolution(True, "", xp, 0, eq_res, viol, y, z, z_box, p.dual_residual(xp, y, z, z_box))
         rows = [i for i in rows if i not in wrong_rows]
         box = [i for i in box if i not in wrong_box]
-        solved = _solve_active_set(p, rows, [bool(act_hi[i]) for i in rows], box, [bool(box_hi[i]) for i in box])
+        solved = solve()
         if solved is None:
             return None
     return None

@@ -100,23 +100,14 @@ class StopMPCConfig:
             least = 2 if name == "stance_knots" else 1
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise BipedSlideError(f"stop_mpc.{name} must be an integer >= {least}, got {value!r}")
-        for name in ("replan_period", "kp", "kd", "still_speed", "still_torso_deg", "max_stance", "stop_speed",
-                     "slide_plan_speed"):  # fmt: skip
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise BipedSlideError(f"stop_mpc.{name} must be a positive number, got {value!r}")
-        for name in ("settle_weight", "settle_time"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (math.isfinite(value) and value >= 0)
-            ):
-                raise BipedSlideError(f"stop_mpc.{name} must be a number >= 0, got {value!r}")
+        positive = ("replan_period", "kp", "kd", "still_speed", "still_torso_deg", "max_stance", "stop_speed",
+                    "slide_plan_speed")  # fmt: skip
+        for name in (*positive, "settle_weight", "settle_time"):
+            value, strict = getattr(self, name), name in positive
+            number = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+            if not (number and (value > 0 if strict else value >= 0)):
+                kind = "a positive number" if strict else "a number >= 0"
+                raise BipedSlideError(f"stop_mpc.{name} must be {kind}, got {value!r}")
 
     @classmethod
     def from_values(cls, values: dict[str, object]) -> StopMPCConfig:
