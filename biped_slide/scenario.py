@@ -377,6 +377,41 @@ class ScenarioRun:
         """Wall-clock time of the simulation loop, s."""
         return self.log.wall_time_s
 
+    @property
+    def tick_backend(self) -> str:
+        """Where the controller's tick ran: ``"c"`` or ``"python"`` (its ``backend``)."""
+        return self.controller.backend
+
+    @property
+    def loop(self) -> str:
+        """Which loop ran the ticks: ``"c"`` (the engine's, in compiled code) or ``"python"`` (the runner's)."""
+        return self.log.loop
+
+    @property
+    def loop_reason(self) -> str:
+        """Why not the loop in C; ``""`` when it was (:func:`~biped_slide.sim.runner.native_loop_reason`)."""
+        return self.log.loop_reason
+
+    def execution(self) -> dict[str, str]:
+        """What ran, for a run's files: the tick backend and why not C, how the C tick is called, the loop and why.
+
+        Returns
+        -------
+        dict of str
+            ``tick_backend`` (``"c"`` or ``"python"``), ``tick_backend_reason``
+            (``""`` for C), ``c_binding`` (``"extension"``, ``"ctypes (...)"``, or
+            ``""`` without a C tick), ``loop`` (``"c"`` or ``"python"``) and
+            ``loop_reason`` (``""`` for C).
+        """
+        c = self.controller
+        return {
+            "tick_backend": c.backend,
+            "tick_backend_reason": c.backend_reason,
+            "c_binding": c.c_binding,
+            "loop": self.log.loop,
+            "loop_reason": self.log.loop_reason,
+        }
+
 
 def release(scenario: Scenario, model: BipedModel) -> tuple[np.ndarray, np.ndarray]:
     """The release state (q, v) of Sections 4.1-4.3.

@@ -424,8 +424,9 @@ def test_closed_loops_agree_for_half_a_second(model, case) -> None:
 
 
 #: Metrics that are not the physics: the solver's largest iteration count (an integer that a rounding-level
-#: change of one tick's QP can move, 16 against 9 on the trapezoid) and the timings.
-NOT_PHYSICS = ("qp_proxsuite_iterations_max", "realtime_factor", "wall_time_s")
+#: change of one tick's QP can move, 16 against 9 on the trapezoid), the timings, and the loop that ran (the
+#: compiled backend's in C, the Python backend's in Python).
+NOT_PHYSICS = ("qp_proxsuite_iterations_max", "realtime_factor", "wall_time_s", "loop")
 
 
 def _three_digits(x: object) -> object:

@@ -530,6 +530,9 @@ def test_the_tables_hold_every_parameter_and_metric_in_parquet_and_csv(tiny) -> 
         if p["final_torso_deg"] is not None:
             assert float(r["final_torso_deg"]) == p["final_torso_deg"]  # exact: floats written by repr
     assert table.schema.field("success").type == "bool" and table.schema.field("qp_failures").type == "int64"
+    assert table.column_names[3:5] == ["tick_backend", "loop"]  # what ran, beside the engine
+    for r in rows:  # a run that raised before its loop has neither
+        assert (r["tick_backend"] in ("c", "python") and r["loop"] in ("c", "python")) != bool(r["error"])
     timings = _csv_rows(tiny["out"] / "timings.csv")
     assert [t["run_id"] for t in timings] == [r["run_id"] for r in rows]
     assert all(float(t["wall_time_s"]) > 0 for t, r in zip(timings, rows, strict=True) if not r["error"])
@@ -555,6 +558,19 @@ def test_the_summary_holds_the_interval_causes_worst_cases_and_maps(tiny) -> Non
     assert sum(ok for row in cells["succeeded_runs"]["pybullet"] for ok, _ in row) == k
     with Image.open(out / cells["file"]) as im:
         assert im.size[0] > 100 and im.size[1] > 100
+    ran = [r for r in rows if not r["error"]]
+    assert sum(summary["ran_with"]["pybullet"].values()) == len(ran) == 2
+    assert "Runs per tick backend and loop: pybullet: " in text
+
+
+@pytest.mark.parametrize("folder", ["envelope", "envelope-held"])
+def test_the_committed_summaries_still_read(folder: str) -> None:
+    """docs/<folder>/summary.json gives its summary.md again (a summary without ``ran_with`` too)."""
+    from biped_slide.sweep.outputs import summary_markdown
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / folder
+    summary = json.loads((docs / "summary.json").read_text())
+    assert summary_markdown(summary) == (docs / "summary.md").read_text()
 
 
 def _worst_run(tiny) -> tuple[list[str], dict[str, str]]:

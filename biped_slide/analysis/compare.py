@@ -5,7 +5,8 @@ simulate`` (``metrics.json``, ``log.npz``, ``scenario.json``), for example
 the same experiment with the paper's equation and with a researcher's, and
 writes into its output folder:
 
-* ``compare.md``: what each run was (scenario, engine, equations, robot),
+* ``compare.md``: what each run was (scenario, engine, equations, robot,
+  the controller's tick backend and the loop that ran),
   every metric both have, each run's value and the difference B - A;
 * ``compare_<signal>.png``: the equilibrium variable U and its target, E,
   the torso angle and F_y of both runs over time.
@@ -24,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from biped_slide.analysis.log import read_log
+from biped_slide.analysis.metrics import TEXT_KEYS
 from biped_slide.errors import BipedSlideError
 from biped_slide.files import prepare_output_dir
 
@@ -67,6 +69,7 @@ def _what(run: dict[str, Any]) -> dict[str, Any]:
         "robot": _setting(meta, "robot.description") or "point_foot_biped",
         "sliding.equation": _setting(meta, "sliding.equation") or "sliding",
         "standing.equation": _setting(meta, "standing.equation") or "standing",
+        **{key: run["metrics"].get(key) or meta.get(key) or "n/a" for key in TEXT_KEYS},  # n/a: an older run
     }
 
 
@@ -104,7 +107,7 @@ def compare(a: Path, b: Path, out: Path, labels: tuple[str, str] = ("A", "B")) -
         lines.append(f"| {key} | {what[0][key]} | {what[1][key]} |")
     lines += ["", "## Metrics", "", f"| metric | {la} | {lb} | {lb} - {la} |", "|---|---|---|---|"]
     ma, mb = (r["metrics"] for r in runs)
-    skip = {"scenario", "engine", "log_sha256", "mode_switches", "section"}
+    skip = {"scenario", "engine", "log_sha256", "mode_switches", "section", *TEXT_KEYS}  # the last: in the table above
     for key in [k for k in ma if k in mb and k not in skip]:
         x, y = ma[key], mb[key]
         nx, ny = _number(x), _number(y)

@@ -36,6 +36,12 @@ docs/experiments.md):
 * ``t_torso_upright_s``: from when |torso| stays below 1 degree;
 * ``friction_cone_violations``: ticks with |F_x| > mu F_y (+1e-6 N);
   ``foot_slip_m``: the largest horizontal travel of the contact point.
+
+Two keys are text, not measurements: ``tick_backend``, where the
+controller's tick ran (``"c"`` or ``"python"``), and ``loop``, which loop ran
+the ticks (``"c"``, the engine's in compiled code, or ``"python"``, the
+runner's; :class:`~biped_slide.sim.runner.RunLog`).  They say how a run was
+made, not what it measured: :data:`TEXT_KEYS`.
 """
 
 from __future__ import annotations
@@ -48,6 +54,9 @@ from biped_slide.config import ControllerConfig
 from biped_slide.scenario import Scenario
 from biped_slide.sim.runner import RunLog
 from biped_slide.sim.terrain import Terrain
+
+#: The keys of :func:`compute_metrics` that say how the run was made (text), not what it measured.
+TEXT_KEYS = ("tick_backend", "loop")
 
 
 def _first_from(mask: np.ndarray, t: np.ndarray) -> float | None:
@@ -68,7 +77,7 @@ def compute_metrics(log: RunLog, scenario: Scenario, cols: dict[str, np.ndarray]
     Parameters
     ----------
     log : RunLog
-        The run (its engine, fall reason, wall time and records).
+        The run (its engine, tick backend, loop, fall reason, wall time and records).
     scenario : Scenario
         The scenario it ran.
     cols : dict
@@ -94,6 +103,8 @@ def compute_metrics(log: RunLog, scenario: Scenario, cols: dict[str, np.ndarray]
     metrics: dict = {
         "scenario": s.name,
         "engine": log.engine,
+        "tick_backend": log.tick_backend,
+        "loop": log.loop,
         "duration_s": duration,
         "fell": log.fall_reason is not None,
         "fall_reason": log.fall_reason,

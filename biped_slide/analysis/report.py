@@ -2,7 +2,8 @@
 
 ``simulate`` writes into its folder: ``log.npz`` and ``log.csv`` (one row
 per tick, units in the column names), ``metrics.json``, ``scenario.json``
-(every resolved scenario key and the controller keys set, so the run can be repeated), the PNG figures of
+(every resolved scenario key and the controller keys set, so the run can be repeated, and what ran:
+:meth:`~biped_slide.scenario.ScenarioRun.execution`), the PNG figures of
 :mod:`biped_slide.analysis.plots` and, on request, ``video.gif`` and
 ``replay.html`` (:mod:`biped_slide.analysis.video`, :mod:`biped_slide.analysis.replay_html`).
 ``reproduce`` runs the three scenarios in each engine and writes
@@ -104,6 +105,7 @@ def simulate(
         "controller": dict(sorted(scenario.controller_overrides.items())),
         "engine": engine,
         "source": scenario.source,
+        **run.execution(),  # the tick backend and the loop that ran, and why not C where not
     }
     write_log(cols, out, meta)
     (out / "scenario.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n")
@@ -259,11 +261,14 @@ def write_report(
             unit = f" [{spec['unit']}]" if spec.get("unit") else ""
             lines.append(f"| {spec['text']}{unit} | {_fmt(spec['value'])} | " + " | ".join(cells) + " |")
         extra = ["stop_time_s", "mode_switch_time_s", "fy_min_N", "fy_max_N", "airborne_s", "realtime_factor"]
+        ran = (f"{e}: tick {_fmt(m.get('tick_backend'))}, loop {_fmt(m.get('loop'))}" for e, m in per_engine.items())
         lines += [
             "",
             "Also measured: "
             + "; ".join(f"{e}: " + ", ".join(f"{k} = {_fmt(m.get(k))}" for k in extra) for e, m in per_engine.items())
             + ".",
+            "",
+            "Ran with (the controller's tick, the loop): " + "; ".join(ran) + ".",
         ]
         agreement = agreement_table(per_engine)
         if len(per_engine) > 1 and agreement:

@@ -107,12 +107,11 @@ def bench_pybullet_loop(model: BipedModel, scenario: str, duration: float, backe
     """
     sc, ctrl, sim = _pybullet_setup(model, scenario, backend)
     try:
-        native = sim.can_run_native() and ctrl.native_tick() is not None
         log = run_closed_loop(ctrl, sim, duration, engine="pybullet")
     finally:
         sim.close()
     whole = {"realtime_factor": len(log.records) * sc["scenario.dt"] / log.wall_time_s,
-             "loop": "native" if native else "python"}  # fmt: skip
+             "loop": "native" if log.loop == "c" else "python"}  # fmt: skip
     sc, ctrl, sim = _pybullet_setup(model, scenario, backend)
     try:
         sim.physics_ns = []  # stepSimulation alone, inside each step (the Python step)

@@ -47,6 +47,15 @@ class RunLog:
         Which engine ran (``pybullet``, ``reference``, ...).
     wall_time_s : float
         Wall-clock time of the loop alone, s.
+    tick_backend : str
+        Where the controller's tick ran: ``"c"`` or ``"python"`` (:func:`tick_backend`).
+    loop : str
+        Which loop ran the ticks: ``"c"``, the engine's loop in compiled code
+        (:class:`~biped_slide.sim.native.NativeLoop`; a push's ticks run in
+        Python in between), or ``"python"``, the runner's loop over
+        ``controller.step`` and ``Engine.step``.  Empty before a run.
+    loop_reason : str
+        Why the loop was not the one in C (:func:`native_loop_reason`); ``""`` when it was.
     """
 
     records: list[TickRecord] = field(default_factory=list)
@@ -62,6 +71,9 @@ class RunLog:
     fall_reason: str | None = None
     engine: str = ""
     wall_time_s: float = 0.0
+    tick_backend: str = ""
+    loop: str = ""
+    loop_reason: str = ""
 
     def extend(self, chunk: LoopChunk, pushes: bool = False) -> None:
         """Append the ticks of a chunk an engine ran in C (with ``pushes``, no push in any of them)."""
@@ -115,11 +127,13 @@ def run_closed_loop(
     controller's C tick (:class:`~biped_slide.sim.native.NativeLoop`) does,
     the sensor faults and the torque scale included (a push's ticks run in
     Python), unless ``native`` is False; the log is the same, bit for bit.
+    The log says which loop ran (``loop``, and ``loop_reason`` when it was
+    not the one in C) and where the controller's tick ran (``tick_backend``).
     """
     faults = faults or FaultConfig()
     if faults.pushes and not hasattr(sim, "apply_external_force"):
         raise BipedSlideError(f"the engine {engine or type(sim).__name__!r} cannot push the robot (faults.push_force)")
-    log = RunLog(engine=engine)
+    log = RunLog(engine=engine, tick_backend=tick_backend(controller))
     n = round(duration / controller.dt)
     # The log keeps every tick's record; the cyclic garbage collector would walk
     # them all every few thousand allocations (ms-long pauses in a 1 kHz loop).
@@ -134,6 +148,73 @@ def run_closed_loop(
         if gc_enabled:
             gc.enable()
     return log
+
+
+def tick_backend(controller: object) -> str:
+    """Where a controller's tick runs: its ``backend`` (``"c"`` or ``"python"``).
+
+    A controller that wraps a balance controller without a ``backend`` of its
+    own (:class:`~biped_slide.controller.stop_mpc.StopMPC`, which steps it
+    every tick) has that controller's; any other controller's ``step`` is Python.
+
+    Parameters
+    ----------
+    controller : object
+        A :class:`BalanceController`, or another object with its ``step``.
+
+    Returns
+    -------
+    str
+    """
+    backend = getattr(controller, "backend", None)
+    if backend is None:
+        backend = getattr(getattr(controller, "controller", None), "backend", None)
+    return backend if isinstance(backend, str) and backend else "python"
+
+
+def native_loop_reason(controller: BalanceController, sim: Engine, native: bool = True, sensors: bool = False) -> str:
+    """Why :func:`run_closed_loop` runs its ticks in Python rather than in the engine's loop in C; ``""`` if in C.
+
+    This is the one place the runner chooses its loop.
+
+    Parameters
+    ----------
+    controller : BalanceController
+        The controller (or another object with its ``step`` and ``native_tick``).
+    sim : Engine
+        The engine.
+    native : bool
+        The ``native`` argument of :func:`run_closed_loop` (False: the loop in Python).
+    sensors : bool
+        Whether the run has sensor faults (a loop in C measures at most :data:`MAX_NQ` coordinates).
+
+    Returns
+    -------
+    str
+        The first reason that applies, or ``""`` when the loop in C runs.
+    """
+    if not native:
+        return "the loop in C was turned off (run_closed_loop with native=False)"
+    if not isinstance(sim, NativeLoop):
+        return f"the engine ({type(sim).__name__}) has no loop in C"
+    if not sim.can_run_native():
+        if getattr(sim, "backend", None) == "python":
+            return "the engine's step runs in Python (its backend 'python'), so it has no loop in C"
+        return (
+            "the engine cannot run its loop in C now (its compiled loop is not built, or a push, a friction it "
+            "does not compute, the PyBullet GUI or physics timing needs its Python step)"
+        )
+    if controller.native_tick() is None:
+        backend = getattr(controller, "backend", None)
+        if backend == "python":
+            return f"the controller's tick runs in Python ({getattr(controller, 'backend_reason', '') or 'chosen'})"
+        if backend == "c":
+            binding = getattr(controller, "c_binding", "") or "ctypes"
+            return f"the controller's C tick is called through {binding}; a loop in C needs the extension"
+        return f"the controller ({type(controller).__name__}) has no C tick"
+    if sensors and controller.model.nq > MAX_NQ:
+        return f"sensor faults on a robot of {controller.model.nq} coordinates: a loop in C measures at most {MAX_NQ}"
+    return ""
 
 
 def _tick(
@@ -181,13 +262,10 @@ def _loop(
         pusher = Pusher(faults, link=link, point=point)
     sensors = Sensors(faults, seed) if faults.sensors_faulty else None
     setup = FaultSetup(faults, sensors, faults.torque_scale * controller.tau_max)
-    if (
-        native
-        and isinstance(sim, NativeLoop)
-        and sim.can_run_native()
-        and controller.native_tick() is not None
-        and (sensors is None or controller.model.nq <= MAX_NQ)
-    ):
+    log.loop_reason = native_loop_reason(controller, sim, native, sensors is not None)
+    log.loop = "python" if log.loop_reason else "c"
+    if not log.loop_reason:
+        assert isinstance(sim, NativeLoop)
         _native_loop(controller, sim, n, log, progress, setup, pusher)
         return
     force = np.array(sim.force, dtype=float)

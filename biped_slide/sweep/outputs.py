@@ -1,17 +1,20 @@
 """A sweep's results: the runs table (Parquet, CSV), the summary (Markdown, JSON) and the success maps (PNG).
 
-* ``runs.parquet``, ``runs.csv``: one row per run, sorted by run id: the
-  outcome (``success``, ``cause``), every parameter (the overrides and every
-  resolved scenario key), every metric of ``metrics.json`` but the
-  process-dependent ones, the log digest, the ``biped-slide simulate`` line
-  that repeats the run, and for a failed run its exception and traceback.
-  The same spec and seed give the same table on any backend.
+* ``runs.parquet``, ``runs.csv``: one row per run, sorted by run id: what
+  ran (``tick_backend`` and ``loop``, each ``"c"`` or ``"python"``, see
+  :mod:`biped_slide.analysis.metrics`), the outcome (``success``,
+  ``cause``), every parameter (the overrides and every resolved scenario
+  key), every metric of ``metrics.json`` but the process-dependent ones,
+  the log digest, the ``biped-slide simulate`` line that repeats the run,
+  and for a failed run its exception and traceback.  The same spec and seed
+  give the same table on either sweep backend (local or Ray).
 * ``timings.csv``: what differs from process to process (wall time,
   real-time factor, ProxSuite's largest iteration count, the process id).
 * ``summary.md``, ``summary.json``: the success rate with its 95 % Wilson
-  score interval, overall and per engine; the causes of failure; the worst
-  cases with their command lines; the success maps; the run times; how the
-  predicted stop compares with the measured one.
+  score interval, overall and per engine; the causes of failure; the runs
+  per tick backend and loop (``ran_with``); the worst cases with their
+  command lines; the success maps; the run times; how the predicted stop
+  compares with the measured one.
 * ``heatmap_<x>__<y>.png``: the success rate per cell over two axes, one
   panel per engine; a continuous axis is cut into equal-width bins.
 """
@@ -39,6 +42,8 @@ _FIRST = (
     "run_id",
     "scenario",
     "engine",
+    "tick_backend",
+    "loop",
     "success",
     "cause",
     "fell",
@@ -234,6 +239,15 @@ def _severity(row: dict[str, Any], limit: float) -> tuple:
     )
 
 
+def _ran_with(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """How many of ``rows`` ran with each tick backend and loop (``"tick c, loop c"``: n); the runs that raised
+    before their loop, or rows without the columns (a journal of an older version), are left out."""
+    counts = Counter(
+        f"tick {r['tick_backend']}, loop {r['loop']}" for r in rows if r.get("tick_backend") and r.get("loop")
+    )
+    return dict(sorted(counts.items()))
+
+
 def _present(values) -> list[float]:
     return [v for v in values if v is not None]
 
@@ -301,6 +315,7 @@ def summarise(spec: SweepSpec, rows: list[dict[str, Any]], timings: dict[str, di
         "qp_failure_runs": {
             e: sum(1 for r in rows if r["engine"] == e and (r.get("qp_failures") or 0) > 0) for e in engines
         },
+        "ran_with": {e: _ran_with([r for r in rows if r["engine"] == e]) for e in engines},
         "worst": [
             {
                 k: r.get(k)
@@ -376,6 +391,14 @@ def summary_markdown(s: dict) -> str:
         "",
         "Runs with at least one QP failure: " + ", ".join(f"{e} {n}" for e, n in s["qp_failure_runs"].items()) + ".",
     ]
+    ran_with = {e: per for e, per in s.get("ran_with", {}).items() if per}  # absent from an older summary
+    if ran_with:
+        lines += [
+            "",
+            "Runs per tick backend and loop: "
+            + "; ".join(f"{e}: " + ", ".join(f"{n} with {k}" for k, n in per.items()) for e, per in ran_with.items())
+            + ".",
+        ]
     lines += [
         "",
         "## Worst cases",
