@@ -344,7 +344,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise BipedSlideError(f"cannot parse --cflags {args.cflags!r}: {exc}") from None
     if args.check:
-        problems = codegen.check_library(args.out, functions)
+        problems = codegen.check_library(args.out, functions, require_library=False)  # the .so is a build output
         if problems:
             print(f"{args.out}: " + "; ".join(problems), file=sys.stderr)
             return 1

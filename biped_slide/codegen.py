@@ -348,15 +348,34 @@ def _read_manifest(directory: Path) -> dict:
 
 
 def check_library(
-    directory: str | Path, functions: Sequence[ca.Function], sources: dict[str, bytes] | None = None
+    directory: str | Path,
+    functions: Sequence[ca.Function],
+    sources: dict[str, bytes] | None = None,
+    *,
+    require_library: bool = True,
 ) -> list[str]:
     """Problems that make the library in ``directory`` untrustworthy (empty if none).
 
     Compares the sources the current ``functions`` generate with the
     manifest's source hashes (stale sources), the files on disk with the
     manifest (edited sources), and the library's bytes with its recorded hash
-    (corrupt or replaced library).  ``sources`` may pass in what
-    :func:`generate_sources` already returned for ``functions``.
+    (corrupt or replaced library).
+
+    Parameters
+    ----------
+    directory : str or Path
+        Directory written by :func:`generate`.
+    functions : sequence of casadi.Function
+        What the directory must hold.
+    sources : dict, optional
+        What :func:`generate_sources` already returned for ``functions``.
+    require_library : bool
+        When True (loading), the manifest must record a library and the
+        file must match its hash.  When False (``biped-slide codegen
+        --check``, a folder kept in version control), the library is a build
+        output: a manifest without one (``--no-compile``) passes, and so does
+        a recorded library whose file is absent; a library that is present
+        must still match its hash.
     """
     directory = Path(directory)
     try:
@@ -375,11 +394,13 @@ def check_library(
             problems.append(f"{name} does not match its hash in the manifest")
     lib = manifest.get("library")
     if not lib:
-        problems.append("no compiled library recorded in the manifest")
+        if require_library:
+            problems.append("no compiled library recorded in the manifest")
     else:
         path = directory / lib["file"]
         if not path.is_file():
-            problems.append(f"library {lib['file']} is missing")
+            if require_library:
+                problems.append(f"library {lib['file']} is missing")
         elif build.sha256(path.read_bytes()) != lib["sha256"]:
             problems.append(f"library {lib['file']} does not match its hash in the manifest (corrupt)")
     return problems

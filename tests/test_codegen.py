@@ -100,10 +100,9 @@ def test_committed_codegen_folder_is_up_to_date(tmp_path: Path, functions: list[
     folder = REPO / "codegen"
     manifest = json.loads((folder / "manifest.json").read_text())
     sources = codegen.generate_sources(functions)
-    names = sorted(p.name for p in folder.iterdir() if p.name != "controller")  # codegen --controller's (test_ctick)
-    assert names == sorted([*sources, "manifest.json", codegen.library_name()]), (
-        "codegen/ must hold only what the command writes"
-    )
+    # codegen --controller's folder (test_ctick); a library built here is a build output, not kept in git.
+    names = sorted(p.name for p in folder.iterdir() if p.name not in ("controller", codegen.library_name()))
+    assert names == sorted([*sources, "manifest.json"]), "codegen/ must hold only what the command writes"
     assert manifest["functions"] == [codegen._signature(fn) for fn in functions], "codegen/ is stale: other functions"
     if manifest["casadi_version"] == ca.__version__:
         for name, data in sources.items():
