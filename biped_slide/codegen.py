@@ -35,6 +35,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import re
 import tempfile
 import warnings
 from collections.abc import Sequence
@@ -92,17 +93,109 @@ def _signature(fn: ca.Function) -> dict:
 
 
 def generate_sources(functions: Sequence[ca.Function]) -> dict[str, bytes]:
-    """C source and header text for ``functions``, by file name (in memory)."""
+    """C source and header text for ``functions``, by file name (in memory).
+
+    CasADi's text (:func:`casadi_sources`) with every unused parameter cast
+    to void (:func:`mark_unused_parameters`), so that the source compiles
+    without a warning under ``-std=c11 -Wall -Wextra -pedantic``.
+    """
     for fn in functions:
         for i in range(fn.n_out()):
             if not fn.sparsity_out(i).is_dense():
                 raise CodegenError(f"output {fn.name_out(i)!r} of {fn.name()!r} must be dense (use casadi.densify)")
+    sources = casadi_sources(functions)
+    source = f"{LIBRARY_STEM}.c"
+    sources[source] = mark_unused_parameters(sources[source].decode()).encode()
+    return sources
+
+
+def casadi_sources(functions: Sequence[ca.Function]) -> dict[str, bytes]:
+    """The C source and header exactly as CasADi's ``CodeGenerator`` writes them for ``functions`` (in memory).
+
+    :func:`generate_sources` is this with :func:`mark_unused_parameters`
+    applied to the source.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{LIBRARY_STEM}.c", {"with_header": True, "casadi_real": "double"})
         for fn in functions:
             cg.add(fn)
         cg.generate(tmp + os.sep)
         return {name: (Path(tmp) / name).read_bytes() for name in (f"{LIBRARY_STEM}.c", f"{LIBRARY_STEM}.h")}
+
+
+#: A function definition of CasADi's C: at column 0, ``... name(params) {`` with, for a one-line function, its body.
+_DEFINITION = re.compile(r"^(?P<head>[A-Za-z_][^#;{}()]*\b\w+\((?P<params>[^()]*)\)\s*\{)(?P<rest>.*)$")
+#: A declaration at the top of a generated body (``casadi_real a000, a001;``), which must stay before any statement.
+_DECLARATION = re.compile(r"^\s+(const\s+)?(casadi_real|casadi_int|int|double)\b[^=(){}]*;\s*$")
+#: The line :func:`mark_unused_parameters` adds after CasADi's opening comment.
+MARK_NOTE = "/* biped_slide.codegen: each parameter a function does not use is cast to void; nothing else changed. */\n"
+
+
+def mark_unused_parameters(source: str) -> str:
+    """CasADi's generated C with ``(void)name;`` for every parameter a function's body does not use.
+
+    CasADi gives every function the same calling convention (``arg, res,
+    iw, w, mem``) and ``*_release(int mem)``, whether or not the body uses
+    them, so ``-Wextra`` (``-Wunused-parameter``) warns about ``iw``, ``w``
+    and ``mem`` of most functions, and CasADi has no option against it.
+    This adds, to each function definition whose body never names a
+    parameter, one statement casting that parameter to void: after the
+    body's leading declarations (the code stays valid C90), or right after
+    the brace of a one-line function.  A cast to void evaluates nothing and
+    generates no code (tests/test_embedded.py compiles both texts and
+    compares the machine code), and no other character of CasADi's text
+    changes except one comment line that says so after its opening
+    comment.
+
+    Parameters
+    ----------
+    source : str
+        The C source as CasADi wrote it (:func:`casadi_sources`).
+
+    Returns
+    -------
+    str
+        The source with the casts.
+
+    Raises
+    ------
+    CodegenError
+        If a multi-line function has no closing brace at column 0 (CasADi's
+        layout changed; the text is not guessed at).
+    """
+    lines = source.splitlines(keepends=True)
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        match = _DEFINITION.match(line)
+        if match is None:
+            out.append(line)
+            i += 1
+            continue
+        names = [re.findall(r"\w+", p)[-1] for p in match["params"].split(",") if p.strip() not in ("", "void")]
+        if "}" in match["rest"]:  # a one-line function: ``... f(int x) { return x;}``
+            unused = [n for n in names if not re.search(rf"\b{n}\b", match["rest"])]
+            casts = "".join(f" (void){n};" for n in unused)
+            out.append(match["head"] + casts + match["rest"] + line[match.end("rest") :])
+            i += 1
+            continue
+        end = next((k for k in range(i + 1, len(lines)) if lines[k].rstrip("\r\n") == "}"), None)
+        if end is None:
+            raise CodegenError(f"generated C: no closing brace at column 0 for {line.strip()!r}")
+        body = lines[i + 1 : end]
+        unused = [n for n in names if not any(re.search(rf"\b{n}\b", b) for b in body)]
+        k = 0
+        while k < len(body) and _DECLARATION.match(body[k]):
+            k += 1
+        casts = ["  " + " ".join(f"(void){n};" for n in unused) + "\n"] if unused else []
+        out += [line, *body[:k], *casts, *body[k:], lines[end]]
+        i = end + 1
+    text = "".join(out)
+    close = text.find("*/\n")
+    if text.startswith("/*") and close >= 0:
+        text = text[: close + 3] + MARK_NOTE + text[close + 3 :]
+    return text
 
 
 def find_compiler(cc: str | None = None) -> str | None:

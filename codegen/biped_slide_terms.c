@@ -5,6 +5,7 @@
  *   3) user code: owned by the user
  *
  */
+/* biped_slide.codegen: each parameter a function does not use is cast to void; nothing else changed. */
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -108,6 +109,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
   casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
   casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116;
+  (void)iw; (void)w; (void)mem;
   a000=2.6899999999999999e+01;
   if (res[0]!=0) res[0][0]=a000;
   a001=0.;
@@ -2262,6 +2264,7 @@ CASADI_SYMBOL_EXPORT int model_terms_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void model_terms_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void model_terms_incref(void) {
@@ -2361,6 +2364,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
   casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
   casadi_real a120, a121, a122, a123, a124, a125;
+  (void)iw; (void)w; (void)mem;
   a000=1.5600000000000000e+01;
   a001=2.0000000000000001e-01;
   a002=1.;
@@ -3742,6 +3746,7 @@ CASADI_SYMBOL_EXPORT int sliding_terms_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void sliding_terms_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void sliding_terms_incref(void) {
@@ -3842,6 +3847,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
   casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
   casadi_real a156, a157, a158, a159, a160;
+  (void)iw; (void)w; (void)mem;
   a000=2.6899999999999999e+01;
   a001=-3.3000000000000002e-01;
   a002=1.;
@@ -5362,6 +5368,7 @@ CASADI_SYMBOL_EXPORT int standing_terms_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void standing_terms_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void standing_terms_incref(void) {
@@ -5459,6 +5466,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
   casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
   casadi_real a144, a145, a146, a147;
+  (void)iw; (void)w; (void)mem;
   a000=2.6899999999999999e+01;
   if (res[0]!=0) res[0][0]=a000;
   a001=0.;
@@ -7328,6 +7336,7 @@ CASADI_SYMBOL_EXPORT int qp_sliding_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void qp_sliding_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void qp_sliding_incref(void) {
@@ -7424,6 +7433,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
   casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
   casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  (void)iw; (void)w; (void)mem;
   a000=2.6899999999999999e+01;
   if (res[0]!=0) res[0][0]=a000;
   a001=0.;
@@ -9099,6 +9109,7 @@ CASADI_SYMBOL_EXPORT int qp_stopping_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void qp_stopping_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void qp_stopping_incref(void) {
@@ -9192,6 +9203,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
   casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
   casadi_real a144, a145, a146, a147, a148;
+  (void)iw; (void)w; (void)mem;
   a000=2.6899999999999999e+01;
   if (res[0]!=0) res[0][0]=a000;
   a001=0.;
@@ -11045,6 +11057,7 @@ CASADI_SYMBOL_EXPORT int qp_standing_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void qp_standing_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void qp_standing_incref(void) {
