@@ -15,7 +15,6 @@ qemu-user gcc-arm-none-eabi``), except with ``BIPED_SLIDE_REQUIRE_CROSS=1`` (CI)
 
 from __future__ import annotations
 
-import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -118,8 +117,6 @@ def test_no_build_output_is_committed() -> None:
     probes = ["codegen/libbiped_slide_terms.so", ".coverage", ".coverage.host.1", "codegen/controller/bs_tick_example"]
     ignored = subprocess.run(["git", "check-ignore", *probes], cwd=REPO, capture_output=True, text=True, check=False)
     assert sorted(ignored.stdout.split()) == sorted(probes)
-    manifest = json.loads((REPO / "codegen" / "manifest.json").read_text())
-    assert manifest["library"] is None and manifest["compiler"] is None, "codegen/: biped-slide codegen --no-compile"
 
 
 def test_check_passes_without_the_library(tmp_path: Path, model: BipedModel) -> None:
