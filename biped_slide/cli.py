@@ -136,9 +136,17 @@ def _build_parser() -> _Parser:
         "--controller",
         action="store_true",
         help=(
-            "write the whole controller tick as a self-contained C library instead (bs_tick.h API, the tick, its "
-            "QP solver, the baked-in parameters, the CasADi terms, an example main.c, a Makefile, manifest.json; "
-            "docs/embedded.md)"
+            "write the whole controller tick as a self-contained C library instead (bs_tick.h API, the binding, its "
+            "QP solver, the control law traced from its Python, the configured parameters, the CasADi terms, an "
+            "example main.c, a Makefile, manifest.json; docs/embedded.md)"
+        ),
+    )
+    cg.add_argument(
+        "--generated-only",
+        action="store_true",
+        help=(
+            "with --controller: write only the generated files (not the copies of the hand-written C of "
+            "biped_slide/controller; the manifest names them), as the committed codegen/controller holds"
         ),
     )
 
@@ -375,8 +383,10 @@ def _codegen_tick(args: argparse.Namespace, model) -> int:
             return 1
         print(f"{args.out}: up to date")
         return 0
+    if args.generated_only and not args.no_compile:
+        raise BipedSlideError("--generated-only writes no hand-written source: it needs --no-compile")
     manifest = generate_tick(args.out, model, config, compile=not args.no_compile, cc=args.cc, cflags=cflags,
-                             sources=sources)  # fmt: skip
+                             sources=sources, hand_written=not args.generated_only)  # fmt: skip
     built = f"library {manifest['library']['file']}" if manifest["library"] else "no library (--no-compile)"
     print(f"wrote {args.out}: the controller tick of {model.urdf_path.name} ({len(manifest['sources'])} files; "
           f"{built}; make builds the example)")  # fmt: skip

@@ -124,8 +124,7 @@ def _run(cmd: Sequence[str], cwd: Path) -> subprocess.CompletedProcess:
 # ---------------------------------------------------------------- aarch64
 def build_aarch64(work: Path, cflags: str = AARCH64_CFLAGS["gnu"], folder: Path = FOLDER) -> Path:
     """Copy ``folder`` into ``work`` and cross-compile its example with its Makefile; the example's path."""
-    for p in folder.iterdir():
-        shutil.copy(p, work / p.name)
+    tick_example.complete_folder(work, folder)
     _run(["make", f"CC={AARCH64_CC}", f"CFLAGS={cflags}"], work)
     return work / EXAMPLE
 
@@ -168,11 +167,10 @@ def build_cortex_m7(work: Path, folder: Path = FOLDER) -> M7Build:
     the object) and ``-ffunction-sections -fdata-sections``, so that the link (``--specs=nosys.specs
     -Wl,--gc-sections``) keeps only what the main reaches: ``bs_tick_init`` and ``bs_tick_step``.
     """
-    for p in folder.iterdir():
-        shutil.copy(p, work / p.name)
+    tick_example.complete_folder(work, folder)
     (work / "m7_main.c").write_text(M7_MAIN)
     per_source = [*M7_FLAGS, "-fstack-usage", "-fcallgraph-info=su", "-ffunction-sections", "-fdata-sections"]
-    sources = library_sources(folder)
+    sources = [*library_sources(folder), "bs_tick_params.c"]  # the library and the configured parameters
     procs = [subprocess.Popen([ARM_CC, *per_source, "-c", src, "-o", Path(src).with_suffix(".o").name], cwd=work,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for src in [*sources, "m7_main.c"]]  # fmt: skip

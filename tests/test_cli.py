@@ -54,7 +54,8 @@ def test_codegen_controller_honours_robot_and_set(tmp_path: Path, capsys) -> Non
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["sizes"] == {"nq": 6, "n_act": 3, "n_posture": 2} and manifest["library"] is None
     assert manifest["input_columns"][-2:] == ["fx", "fy"] and len(manifest["input_columns"]) == 1 + 12 + 2
-    assert "0.03," in (out / "bs_tick_model.c").read_text()
+    assert ".sliding_epsilon = 0.03," in (out / "bs_tick_params.c").read_text()  # the values: there only
+    assert "0.03" not in (out / "bs_tick_model.c").read_text()
     assert {"bs_tick.h", "bs_tick.c", "main.c", "Makefile"} <= {p.name for p in out.iterdir()}
     assert main([*args, "--set", "sliding.epsilon=0.03", "--check"]) == 0
     assert main([*args, "--check"]) == 1  # other parameters: stale

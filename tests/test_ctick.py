@@ -1,9 +1,10 @@
-"""The whole tick in C (biped_slide.controller.ctick): each stage against its Python twin, the C API, the backend."""
+"""The whole tick in C (biped_slide.controller.ctick): the C API, the backend against the Python tick, the example."""
 
 from __future__ import annotations
 
 import ctypes
 import dataclasses
+import json
 import math
 import subprocess
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 from biped_slide.config import load_config
 from biped_slide.controller import BalanceController, Mode
 from biped_slide.controller.ctick import (
+    HAND_WRITTEN,
     CompiledTick,
     check_tick,
     generate_tick,
@@ -21,28 +23,8 @@ from biped_slide.controller.ctick import (
     tick_sources,
 )
 from biped_slide.controller.formulation import Constraint
-from biped_slide.controller.friction import FrictionEstimator, ModeSwitch
-from biped_slide.controller.ground import GroundEstimate
-from biped_slide.controller.pd import saturated_pd, saturated_rate
-from biped_slide.controller.preview import MAP_MAX, SlopePreview
-from biped_slide.controller.rate import ParameterRate, stage_gain
-from biped_slide.controller.stopping import (
-    ReversalBlend,
-    capture_rate,
-    paced_target,
-    planned_duration,
-    shift_time,
-    should_prepare_stop,
-    time_to_stop,
-)
-from biped_slide.controller.torso import (
-    equilibrium_offset,
-    torso_angle_error,
-    torso_integral,
-    torso_recovery_coefficient,
-)
+from biped_slide.controller.preview import MAP_MAX
 from biped_slide.errors import BipedSlideError
-from biped_slide.model import BipedModel
 from biped_slide.scenario import load_scenario, run_scenario
 from tests import tick_example
 
@@ -51,302 +33,13 @@ D = ctypes.c_double
 P = ctypes.POINTER
 
 
-class _Torso(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot",
-                                 "beta_theta", "beta_thetadot", "theta_ref", "integral_rate",
-                                 "integral_max", "integral_hold_time")]  # fmt: skip
-
-
-class _PD(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")]
-
-
-class _Friction(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("mu_0", "mu_abs_max", "friction_margin", "fy_min", "alpha", "slid_mu")]
-
-
-class _Switch(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("stop_speed", "stop_time", "slip_speed", "stuck_time")]
-
-
-class _Stopping(ctypes.Structure):
-    _fields_ = [("enabled", ctypes.c_int), ("pace_shift", ctypes.c_int), ("plan_shift", ctypes.c_int),
-                ("capture", ctypes.c_int), ("duration", D), ("pace_speed", D), ("exit_duration", D),
-                ("reversal_duration", D), ("plan_rate", D), ("capture_max_rate", D),
-                ("capture_max_accel", D)]  # fmt: skip
-
-
-class _Ground(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("slope_speed", "stick_margin", "alpha", "preview_duration")]
-
-
-class _Map(ctypes.Structure):
-    _fields_ = [("n", ctypes.c_int), ("x", D * MAP_MAX), ("before", D * MAP_MAX), ("after", D * MAP_MAX)]
-
-
-class _Preview(ctypes.Structure):
-    _fields_ = [("ahead", ctypes.c_int), ("direction", D), ("mu_last", D), ("t_cross", D), ("mu_before", D)]
-
-
-class _Reversal(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("direction", "t_reversal", "mu_before", "mu_before_last")]
-
-
-class _ParameterRate(ctypes.Structure):
-    _fields_ = [(k, D) for k in ("U_prev", "U_dot_prev", "stage1", "value")]
-
-
-def _struct(cls, params, **extra):
-    return cls(*(extra[name] if name in extra else getattr(params, name) for name, _ in cls._fields_))
-
-
 @pytest.fixture(scope="module")
 def config():
     return load_config()
 
 
-@pytest.fixture(scope="module")
-def tick_lib(model: BipedModel, config) -> ctypes.CDLL:
-    path, _ = load_tick(model, config)
-    lib = ctypes.CDLL(str(path))
-    lib.bs_friction_update.restype = D
-    lib.bs_friction_update.argtypes = [P(_Friction), P(D), P(ctypes.c_int), D, D]
-    lib.bs_mode_switch.argtypes = [P(_Switch), P(ctypes.c_int), P(D), D, D, ctypes.c_int, ctypes.c_int]
-    lib.bs_time_to_stop.restype = D
-    lib.bs_time_to_stop.argtypes = [D, D]
-    lib.bs_shift_time.restype = D
-    lib.bs_shift_time.argtypes = [D, D, D, D]
-    lib.bs_planned_duration.restype = D
-    lib.bs_planned_duration.argtypes = [P(_Stopping), D, D, D]
-    lib.bs_capture_rate.argtypes = [P(_Stopping), D, D, D, D, D, D, D]
-    lib.bs_capture_rate.restype = D
-    lib.bs_should_prepare_stop.argtypes = [P(_Stopping), D, D, ctypes.c_int, D, D]
-    lib.bs_paced_target.restype = D
-    lib.bs_paced_target.argtypes = [P(_Stopping), D, D, D, D, D, D, D]
-    lib.bs_torso_coefficient.argtypes = [P(_Torso), D, D, P(D), P(D)]
-    lib.bs_equilibrium_offset.restype = D
-    lib.bs_equilibrium_offset.argtypes = [P(_Torso), D, D, D, D]
-    lib.bs_torso_angle_error.restype = D
-    lib.bs_torso_angle_error.argtypes = [P(_Torso), D]
-    lib.bs_torso_integral.restype = D
-    lib.bs_torso_integral.argtypes = [P(_Torso), D, D, D, D, D]
-    lib.bs_ground_update.argtypes = [P(_Ground), P(D), P(D), D, D, D, ctypes.c_int]
-    lib.bs_ground_can_stick.argtypes = [P(_Ground), D, D]
-    lib.bs_ground_mu_star_after.restype = D
-    lib.bs_ground_mu_star_after.argtypes = [D, D, D]
-    lib.bs_reversal_reset.argtypes = [P(_Reversal)]
-    lib.bs_reversal_update.argtypes = [P(_Stopping), P(_Reversal), D, D, D, D, D, D, ctypes.c_int, P(D)]
-    lib.bs_preview_reset.argtypes = [P(_Preview)]
-    lib.bs_preview_update.argtypes = [P(_Map), D, P(_Preview), D, D, D, D, D, P(D)]
-    lib.bs_parameter_rate_reset.argtypes = [P(_ParameterRate)]
-    lib.bs_parameter_rate_update.restype = D
-    lib.bs_parameter_rate_update.argtypes = [P(_ParameterRate), D, D, D, D, ctypes.c_int]
-    lib.bs_saturated_pd.argtypes = [P(_PD), D, D, D, P(D), P(D)]
-    lib.bs_fallback_torque.argtypes = [P(D), P(D), P(D)]
-    return lib
-
-
-def _specials(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
-    """Random numbers with zeros, infinities and NaNs among them (the stages' edge cases)."""
-    x = rng.normal(0.0, scale, n)
-    k = rng.integers(0, n, n // 10)
-    x[k] = rng.choice([0.0, math.inf, -math.inf, math.nan], len(k))
-    return x
-
-
 def _same(a: float, b: float) -> bool:
-    return (math.isnan(a) and math.isnan(b)) or a == b
-
-
-# --------------------------------------------------------------- stage twins
-def test_friction_update_is_the_python_twin(tick_lib, model, config) -> None:
-    rng = np.random.default_rng(1)
-    for time_constant in (0.005, 0.0):
-        params = dataclasses.replace(config.friction, time_constant=time_constant)
-        py = FrictionEstimator(params, model.total_mass, model.gravity, 1e-3)
-        c = _Friction(params.mu_0, params.mu_abs_max, params.friction_margin, py.fy_min, py.alpha, params.slid_mu)
-        mu, valid = D(py.mu), ctypes.c_int(0)
-        fx, fy = _specials(rng, 400, 60.0), rng.normal(50.0, 60.0, 400)
-        for a, b in zip(fx, fy, strict=True):
-            want = py.update(a, b)
-            got = tick_lib.bs_friction_update(ctypes.byref(c), ctypes.byref(mu), ctypes.byref(valid), a, b)
-            assert got == want and mu.value == py.mu and bool(valid.value) == py.valid
-
-
-def test_mode_switch_is_the_python_twin(tick_lib, config) -> None:
-    rng = np.random.default_rng(2)
-    variants = (config.switch, dataclasses.replace(config.switch, stop_time=0.002, stuck_time=0.006),
-                dataclasses.replace(config.switch, stop_time=0.003, stuck_time=0.0))  # fmt: skip
-    for p, start in ((p, start) for p in variants for start in Mode):
-        c = _struct(_Switch, p)
-        py = ModeSwitch(p, start)
-        mode, slow = ctypes.c_int(list(Mode).index(start)), D(math.nan)
-        t = 0.0
-        for _ in range(600):
-            t += 1e-3
-            speed = float(rng.choice([0.0, 0.01, 0.05, 0.15, -0.3, math.nan]))
-            prepare = bool(rng.integers(0, 2))
-            can_stick = bool(rng.random() < 0.7)
-            want = py.update(speed, t, prepare, can_stick)
-            got = tick_lib.bs_mode_switch(ctypes.byref(c), ctypes.byref(mode), ctypes.byref(slow), speed, t, prepare,
-                                          can_stick)  # fmt: skip
-            assert bool(got) == want and list(Mode)[mode.value] is py.mode
-
-
-def test_stopping_is_the_python_twin(tick_lib, config) -> None:
-    rng = np.random.default_rng(3)
-    rate = saturated_rate(config.standing.pd_U)  # the stopping phase runs the standing PD
-    for enabled in (True, False):
-        for pace_shift in (True, False):
-            for plan_shift in (True, False):
-                p = dataclasses.replace(config.stopping, enabled=enabled, pace_shift=pace_shift, plan_shift=plan_shift)
-                c = _struct(_Stopping, p, plan_rate=rate)
-                for _ in range(300):
-                    foot, decel, com, mu, y, u_ref = _specials(rng, 6, 1.0)
-                    decel = abs(decel) if rng.random() < 0.8 else decel
-                    y = abs(y) if rng.random() < 0.8 else y
-                    stopping = bool(rng.integers(0, 2))
-                    g = 9.81 if rng.random() < 0.9 else float(_specials(rng, 1, 10.0)[0])
-                    assert _same(tick_lib.bs_time_to_stop(foot, decel), time_to_stop(foot, decel))
-                    assert _same(tick_lib.bs_shift_time(mu, y, g, rate), shift_time(mu, y, g, rate))
-                    d = planned_duration(p, mu, y, g, rate)
-                    assert _same(tick_lib.bs_planned_duration(c, mu, y, g), d)
-                    assert bool(tick_lib.bs_should_prepare_stop(c, foot, decel, stopping, com, d)) == (
-                        should_prepare_stop(p, foot, decel, stopping, com, d)
-                    )
-                    assert _same(tick_lib.bs_paced_target(c, u_ref, mu, y, com, foot, decel, d),
-                                 paced_target(p, u_ref, mu, y, com, foot, decel, d))  # fmt: skip
-
-
-def test_capture_rate_is_the_python_twin(tick_lib, config) -> None:
-    """capture_rate on random slides (both directions, settled and not, non-finite inputs)."""
-    rng = np.random.default_rng(8)
-    for max_rate in (config.stopping.capture_max_rate, 0.2):
-        p = dataclasses.replace(config.stopping, capture_max_rate=max_rate)
-        c = _struct(_Stopping, p, plan_rate=saturated_rate(config.standing.pd_U), capture=1)
-        for _ in range(500):
-            x, Lc, v = _specials(rng, 3, 1.0) * (0.1, 2.0, 2.0)
-            mu = float(rng.uniform(-0.5, 0.5)) if rng.random() < 0.9 else float(_specials(rng, 1, 0.3)[0])
-            y = float(rng.uniform(0.3, 0.6)) if rng.random() < 0.95 else float(_specials(rng, 1, 0.5)[0])
-            want = capture_rate(p, x, Lc, v, mu, y, 26.9, 9.81)
-            assert _same(tick_lib.bs_capture_rate(c, x, Lc, v, mu, y, 26.9, 9.81), want)
-
-
-def test_torso_and_pd_are_the_python_twins(tick_lib, config) -> None:
-    rng = np.random.default_rng(4)
-    for mode_params in (config.sliding, config.standing):
-        torso, pd = _struct(_Torso, mode_params.torso), _struct(_PD, mode_params.pd_U)
-        for _ in range(300):
-            E, err, theta, thetadot, coef, x_ref, x, xd = _specials(rng, 8, 0.5)
-            be, bu = D(), D()
-            tick_lib.bs_torso_coefficient(torso, E, err, be, bu)
-            want = torso_recovery_coefficient(E, err, mode_params.torso)
-            assert _same(be.value, want[0]) and _same(bu.value, want[1])
-            integral = float(rng.normal(0.0, 0.01))
-            assert _same(tick_lib.bs_equilibrium_offset(torso, theta, thetadot, coef, integral),
-                         equilibrium_offset(theta, thetadot, coef, mode_params.torso, integral))  # fmt: skip
-            r, rr = D(), D()
-            tick_lib.bs_saturated_pd(pd, x_ref, x, xd, r, rr)
-            want = saturated_pd(x_ref, x, xd, mode_params.pd_U)
-            assert _same(r.value, want[0]) and _same(rr.value, want[1])
-
-
-def test_torso_integral_is_the_python_twin(tick_lib, config) -> None:
-    """torso_integral and torso_angle_error, with the paper's law (rate 0), the shipped departures' standing
-    integral, and a tight bound that the integral reaches."""
-    rng = np.random.default_rng(6)
-    standing = config.standing.torso
-    assert standing.integral_rate > 0.0  # the departures are on by default
-    tight = dataclasses.replace(standing, integral_rate=0.5, integral_max=1e-3)
-    for params in (
-        config.sliding.torso,
-        standing,
-        tight,
-        dataclasses.replace(tight, integral_hold_time=0.0 if tight.integral_hold_time else 1.0),
-    ):
-        c = _struct(_Torso, params)
-        integral_py = integral_c = 0.0
-        for _ in range(400):
-            theta, coef = _specials(rng, 2, 0.3)
-            coef = abs(coef) if rng.random() < 0.9 else coef
-            assert _same(tick_lib.bs_torso_angle_error(c, theta), torso_angle_error(theta, params))
-            thetadot = float(_specials(rng, 1, 1.0)[0])
-            integral_py = torso_integral(integral_py, theta, coef, params, 1e-3, thetadot)
-            integral_c = tick_lib.bs_torso_integral(c, integral_c, theta, coef, 1e-3, thetadot)
-            assert _same(integral_c, integral_py)
-            if not math.isfinite(integral_py):
-                integral_py = integral_c = 0.0
-    assert abs(integral_py) > 0.0
-
-
-def test_ground_estimate_is_the_python_twin(tick_lib, config) -> None:
-    """GroundEstimate.update, can_stick and mu_star_after on random foot velocities (slides up and down
-    slopes, slow and stopped feet, flights, non-finite mu*), for a filtered and an unfiltered estimate."""
-    rng = np.random.default_rng(7)
-    for time_constant in (config.ground.time_constant, 0.0):
-        params = dataclasses.replace(config.ground, time_constant=time_constant)
-        py = GroundEstimate(params, 1e-3)
-        c = _Ground(params.slope_speed, params.stick_margin, py.alpha)
-        slope, mu = D(py.slope), D(py.mu)
-        gamma = 0.0
-        for k in range(1500):
-            if k % 100 == 0:
-                gamma = float(rng.uniform(-0.3, 0.3))  # a new slope
-            speed = float(rng.choice([0.0, 0.1, 0.25, 1.0, -0.5, -3.0]))
-            vx, vy = speed * math.cos(gamma), speed * math.sin(gamma) + float(rng.normal(0.0, 0.01))
-            if rng.random() < 0.05:
-                vx = 0.0 if rng.random() < 0.5 else math.nan
-            mu_star = float(rng.normal(0.15, 0.2)) if rng.random() < 0.95 else float(rng.choice([math.nan, math.inf]))
-            contact = bool(rng.random() < 0.9)
-            py.update(vx, vy, mu_star, contact)
-            tick_lib.bs_ground_update(c, slope, mu, vx, vy, mu_star, contact)
-            assert _same(slope.value, py.slope) and _same(mu.value, py.mu), k
-            assert bool(tick_lib.bs_ground_can_stick(c, slope, mu)) == py.can_stick
-            for direction in (1.0, -2.0, 0.0, -0.0):
-                assert _same(tick_lib.bs_ground_mu_star_after(slope, mu, direction), py.mu_star_after(direction))
-        py.reset()
-        assert math.isinf(py.mu) and py.can_stick and py.mu_star_after(1.0) == math.tan(0.0)
-
-
-def test_slope_preview_is_the_python_twin(tick_lib) -> None:
-    """SlopePreview.update on slides across the kinks of random maps, both ways, turning back, stopping, with
-    the friction unknown for a while, and on random inputs; its state after every tick too."""
-    rng = np.random.default_rng(11)
-    result = D()
-    n_previewed = 0
-    for run in range(40):
-        n = int(rng.integers(0, 6))
-        xs = np.sort(rng.choice(np.linspace(-3.0, 3.0, 61), n, replace=False))
-        kinks = [(float(x), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.3, 0.3))) for x in xs]
-        D_ = float(rng.choice([0.0, 0.1, 0.25]))
-        py = SlopePreview(D_, kinks)
-        cmap = _Map(n, (D * MAP_MAX)(*[k[0] for k in kinks]), (D * MAP_MAX)(*[k[1] for k in kinks]),
-                    (D * MAP_MAX)(*[k[2] for k in kinks]))  # fmt: skip
-        state = _Preview()
-        tick_lib.bs_preview_reset(state)
-        x, v, a = float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-4.0, 4.0)), float(rng.uniform(-3.0, 3.0))
-        noisy = run % 5 == 4
-        for k in range(1500):
-            t = 1e-3 * k
-            mu_est = float(rng.normal(0.2, 0.1))
-            mu_kin = math.inf if k < 100 and run % 3 == 0 else float(rng.uniform(-0.05, 0.3))
-            if noisy:
-                x, v = _specials(rng, 2, 2.0)
-            want = py.update(t, x, v, mu_est, mu_kin)
-            got = tick_lib.bs_preview_update(cmap, D_, state, t, x, v, mu_est, mu_kin, result)
-            assert (want is not None) == bool(got), (run, k)
-            if want is not None:
-                assert _same(result.value, want), (run, k)
-                n_previewed += 1
-            ahead = -1 if py._ahead is None else py._ahead
-            t_cross = math.nan if py.t_cross is None else py.t_cross
-            same_state = (state.ahead, state.direction, state.mu_last, state.mu_before) == (
-                ahead, py._direction, py._mu_last, py._mu_before)  # fmt: skip
-            assert same_state and _same(state.t_cross, t_cross), (run, k)
-            if not noisy:
-                x += v * 1e-3
-                v += a * 1e-3
-    assert n_previewed > 2000
+    return a == b or (math.isnan(a) and math.isnan(b))
 
 
 def test_the_ground_map_is_checked_and_kept_by_a_reset(model, config) -> None:
@@ -378,89 +71,10 @@ def tick_lib_call(lib, state, n: int, x, before, after) -> int:
     return lib.bs_tick_set_ground_map(state, n, x, before, after)
 
 
-def test_reversal_blend_is_the_python_twin(tick_lib, config) -> None:
-    """ReversalBlend.update on slides that slow down, turn and speed up the other way (the foot and the CoM
-    turning a few ticks apart), on slides that stop where the foot can stay, and on random inputs; its state
-    after every tick too."""
-    rng = np.random.default_rng(8)
-    p = config.stopping
-    c = _struct(_Stopping, p, plan_rate=saturated_rate(config.standing.pd_U))
-    py, state = ReversalBlend(p), _Reversal()
-    tick_lib.bs_reversal_reset(state)
-    blended = D()
-    n_blended = 0
-    for run in range(60):
-        v0 = float(rng.uniform(0.2, 2.0)) * (1.0 if run % 2 else -1.0)
-        a = -math.copysign(float(rng.uniform(0.5, 3.0)), v0)  # against the motion
-        lag = float(rng.uniform(-0.02, 0.02))
-        stick_after = float(rng.uniform(0.0, 3.0)) if run % 3 == 0 else math.inf
-        noisy = run % 5 == 4
-        for k in range(1500):
-            t = 1e-3 * k
-            com = v0 + a * t
-            foot = v0 + a * (t + lag)
-            mu_est, mu_after = float(rng.normal(0.2, 0.05)), float(rng.normal(-0.1, 0.05))
-            can_stick = t > stick_after
-            if noisy:
-                com, foot = _specials(rng, 2, 1.0)
-                can_stick = bool(rng.random() < 0.3)
-            want = py.update(t, com, foot, -mu_est * 9.81, mu_est, mu_after, can_stick)
-            got = tick_lib.bs_reversal_update(c, state, t, com, foot, -mu_est * 9.81, mu_est, mu_after, can_stick,
-                                              blended)  # fmt: skip
-            assert (want is not None) == bool(got), (run, k)
-            if want is not None:
-                assert _same(blended.value, want), (run, k)
-                n_blended += 1
-            t_rev = math.nan if py.t_reversal is None else py.t_reversal
-            assert (state.direction, state.mu_before, state.mu_before_last) == (
-                py.direction,
-                py.mu_before,
-                py._mu_before_last,
-            ) and _same(state.t_reversal, t_rev), (run, k)
-        py.reset()
-        tick_lib.bs_reversal_reset(state)
-    assert n_blended > 1000  # the blend ran, before and after reversals
-
-
-def test_parameter_rate_is_the_python_twin(tick_lib) -> None:
-    """ParameterRate.update on smooth signals, jumps, flight restarts and random inputs with infinities and NaNs;
-    its state after every tick too."""
-    rng = np.random.default_rng(11)
-    py, state = ParameterRate(1e-3), _ParameterRate()
-    tick_lib.bs_parameter_rate_reset(state)
-    for run in range(20):
-        T = float(rng.uniform(0.002, 0.05))
-        alpha = stage_gain(T, 1e-3)
-        for k in range(500):
-            U, U_dot = 0.3 * math.sin(0.01 * k * (run + 1)) + (0.1 if k > 250 else 0.0), float(rng.normal(0.0, 1.0))
-            if run % 4 == 3:
-                U, U_dot = _specials(rng, 2, 1.0)
-            restart = bool(rng.random() < 0.1)
-            want = py.update(U, U_dot, T, restart)
-            got = tick_lib.bs_parameter_rate_update(state, alpha, 1e-3, U, U_dot, restart)
-            assert _same(got, want), (run, k)
-            assert _same(state.U_prev, py._U_prev) and _same(state.U_dot_prev, py._U_dot_prev), (run, k)
-            assert _same(state.stage1, py._stage1) and _same(state.value, py.value), (run, k)
-        py.reset()
-        tick_lib.bs_parameter_rate_reset(state)
-
-
-def test_fallback_torque_is_the_clip(tick_lib, model) -> None:
-    n = model.actuation_matrix().shape[1]
-    rng = np.random.default_rng(5)
-    tau_max = np.full(n, 150.0)
-    out = np.zeros(n)
-    for _ in range(50):
-        last = rng.normal(0.0, 200.0, n)
-        tick_lib.bs_fallback_torque(*(a.ctypes.data_as(P(D)) for a in (last, tau_max, out)))
-        np.testing.assert_array_equal(out, np.clip(last, -tau_max, tau_max))
-
-
-# --------------------------------------------------------------------- C API
 @pytest.fixture(scope="module")
 def tick(model, config) -> CompiledTick:
-    path, _ = load_tick(model, config)
-    return CompiledTick(path, model.nq, model.actuation_matrix().shape[1], len(model.posture_joints))
+    path, sources = load_tick(model, config)
+    return CompiledTick(path, sources.layouts, sources.params, model.nq, model.actuation_matrix().shape[1])
 
 
 def _recorded():
@@ -547,7 +161,7 @@ int main(void)
     double q[BS_NQ] = {0}, v[BS_NQ] = {0}, f[2] = {-15.0, 500.0}, tau[BS_NACT];
     bs_tick_record r;
     long before, k;
-    bs_tick *s = bs_tick_create();
+    bs_tick *s = bs_tick_create(&bs_tick_default_params);
     if (!s) return 3;
     before = n_alloc;
     q[BS_NBASE + 1] = -0.3;
@@ -571,7 +185,8 @@ def test_step_never_allocates(tmp_path: Path, model, config) -> None:
     generate_tick(tmp_path, model, config, compile=False)
     (tmp_path / "harness.c").write_text(NO_ALLOC_HARNESS)
     wrap = "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc"
-    sources = ["harness.c", "bs_tick.c", "bs_qp.c", "bs_kkt.c", "bs_tick_model.c", "biped_slide_terms.c"]
+    sources = ["harness.c", "bs_tick_params.c", "bs_tick.c", "bs_qp.c", "bs_kkt.c", "bs_tick_model.c",
+               "biped_slide_terms.c"]
     subprocess.run(["cc", "-O1", wrap, "-o", "harness", *sources, "-lm"], cwd=tmp_path, check=True)
     out = subprocess.run([str(tmp_path / "harness")], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["1", "0"], out  # one allocation (create), none in 2200 steps and a reset
@@ -720,38 +335,49 @@ def test_c_backend_takes_new_parameters_keeping_its_history(model) -> None:
         c.config = dataclasses.replace(c.config, sliding=dataclasses.replace(c.config.sliding, equation="standing"))
 
 
-def test_new_parameters_reach_the_python_estimators_keeping_their_state(model) -> None:
-    """A config assigned to a Python controller reaches its friction and ground estimates, the switch, the reversal
-    blend and the preview (the C tick's bs_tick_set_params replaces them all), and their state stays."""
-    ctrl = BalanceController(model, backend="python")
-    ctrl.reset(Mode.SLIDING, 0.17)
-    ctrl.ground.slope, ctrl.ground.mu = 0.1, 0.2
-    ctrl.friction.valid = True
-    cfg = ctrl.config
-    new = dataclasses.replace(
-        cfg,
-        friction=dataclasses.replace(cfg.friction, time_constant=0.02, fy_min_ratio=0.3),
-        ground=dataclasses.replace(cfg.ground, time_constant=0.05, preview_duration=0.2),
-        switch=dataclasses.replace(cfg.switch, stop_speed=0.03),
-        stopping=dataclasses.replace(cfg.stopping, reversal_duration=0.4),
-    )
-    ctrl.config = new
-    assert ctrl.friction.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.02)) and ctrl.friction.mu == 0.17
-    assert ctrl.friction.fy_min == pytest.approx(0.3 * model.total_mass * model.gravity) and ctrl.friction.valid
-    assert ctrl.ground.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.05))
-    assert (ctrl.ground.slope, ctrl.ground.mu) == (0.1, 0.2)
-    assert ctrl.switch.params == new.switch and ctrl.reversal.params == new.stopping
-    assert ctrl.preview.duration == 0.2
+def test_new_parameters_reach_the_law_keeping_its_state(model) -> None:
+    """A config assigned to a controller reaches the law's parameters at once (both backends: the C tick takes them
+    at run time, with no rebuild), and the law's state stays: the friction and ground estimates, the mode."""
+    for backend in ("python", "c"):
+        ctrl = BalanceController(model, backend=backend)
+        ctrl.reset(Mode.SLIDING, 0.17)
+        before = ctrl._ctick.path if backend == "c" else None
+        cfg = ctrl.config
+        new = dataclasses.replace(
+            cfg,
+            friction=dataclasses.replace(cfg.friction, time_constant=0.02, fy_min_ratio=0.3),
+            ground=dataclasses.replace(cfg.ground, time_constant=0.05, preview_duration=0.2),
+            switch=dataclasses.replace(cfg.switch, stop_speed=0.03),
+            stopping=dataclasses.replace(cfg.stopping, reversal_duration=0.4),
+        )
+        ctrl.config = new
+        assert ctrl._law_params.friction == new.friction and ctrl._law_params.stopping == new.stopping
+        if backend == "c":
+            assert ctrl._ctick.path == before  # the same library: the values are data
+            state = ctrl._c_layouts.state
+            values = dict(zip((f.name for f in state.fields), ctrl._ctick.law_state(), strict=False))
+            assert values["mu"] == 0.17 and values["mode"] == 0.0
+            params = ctrl._c_layouts.params
+            offsets = {f.name: f.offset for f in params.fields}
+            assert ctrl._ctick._params[offsets["friction_time_constant"]] == 0.02
+        else:
+            assert ctrl.state.mu == 0.17 and ctrl.mode is Mode.SLIDING
+        assert ctrl.friction.alpha == pytest.approx(1.0 - math.exp(-ctrl.dt / 0.02)) and ctrl.friction.mu == 0.17
 
 
 # ----------------------------------------------------------------- artefacts
 def test_committed_controller_folder_is_up_to_date(model, config) -> None:
-    """codegen/controller holds what ``biped-slide codegen --controller --no-compile --out codegen/controller``
-    writes now (sources and manifest; the example is built by make, in CI)."""
+    """codegen/controller holds what ``biped-slide codegen --controller --no-compile --generated-only --out
+    codegen/controller`` writes now: the generated files and the manifest, no copy of the hand-written C (the
+    manifest names them; the example is built by make, in CI, with them beside it)."""
     sources = tick_sources(model, config)
     folder = REPO / "codegen" / "controller"
-    assert sorted(p.name for p in folder.iterdir()) == sorted([*sources.files, "manifest.json"])
+    generated = [name for name in sources.files if name not in HAND_WRITTEN]
+    assert sorted(p.name for p in folder.iterdir() if p.suffix not in (".so", ".o")) == sorted(
+        [*generated, "manifest.json"])  # fmt: skip
     assert check_tick(folder, sources, require_library=False) == []
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["omitted"] == {name: f"biped_slide/controller/{src}" for name, src in HAND_WRITTEN.items()}
 
 
 def test_tick_manifest_detects_stale_and_edited_sources(tmp_path: Path, model, config) -> None:

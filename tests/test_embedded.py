@@ -76,8 +76,12 @@ def test_mark_unused_parameters_casts_only_what_a_body_does_not_name() -> None:
 
 
 def test_every_committed_source_compiles_without_a_warning(tmp_path: Path) -> None:
+    """The committed tick's sources (the generated ones of codegen/controller with the hand-written ones its
+    manifest names) and the committed terms compile under -std=c11 -Wall -Wextra -pedantic -Werror."""
     gcc = _gcc()
-    folder = REPO / "codegen" / "controller"
+    folder = tmp_path / "controller"
+    folder.mkdir()
+    tick_example.complete_folder(folder)
     sources = [*sorted(folder.glob("*.c")), REPO / "codegen" / f"{codegen.LIBRARY_STEM}.c"]
     assert {p.name for p in sources} >= {"main.c", *cross_build.library_sources(folder)}
     procs = [subprocess.Popen([gcc, *STRICT, "-O2", "-c", str(src), "-o", str(tmp_path / f"{k}.o")], cwd=src.parent,
@@ -85,7 +89,7 @@ def test_every_committed_source_compiles_without_a_warning(tmp_path: Path) -> No
              for k, src in enumerate(sources)]  # fmt: skip
     for src, proc in zip(sources, procs, strict=True):
         printed = proc.communicate()[0]
-        assert proc.returncode == 0 and not printed, f"{src.relative_to(REPO)}:\n{printed}"
+        assert proc.returncode == 0 and not printed, f"{src.name}:\n{printed}"
 
 
 @pytest.mark.slow  # compiles the generated terms twice at -O2

@@ -12,7 +12,6 @@ import pytest
 
 from biped_slide.config import ConfigError, FlightParams, load_config
 from biped_slide.controller import BalanceController, Mode
-from biped_slide.controller.ctick import load_tick
 from biped_slide.controller.flight import LandingLaw, flight_task_map, height_reference, landing_torque
 from biped_slide.equations import resolve_mode_equations
 from biped_slide.model import N_BASE, BipedModel
@@ -151,34 +150,6 @@ def test_in_flight_the_controller_uses_the_law_or_zero(model: BipedModel, backen
         py = BalanceController(model, dataclasses.replace(base, backend="python"), mode=Mode.SLIDING)
         tau_py, _ = _flight_tick(py, model, q, v, 0.0)
         np.testing.assert_allclose(taus[True], tau_py, atol=1e-9)
-
-
-def test_bs_flight_torque_is_the_python_twin(model: BipedModel, sliding) -> None:
-    path, _ = load_tick(model, load_config())
-    lib = ctypes.CDLL(str(path))
-    lib.bs_flight_torque.restype = ctypes.c_int
-    lib.bs_flight_torque.argtypes = [P(D), P(D), P(ctypes.c_int), P(D), D, P(D), D, P(D), P(D), P(D)]
-    B = model.actuation_matrix()
-    actuated = np.array(model.actuated, dtype=np.int32)
-    tau_max = np.array([150.0, 150.0])
-    rng = np.random.default_rng(13)
-    for q, v in random_states(9, 20):
-        terms, eq = model.terms(q, v), sliding(q, v, float(rng.uniform(-0.3, 0.4)))
-        A, b = flight_task_map(terms, eq, B)
-        target = rng.normal(0.0, 20.0, 2)
-        want = landing_torque(A, b, target, tau_max)
-        Dm = np.asfortranarray(terms.D)
-        h = terms.Cv + terms.G
-        row = np.ascontiguousarray(eq.task_row, dtype=float)
-        Jc = np.asfortranarray(terms.J_com_rel)  # 2 x n_posture, column-major as in the C tick
-        out = np.zeros(2)
-        rc = lib.bs_flight_torque(Dm.ctypes.data_as(P(D)), h.ctypes.data_as(P(D)),
-                                  actuated.ctypes.data_as(P(ctypes.c_int)), row.ctypes.data_as(P(D)),
-                                  float(eq.task_drift), Jc.ctypes.data_as(P(D)), float(terms.com_rel_drift[1]),
-                                  target.ctypes.data_as(P(D)), tau_max.ctypes.data_as(P(D)),
-                                  out.ctypes.data_as(P(D)))  # fmt: skip
-        assert rc == 0
-        np.testing.assert_allclose(out, want, rtol=1e-9, atol=1e-9)
 
 
 def test_flight_settings_are_checked() -> None:

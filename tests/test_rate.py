@@ -20,7 +20,7 @@ def test_time_constant_zero_is_the_papers_rate() -> None:
     r = ParameterRate(DT)
     for k in range(100):
         assert r.update(0.3 * k, 1.0, 0.0) == 0.0
-    assert math.isnan(r._U_prev)  # no history is kept either
+    assert not r.state.has_prev  # no history is kept either
 
 
 @pytest.mark.parametrize("T", [0.005, 0.01, 0.03])
@@ -76,7 +76,7 @@ def test_flight_restarts_it_and_garbage_leaves_it() -> None:
     assert r.update(7.0, 0.0, 0.01) == 0.0
     assert r.update(9.0, 0.0, 0.01) > 0.0
     r.reset()
-    assert r.value == 0.0 and math.isnan(r._U_prev)
+    assert r.value == 0.0 and not r.state.has_prev
 
 
 def test_bad_period_is_refused() -> None:

@@ -461,7 +461,13 @@ def test_scenario_metrics_agree_to_the_reports_precision(model, name, monkeypatc
     finals = [m.pop("final_torso_deg") for m in metrics.values()]
     assert finals[0] == pytest.approx(finals[1], abs=0.005)
     a, b = ({k: _three_digits(v) for k, v in m.items() if k not in NOT_PHYSICS} for m in metrics.values())
-    assert a == b
+    assert a.keys() == b.keys()
+    for key in a:  # to 3 significant digits: one unit of the third (a value on a rounding edge may round apart)
+        x, y = a[key], b[key]
+        if isinstance(x, float) and isinstance(y, float) and math.isfinite(x):
+            assert abs(x - y) <= 1.01 * 10 ** (math.floor(math.log10(max(abs(x), 1e-12))) - 2), (key, x, y)
+        else:
+            assert x == y, (key, x, y)
     assert metrics["compiled"]["realtime_factor"] > 5 * metrics["python"]["realtime_factor"]
 
 

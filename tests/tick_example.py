@@ -22,11 +22,22 @@ DATA = REPO / "tests" / "data"
 TOLERANCE = 1e-9
 
 
-def build_example(work: Path, folder: Path = FOLDER) -> Path:
-    """Copy ``folder`` into ``work``, run ``make`` there; the example's path."""
+def complete_folder(work: Path, folder: Path = FOLDER) -> None:
+    """Copy ``folder`` into ``work`` with the hand-written files its manifest omits (``--generated-only``: the
+    committed folder holds each generated file once, the hand-written C stays in biped_slide/controller)."""
+    import json
+
     for p in folder.iterdir():
         shutil.copy(p, work / p.name)
-    proc = subprocess.run(["make"], cwd=work, capture_output=True, text=True, check=False)
+    omitted = json.loads((folder / "manifest.json").read_text()).get("omitted") or {}
+    for name, source in omitted.items():
+        shutil.copy(REPO / source, work / name)
+
+
+def build_example(work: Path, folder: Path = FOLDER, make_args: tuple[str, ...] = ()) -> Path:
+    """Copy ``folder`` into ``work`` (:func:`complete_folder`), run ``make`` there; the example's path."""
+    complete_folder(work, folder)
+    proc = subprocess.run(["make", *make_args], cwd=work, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"make failed in {work}: {proc.stderr.strip()}")
     return work / "bs_tick_example"

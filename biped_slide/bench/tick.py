@@ -13,9 +13,9 @@ from biped_slide.controller.balance import STAGE_MARKS
 from biped_slide.model import BipedModel
 from biped_slide.terms import TermProvider
 
-#: The stages reported: the marks of ``step`` (:data:`~biped_slide.controller.balance.STAGE_MARKS`),
-#: with the friction estimate and switch and the torso recovery binned together.
-STAGES = ("model_terms", "convergence_terms", "friction_torso", "pd", "qp_assembly", "qp_solve", "output")
+#: The stages reported: the marks of ``step`` (:data:`~biped_slide.controller.balance.STAGE_MARKS`): the law up
+#: to the QP (friction estimate, switch, equation, torso recovery, PDs: ``law_targets``) is one call.
+STAGES = STAGE_MARKS
 
 
 def staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[int]]) -> np.ndarray:
@@ -24,7 +24,7 @@ def staged_step(ctrl: BalanceController, q, v, force, t, acc: dict[str, list[int
     tau, _ = ctrl.step(q, v, force, t, marks=marks)
     d = dict(zip(STAGE_MARKS, np.diff(marks).tolist(), strict=True))
     for key in STAGES:
-        acc[key].append(d["friction_switch"] + d["torso"] if key == "friction_torso" else d[key])
+        acc[key].append(d[key])
     return tau
 
 

@@ -247,6 +247,9 @@ class ControllerConfig:
     solver: SolverParams
     contact: ContactParams = ContactParams()
     backend: str = "auto"
+    #: ``controller.stages``: stages of the control law replaced by reference, stage name -> ``module:function``
+    #: (biped_slide.controller.law.DEFAULT_STAGES names them; both backends run the replacement).
+    stages: dict[str, str] = field(default_factory=dict)
 
 
 def settings_from_keys(cls: type, table: str, values: Mapping[str, Any], what: str) -> Any:
@@ -406,7 +409,7 @@ def _mode(data: dict, where: str) -> ModeParams:
 
 
 #: Tables whose keys are the user's own (an equation's parameters): an override may add one.
-OPEN_TABLES = ("sliding.parameters", "standing.parameters")
+OPEN_TABLES = ("sliding.parameters", "standing.parameters", "controller.stages")
 
 
 def apply_overrides(tree: dict[str, dict], overrides: dict[str, Any]) -> None:
@@ -519,12 +522,17 @@ def load_config(
     apply_overrides(tree, changes)
     apply_overrides(tree, overrides or {})
     ctrl = {"backend": "auto", **tree["controller"]}
+    ctrl.setdefault("stages", {})
     _check_keys(
         ctrl,
-        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver", "contact"],
+        ["backend", "departures", "limits", "friction", "switch", "stopping", "ground", "flight", "solver", "contact",
+         "stages"],
         f"controller ({paths['controller']})",
-        optional=("departures", "contact"),
-    )
+        optional=("departures", "contact", "stages"),
+    )  # fmt: skip
+    stages = ctrl["stages"]
+    if not isinstance(stages, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in stages.items()):
+        raise ConfigError(f"controller.stages must be a table of stage = 'module:function', got {stages!r}")
     backend = ctrl["backend"]
     if not isinstance(backend, str) or backend not in BACKEND_NAMES:
         raise ConfigError(f"controller.backend must be one of {list(BACKEND_NAMES)}, got {backend!r}")
@@ -540,6 +548,7 @@ def load_config(
         solver=_build(SolverParams, ctrl["solver"], "controller.solver"),
         contact=_build(ContactParams, ctrl.get("contact", {}), "controller.contact"),
         backend=backend,
+        stages={str(k): v.strip() for k, v in stages.items()},
     )
     if config.stopping.exit_duration <= config.stopping.duration:  # no hysteresis: the mode flips every tick
         raise ConfigError(

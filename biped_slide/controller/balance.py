@@ -56,11 +56,23 @@ from biped_slide.controller.compiled_qp import (
 )
 from biped_slide.controller.ctick import MODES as C_MODES
 from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
-from biped_slide.controller.ctick import CompiledTick, load_tick, tick_support
-from biped_slide.controller.flight import LandingLaw
+from biped_slide.controller.ctick import CompiledTick, load_tick, record_spec, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
-from biped_slide.controller.friction import FrictionEstimator, ModeSwitch, standing_friction
-from biped_slide.controller.ground import GroundEstimate
+from biped_slide.controller.friction import MODE_CODES, FrictionEstimator
+from biped_slide.controller.law import (
+    Output,
+    QPResult,
+    RobotConstants,
+    TickInputs,
+    flight_target_torque,
+    forget_preview,
+    initial_state,
+    law_parameters,
+    tick_fallback,
+    tick_output,
+    tick_targets,
+)
+from biped_slide.controller.law_codegen import law_structure, stages_of
 from biped_slide.controller.modes import (
     Mode,
     mode_constraints,
@@ -70,19 +82,8 @@ from biped_slide.controller.modes import (
     standing_contact,
     torque_limits,
 )
-from biped_slide.controller.pd import saturated_pd, saturated_rate
-from biped_slide.controller.preview import SlopePreview
-from biped_slide.controller.rate import ParameterRate
+from biped_slide.controller.preview import GroundMap, SlopePreview
 from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
-from biped_slide.controller.stopping import (
-    ReversalBlend,
-    capture_rate,
-    paced_target,
-    planned_duration,
-    plans_capture,
-    should_prepare_stop,
-)
-from biped_slide.controller.torso import clamp, equilibrium_offset, torso_integral, torso_recovery_coefficient
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
@@ -187,15 +188,13 @@ class NativeTick:
 
 _NAN = float("nan")
 _MODE_NAMES = tuple(mode_.value for mode_ in C_MODES)
+_RECORD_FIELDS = tuple(f.name for f in fields(TickRecord))
 _ns = time.perf_counter_ns
 
 #: What lies between consecutive ``marks`` of :meth:`BalanceController.step`.
 STAGE_MARKS = (
-    "model_terms",  # input checks, model terms, foot and CoM speed
-    "friction_switch",  # mu* estimate, flight, stop prediction, mode switch
-    "convergence_terms",  # E, U, J_U and the drift of the mode's equation
-    "torso",  # torso recovery coefficient and offset, U_ref (Eqs. 21-27)
-    "pd",  # the saturated PDs (Eqs. 36-37)
+    "model_terms",  # input checks, the model terms
+    "law_targets",  # the law up to the QP (law.tick_targets): mu*, the switch, the equation, torso, PDs
     "qp_assembly",
     "qp_solve",
     "output",  # torque, predicted force, the TickRecord
@@ -318,12 +317,6 @@ class BalanceController:
         # each mode's equation's parameters by name: the friction parameter gets mu* (mu_0 standing), the
         # others the values of sliding.parameters / standing.parameters
         self._friction_parameter = {mode_: eq.friction_parameter for mode_, eq in mode_eqs.items()}
-        # U's rate from its friction parameter (controller.rate): where the equation has one, tracked in position
-        self._parameter_rate = ParameterRate(dt)
-        self._rate_applies = {
-            mode_: eq.friction_parameter is not None and eq.order != 1 for mode_, eq in mode_eqs.items()
-        }
-        self._first_order = {mode_: eq.order == 1 for mode_, eq in mode_eqs.items()}
         self._eq_params: dict[Mode, dict[str, float] | None] = {
             mode_: self._equation_parameters(mode_, eq) for mode_, eq in mode_eqs.items()
         }
@@ -338,12 +331,20 @@ class BalanceController:
         self.ctx = QPContext.zeros(m.nq, n_act, len(self.posture_joints))
         self.ctx.B = m.actuation_matrix().copy()
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
+        # the law (biped_slide.controller.law): its parameters, what is fixed, its stages, its state
+        self._robot = RobotConstants(dt, m.gravity, m.total_mass, tuple(m.torque_limits.tolist()),
+                                     tuple(self._posture_refs))  # fmt: skip
+        self._law_params = law_parameters(self.config, self._robot)
+        self._structure = law_structure(m, self.config, self.equations)
+        self._stages = stages_of(self.config)
+        self._nan_tau = (_NAN,) * n_act
+        self._zero_tau = [0.0] * n_act
+        #: mu* after the last tick (``friction.mu``), with either backend.
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
-        self.switch = ModeSwitch(self.config.switch, mode)
-        self.ground = GroundEstimate(self.config.ground, dt)
-        self.reversal = ReversalBlend(self.config.stopping)
+        #: The ground map (``set_ground_map``).
         self.preview = SlopePreview(self.config.ground.preview_duration)
-        self.landing = LandingLaw(self.config.flight, dt)
+        self._ground_map = GroundMap.of(())
+        self.state = initial_state(self._law_params, self._structure)
         self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
@@ -387,17 +388,14 @@ class BalanceController:
         return ""
 
     def _bind_tick(self, config: ControllerConfig) -> None:
-        """Load (build) the C tick of ``config`` and make it this controller's tick, keeping its history."""
-        path, _ = load_tick(self.model, config, self.equations, self.dt, constraints=self.extra_constraints)
-        tick = CompiledTick(path, self.model.nq, len(self.tau_max), len(self.posture_joints))
-        old = self._ctick
-        if old is not None:
-            if old._memory.shape != tick._memory.shape:
-                raise BipedSlideError("the new parameters change the C tick's sizes: construct a new controller")
-            tick._memory[:] = old._memory  # the history (the same struct), then the new parameters
-            params = tick.lib.bs_tick_set_params
-            params.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-            params(tick.state, ctypes.addressof(ctypes.c_void_p.in_dll(tick.lib, "bs_tick_default_params")))
+        """Load (build) the C tick of ``config`` and make it this controller's tick.
+
+        The library holds no parameter's value: the law's parameters (the layout of ``bs_tick_params``) are given
+        at run time, so a new config of the same robot, equations and constraints reuses the build."""
+        path, sources = load_tick(self.model, config, self.equations, self.dt, constraints=self.extra_constraints)
+        values = sources.layouts.params.values(law_parameters(config, self._robot))
+        self._c_layouts = sources.layouts
+        tick = CompiledTick(path, sources.layouts, values, self.model.nq, len(self.tau_max))
         self._ctick = tick
         try:  # the same tick without ctypes' per-call cost (tick_python.c)
             self._c_python = tick.python_step(TickRecord, _MODE_NAMES, C_QP_STATUS)
@@ -410,13 +408,7 @@ class BalanceController:
             own = f.problem
             problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
             self._c_problems[mode_] = (problem, arrays[9:])
-        n_p, k = len(self.posture_joints), 15  # bs_tick_record's doubles: 15 scalars, then the arrays
-        i_U = k + 3 * n_p
-        i_fx = i_U + 1 + n_p
-        self._c_slices = (
-            slice(k, k + n_p), slice(k + n_p, k + 2 * n_p), slice(k + 2 * n_p, i_U),  # posture refs
-            i_U, slice(i_U + 1, i_fx), i_fx, slice(i_fx + 2, i_fx + 2 + len(self.tau_max)),
-        )  # fmt: skip
+        self._c_record_spec = record_spec(sources.layouts.record, TickRecord)
 
     @property
     def last_problem(self) -> QPProblem | None:
@@ -433,9 +425,9 @@ class BalanceController:
     @property
     def last_solution(self) -> QPSolution | None:
         """The solution of the last tick's QP (with the C backend, read from its buffers when asked)."""
-        ints = self._c_ints
-        if ints is not None:
-            mode_, ok, status, iterations = C_MODES[ints[0]], ints[2] == 1, C_QP_STATUS[ints[3]], ints[4]
+        info = self._c_ints
+        if info is not None:
+            mode_, ok, status, iterations = C_MODES[info[0]], info[1] == 1, C_QP_STATUS[info[2]], info[3]
             problem, (x, duals, stats) = self._c_problems[mode_]
             if ok:
                 n_eq, n_in = problem.n_eq, problem.n_in
@@ -458,9 +450,9 @@ class BalanceController:
         if self._c_python is not None:
             out = self._c_python(q, v, contact_force, t)
             if out is not None:
-                tau, rec, ints = out
-                if ints is not None:  # a QP was assembled (not an invalid input): last_problem, last_solution
-                    self._c_ints = ints
+                tau, rec, info = out
+                if info is not None:  # a QP was assembled (not an invalid input): last_problem, last_solution
+                    self._c_ints = info
                 self.friction.mu = rec.mu_est  # the C estimator's state after the tick: friction.mu reads it
                 return tau, rec
         return self._step_ctypes(q, v, contact_force, t)
@@ -503,11 +495,11 @@ class BalanceController:
         records = ct.extension_records(self._c_python, buffer, count)
         if records:
             self.friction.mu = records[-1].mu_est
-            ints = buffer.view(np.uint8)[: count * ct.record_nbytes].reshape(count, ct.record_nbytes)
-            ints = ints[:, 8 * ct.record_doubles.size :].copy().view(np.int32)  # (count, 8)
-            assembled = np.flatnonzero(ints[:, 3] != 3)  # a QP was assembled (not an invalid input)
+            rows = buffer.view(np.float64)[: count * ct.record.size].reshape(count, ct.record.size)
+            info = rows[:, list(ct.info_offsets)]  # mode, qp_ok, qp_status, qp_iterations
+            assembled = np.flatnonzero(info[:, 2] != 3)  # a QP was assembled (not an invalid input)
             if assembled.size:
-                self._c_ints = tuple(int(x) for x in ints[assembled[-1]])
+                self._c_ints = tuple(int(x) for x in info[assembled[-1]])
         return records
 
     def _step_ctypes(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
@@ -531,17 +523,28 @@ class BalanceController:
         except (TypeError, ValueError):
             ct.inputs[ct.i_t] = _NAN  # the C tick's fallback
         ct._step(*ct._args)
-        d = ct.record_doubles.tolist()
-        i = ct.record_ints.tolist()  # mode, switched, qp_ok, qp_status, qp_iterations, fallback, flight, force_held
-        if i[3] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
-            self._c_ints = i
-        self.friction.mu = d[2]  # the record's mu_est is the C estimator's state after the tick: friction.mu reads it
-        s1, s2, s3, i_U, s_q, i_fx, s_tau = self._c_slices
-        rec = TickRecord(
-            d[0], _MODE_NAMES[i[0]], i[1] == 1, d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
-            d[12], d[13], d[14], tuple(d[s1]), tuple(d[s2]), tuple(d[s3]), i[2] == 1, C_QP_STATUS[i[3]], i[4],
-            i[5] == 1, d[i_U], tuple(d[s_q]), d[i_fx], d[i_fx + 1], tuple(d[s_tau]), i[6] == 1, i[7] == 1,
-        )  # fmt: skip
+        d = ct.record.tolist()
+        info = tuple(int(d[k]) for k in ct.info_offsets)  # mode, qp_ok, qp_status, qp_iterations
+        if info[2] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
+            self._c_ints = info
+        values = []
+        for (kind, offset, size), name in zip(self._c_record_spec, _RECORD_FIELDS, strict=True):
+            x = d[offset]
+            if kind == 0:
+                values.append(x)
+            elif kind == 1:
+                values.append(x != 0.0)
+            elif kind == 2:
+                values.append(int(x))
+            elif kind == 3:
+                values.append(_MODE_NAMES[int(x)])
+            elif kind == 4:
+                values.append(C_QP_STATUS[int(x)])
+            else:
+                values.append(tuple(d[offset : offset + size]))
+            del name
+        rec = TickRecord(*values)
+        self.friction.mu = rec.mu_est  # the record's mu_est is the C estimator's state after the tick
         return ct.tau.copy(), rec
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
@@ -626,25 +629,13 @@ class BalanceController:
     def config(self, config: ControllerConfig) -> None:
         if getattr(self, "_config", None) is not None:  # the QP's rows were built from the first config
             self._check_same_rows(config)
-        if self._ctick is not None:  # the C tick bakes its parameters in: the new ones' tick, the same history
-            self._bind_tick(config)
+        if self._ctick is not None:  # the C tick takes the new parameters at run time, keeping its history
+            self._ctick.set_params(self._c_layouts.params.values(law_parameters(config, self._robot)))
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
-        # the stopping phase runs the standing PD: its fastest U rate plans the shift
-        self._stop_rate = saturated_rate(self._mode_params[Mode.STOPPING].pd_U)
-        self._plans_capture = plans_capture(config)
-        if getattr(self, "preview", None) is not None:  # after construction: the estimators take the new values
-            self._retune_estimators(config)
-
-    def _retune_estimators(self, config: ControllerConfig) -> None:
-        """The friction estimate, the switch, the ground estimate, the reversal blend and the preview with the
-        parameters of ``config``, each keeping its state (as the C tick's bs_tick_set_params does)."""
-        self.friction.set_params(config.friction)
-        self.ground.set_params(config.ground)
-        self.switch.params = config.switch
-        self.reversal.params = config.stopping
-        self.preview.duration = config.ground.preview_duration
-        self.landing.set_params(config.flight)
+        if getattr(self, "_robot", None) is not None:  # after construction: the law takes the new values
+            self._law_params = law_parameters(config, self._robot)
+            self.friction.set_params(config.friction)
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
         old = self._config
@@ -677,7 +668,7 @@ class BalanceController:
         """The current mode."""
         if self._ctick is not None:
             return C_MODES[self._ctick.lib.bs_tick_mode(self._ctick.state)]
-        return self.switch.mode
+        return MODE_CODES[int(self.state.mode)]
 
     def set_ground_map(self, kinks: Sequence[tuple[float, float, float]] | None) -> None:
         """Give the controller the ground ahead: the slope changes (x [m], angle before, angle after [rad]).
@@ -696,53 +687,53 @@ class BalanceController:
             self.preview.set_map(kinks)
         except (TypeError, ValueError) as exc:
             raise BipedSlideError(f"bad ground map: {exc}") from None
+        self._ground_map = GroundMap.of(self.preview.kinks)
+        self.state = forget_preview(self.state)
         if self._ctick is not None:
             self._ctick.set_ground_map(self.preview.kinks)
 
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
         """Forget the history (filter, switch, last torque, previous U error)."""
+        self.state = initial_state(self._law_params, self._structure, float(MODE_CODES.index(mode)), mu)
         self.friction.reset(mu)
-        self.ground.reset()
-        self.reversal.reset()
-        self.preview.reset()
-        self.landing.reset()
-        self.switch.reset(mode)
-        self._u_error_prev = math.inf
-        self._tau_last = np.zeros(len(self.tau_max))
-        self._contact_seen = False
-        self._force_last = np.zeros(2)
-        self._torso_integral = 0.0
-        self._U_prev: float | None = None
-        self._parameter_rate.reset()
         self.last_problem = None
         self.last_solution = None
         if self._ctick is not None:
             self._ctick.reset(mode, mu)
 
     # ------------------------------------------------------------------ tick
+    def _record(self, out: Output) -> TickRecord:
+        """The TickRecord of the law's output (the mode's name, Python's bools and tuples)."""
+        return TickRecord(
+            t=out.t, mode=MODE_CODES[int(out.mode)].value, switched=bool(out.switched),
+            foot_speed=float(out.foot_speed), mu_est=float(out.mu_est), mu_used=float(out.mu_used),
+            mu_equation=float(out.mu_equation), E=float(out.E), U=float(out.U), U_dot=float(out.U_dot),
+            U_ref=float(out.U_ref), delta_U=float(out.delta_U), beta_E=float(out.beta_E),
+            beta_U=float(out.beta_U), torso_coefficient=float(out.torso_coefficient),
+            U_dot_ref=float(out.U_dot_ref), U_ddot_ref=float(out.U_ddot_ref), posture_ref=self._posture_ref_tuple,
+            posture_dot_ref=tuple(float(x) for x in out.posture_dot_ref),
+            posture_ddot_ref=tuple(float(x) for x in out.posture_ddot_ref), qp_ok=bool(out.qp_ok),
+            qp_status=out.qp_status, qp_iterations=int(out.qp_iterations), fallback=bool(out.fallback),
+            slack_U=float(out.slack_U), slack_posture=tuple(float(x) for x in out.slack_posture),
+            fx_pred=float(out.fx_pred), fy_pred=float(out.fy_pred), tau=tuple(float(x) for x in out.tau),
+            flight=bool(out.flight), force_held=bool(out.force_held),
+        )  # fmt: skip
+
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
-        """The safe answer to an unusable input: the last good torque, clipped."""
-        tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
-        values = {f.name: _NAN for f in fields(TickRecord)}
-        values.update(
-            t=t,
-            mode=self.mode.value,
-            switched=False,
-            mu_est=self.friction.mu,
-            mu_equation=_NAN,
-            posture_ref=tuple(self.posture_references.tolist()),
-            posture_dot_ref=(_NAN,) * len(self.posture_joints),
-            posture_ddot_ref=(_NAN,) * len(self.posture_joints),
-            slack_posture=(_NAN,) * len(self.posture_joints),
-            qp_ok=False,
-            qp_status=status,
-            qp_iterations=0,
-            fallback=True,
-            tau=tuple(tau.tolist()),
-            flight=False,
-            force_held=False,
-        )
-        return tau, TickRecord(**values)
+        """The safe answer to an unusable input: the last good torque, clipped (:func:`~.law.tick_fallback`)."""
+        out = tick_fallback(self._law_params, self.state, t, status)
+        return np.array(out.tau, dtype=float), self._record(out)
+
+    def _equation(self, mode_code: float, mu_equation: float) -> tuple[float, float, np.ndarray]:
+        """The law's equation call: the mode's equation at this tick's (q_p, qd_p) and friction parameter."""
+        mode = MODE_CODES[int(mode_code)]
+        params = self._eq_params[mode]
+        friction_parameter = self._friction_parameter[mode]
+        if friction_parameter is not None:
+            params[friction_parameter] = mu_equation
+        eq = self._eq_terms[mode](self._qp_now, self._dqp_now, params)
+        self._eq_now = eq
+        return eq.E, eq.U, eq.J_U
 
     def step(
         self,
@@ -790,123 +781,24 @@ class BalanceController:
         if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(v).all()):
             return self._fallback(t, "invalid_input")
 
-        m = self.model
-        cfg = self._config
+        P = self._law_params
         terms = self._model_terms(q, v)
-        J_rel = terms.J_com_rel
-        foot_speed = float(terms.J_pc[0] @ v)
-        com_speed = foot_speed + float(J_rel[0] @ v[N_BASE:])  # the CoM's horizontal velocity
-        if marks is not None:
-            marks.append(_ns())
-        force_held = not (math.isfinite(force[0]) and math.isfinite(force[1]))
-        if force_held:  # a lost sample: the last finite force stands in (the estimate holds, no false flight)
-            force = self._force_last
-            mu_est = self.friction.mu
-        else:
-            self._force_last = force.copy()
-            mu_est = self.friction.update(force[0], force[1])
-        # Flight: no contact force although the foot has touched the ground before
-        # (the first tick of a run has no measurement yet).
-        in_contact = force[1] > cfg.flight.fy_max
-        flight = self._contact_seen and not in_contact
-        self._contact_seen = self._contact_seen or in_contact
-        # The contact force decelerates the robot by mu* F_y / m against its motion (slope
-        # included: F_x is the whole horizontal force), and F_y averages m g over a slide; the
-        # measured F_y carries the controller's own transients (tens of percent over ~10 ms),
-        # which made the prediction, and the mode, flip every tick.  Negative: it speeds up.
-        decel = mu_est * m.gravity if foot_speed >= 0.0 else -mu_est * m.gravity
-        self.ground.update(foot_speed, float(terms.J_pc[1] @ v), mu_est, in_contact)
-        can_stick = self.ground.can_stick
-        stopping = self.switch.mode is Mode.STOPPING
-        y_com = float(terms.com_rel[1])
-        duration = planned_duration(cfg.stopping, mu_est, y_com, m.gravity, self._stop_rate)
-        prepare = should_prepare_stop(cfg.stopping, foot_speed, decel, stopping, com_speed, duration)
-        capture = math.nan  # the CoM's rate towards the foot that captures the stop (stopping.capture_rate)
-        if self._plans_capture and self.switch.mode is not Mode.STANDING:  # standing reads neither it nor prepare
-            x_com, Lc = float(terms.com_rel[0]), float(terms.Lc)
-            capture = capture_rate(cfg.stopping, x_com, Lc, com_speed, mu_est, y_com, m.total_mass, m.gravity)
-            # a slide that the plan must already shift at the standing PD's rate: stop now
-            prepare = prepare or (not stopping and abs(capture) >= self._stop_rate)
-        prepare = can_stick and prepare
-        switched = self.switch.update(foot_speed, t, prepare, can_stick)
-        if switched:
-            self._u_error_prev = math.inf
-            self._torso_integral = 0.0
-            self._parameter_rate.reset()
-        mode = self.switch.mode
-        p = self._mode_params[mode]
-        fr = cfg.friction
-        sliding_contact = self._sliding_contact[mode]
-        mu_used = mu_est if sliding_contact else standing_friction(fr, self.ground.read)
-        if marks is not None:
-            marks.append(_ns())
-
         qp_, dqp = q[N_BASE:], v[N_BASE:]
-        eq_params = self._eq_params[mode]
-        eq_tracked = True  # eq holds the tracked target's equation (mu_equation) after the QP
-        friction_parameter = self._friction_parameter[mode]
-        mu_equation = mu_used
-        if mode is Mode.SLIDING and friction_parameter is not None:
-            accel = -mu_est * m.gravity  # the CoM's, F_x / m with F_y ~ m g
-            mu_after = self.ground.mu_star_after(com_speed)
-            blended = self.reversal.update(t, com_speed, foot_speed, accel, mu_est, mu_after, can_stick)
-            if blended is not None:  # a slide about to turn, or just turned: the balance line turns smoothly
-                mu_equation = blended
-                self.preview.reset()
-            elif self.preview.kinks:  # a slope change of the ground map ahead or just crossed: the same
-                previewed = self.preview.update(t, float(terms.p_c[0]), com_speed, mu_est, self.ground.mu)
-                if previewed is not None:
-                    mu_equation = previewed
-        else:
-            if self.reversal.active:
-                self.reversal.reset()
-            if self.preview.active:
-                self.preview.reset()
-        if friction_parameter is not None:
-            eq_params[friction_parameter] = mu_equation
-        eq = self._eq_terms[mode](qp_, dqp, eq_params)
-        E, U = eq.E, eq.U
-        first_order = self._first_order[mode]
-        if first_order:  # U(q, qd): its rate from the last tick (the task is tracked in velocity)
-            U_dot = 0.0 if switched or self._U_prev is None else (U - self._U_prev) / self.dt
-            self._U_prev = U
-        else:
-            U_dot = float(eq.J_U @ dqp)
-            if self._rate_applies[mode]:  # + the part from the friction parameter (time constant 0: the paper's)
-                U_dot += self._parameter_rate.update(U, U_dot, p.parameter_rate_time_constant, flight)
+        self._qp_now, self._dqp_now = qp_, dqp
         if marks is not None:
             marks.append(_ns())
-
-        beta_E, beta_U = torso_recovery_coefficient(E, self._u_error_prev, p.torso)
-        coefficient = beta_E * beta_U
-        theta, thetadot = q[N_BASE], v[N_BASE]
-        delta_U = equilibrium_offset(theta, thetadot, coefficient, p.torso, self._torso_integral)
-        self._torso_integral = torso_integral(self._torso_integral, theta, coefficient, p.torso, self.dt, thetadot)
-        U_ref = -p.epsilon * E - delta_U
-        if mode is Mode.STOPPING:
-            U_ref = paced_target(cfg.stopping, U_ref, mu_est, y_com, com_speed, foot_speed, decel, duration)
-        self._u_error_prev = U_ref - U
-        if marks is not None:
-            marks.append(_ns())
-
-        if mode is Mode.STOPPING and abs(capture) > self._stop_rate:  # U_st = -x_com: the CoM at the planned rate
-            U_dot_ref = -capture
-            U_ddot_ref = cfg.stopping.capture_max_accel * clamp((U_dot_ref - U_dot) / p.pd_U.delta_xdot, -1.0, 1.0)
-        else:
-            U_dot_ref, U_ddot_ref = saturated_pd(U_ref, U, U_dot, p.pd_U)
-        task_ref = U_ddot_ref  # the equilibrium task's reference: Udd_ref (Eqs. 36-37) ...
-        if first_order:  # ... or Ud_ref (Eq. 36) for an equilibrium variable with a velocity term
-            task_ref, U_ddot_ref = U_dot_ref, _NAN
-        posture_dot_ref, posture_ddot_ref = [], []
-        for j, ref in zip(self.posture_joints, self._posture_refs, strict=True):
-            xd, xdd = saturated_pd(ref, q[j], v[j], p.pd_posture)
-            posture_dot_ref.append(xd)
-            posture_ddot_ref.append(xdd)
+        inputs = TickInputs(t, (float(force[0]), float(force[1])), q, v, terms.p_c, terms.J_pc, terms.com_rel,
+                            terms.J_com_rel, float(terms.Lc))  # fmt: skip
+        state, T = tick_targets(P, self.state, self._ground_map, inputs, self._structure, self._equation, self._stages)
+        mode = MODE_CODES[int(T.mode)]
+        mu_used, task_ref = T.mu_used, T.task_ref
         if marks is not None:
             marks.append(_ns())
 
         formulation = self.formulations[mode]
         compiled = formulation.compiled
+        eq = self._eq_now  # the tracked target's equation (mu_equation)
+        eq_tracked = True
         if compiled is not None:
             q_in, v_in, p_in = compiled.inputs
             slots = self._qp_inputs[mode]
@@ -914,24 +806,26 @@ class BalanceController:
             v_in[:] = v
             p_in[slots.mu] = mu_used
             p_in[slots.U_task_ref] = task_ref
-            p_in[slots.posture] = posture_ddot_ref
-            p_in[slots.alpha_min] = p.qp.alpha_min
-            p_in[slots.alpha_max] = p.qp.alpha_max
+            p_in[slots.posture] = T.posture_ddot_ref
+            p_in[slots.alpha_min] = T.alpha_min
+            p_in[slots.alpha_max] = T.alpha_max
             for k, value in slots.equation:
                 p_in[k] = value
             compiled.call_raw()
             problem = formulation.problem
         else:
             ctx = self.ctx
-            if mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
+            friction_parameter = self._friction_parameter[mode]
+            if T.mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
+                eq_params = self._eq_params[mode]
                 eq_params[friction_parameter] = mu_used
                 eq = self._eq_terms[mode](qp_, dqp, eq_params)  # (the provider's buffers: the tracked one is gone)
                 eq_tracked = False
             ctx.set_terms(terms, eq)
             ctx.q, ctx.v = q, v
             ctx.U_ddot_ref = task_ref
-            ctx.posture_ddot_ref[:] = posture_ddot_ref
-            ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, p.qp.alpha_min, p.qp.alpha_max
+            ctx.posture_ddot_ref[:] = T.posture_ddot_ref
+            ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, T.alpha_min, T.alpha_max
             problem = formulation.assemble(ctx)
         if marks is not None:
             marks.append(_ns())
@@ -940,67 +834,35 @@ class BalanceController:
         if marks is not None:
             marks.append(_ns())
         lay = formulation.layout
+        n_posture = len(self.posture_joints)
         if sol.ok:
             x = sol.x
-            tau = np.minimum(np.maximum(x[lay.tau], self._neg_tau_max), self.tau_max)
             if lay.force is not None:
                 fx_pred, fy_pred = x[lay.force]
             elif compiled is not None:
                 S, s0 = self._force_maps[mode]
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
             else:
-                S, s0 = self.ctx.force_map(not sliding_contact, self._rolling[mode])
+                S, s0 = self.ctx.force_map(not self._sliding_contact[mode], self._rolling[mode])
                 fx_pred, fy_pred = S @ x[lay.qdd] + s0
-            self._tau_last = tau
             i_U, i_q = self._slacks[mode]
-            slack_U, slack_posture = float(x[i_U.start]), tuple(x[i_q].tolist())
+            result = QPResult(True, sol.status, sol.iterations, x[lay.tau].tolist(), float(x[i_U.start]),
+                              x[i_q].tolist(), float(fx_pred), float(fy_pred))  # fmt: skip
         else:
-            tau = np.clip(self._tau_last, -self.tau_max, self.tau_max)
-            fx_pred = fy_pred = slack_U = _NAN
-            slack_posture = (_NAN,) * len(self.posture_joints)
-        if flight:  # no contact: the landing law, or zero torque
-            if cfg.flight.landing:
-                if not eq_tracked:  # the law follows the tracked target's equation, not the QP rows' (mu_used)
-                    eq_params[friction_parameter] = mu_equation
-                    eq = self._eq_terms[mode](qp_, dqp, eq_params)
-                tau = self.landing.torque(terms, eq, dqp, task_ref, self.ctx.B, self.tau_max)
-            else:
-                tau = np.zeros_like(tau)
-        elif self.landing.ticks:
-            self.landing.reset()
-        rec = TickRecord(
-            t=t,
-            mode=mode.value,
-            switched=switched,
-            foot_speed=foot_speed,
-            mu_est=mu_est,
-            mu_used=mu_used,
-            mu_equation=mu_equation,
-            E=E,
-            U=U,
-            U_dot=U_dot,
-            U_ref=U_ref,
-            delta_U=delta_U,
-            beta_E=beta_E,
-            beta_U=beta_U,
-            torso_coefficient=coefficient,
-            U_dot_ref=U_dot_ref,
-            U_ddot_ref=U_ddot_ref,
-            posture_ref=self._posture_ref_tuple,
-            posture_dot_ref=tuple(posture_dot_ref),
-            posture_ddot_ref=tuple(posture_ddot_ref),
-            qp_ok=sol.ok,
-            qp_status=sol.status,
-            qp_iterations=sol.iterations,
-            fallback=not sol.ok,
-            slack_U=slack_U,
-            slack_posture=slack_posture,
-            fx_pred=float(fx_pred),
-            fy_pred=float(fy_pred),
-            tau=tuple(tau.tolist()),
-            flight=flight,
-            force_held=force_held,
-        )
+            result = QPResult(False, sol.status, sol.iterations, self._nan_tau, _NAN, (_NAN,) * n_posture, _NAN,
+                              _NAN)  # fmt: skip
+        flight_tau = self._zero_tau
+        if T.landing:  # no contact: the landing law
+            if not eq_tracked:  # the law follows the tracked target's equation, not the QP rows' (mu_used)
+                self._equation(T.mode, T.mu_equation)
+                eq = self._eq_now
+            flight = {"D": terms.D, "h": terms.Cv + terms.G, "task_row": eq.task_row, "task_drift": eq.task_drift,
+                      "J_y": terms.J_com_rel[1], "drift_y": terms.com_rel_drift[1], "y": float(terms.com_rel[1])}
+            flight_tau = flight_target_torque(P, state, T, flight, self.ctx.B, v, self._stages)
+        self.state, out = tick_output(P, state, T, result, flight_tau)
+        self.friction.mu = out.mu_est
+        rec = self._record(out)
+        tau = np.array(out.tau, dtype=float)
         if marks is not None:
             marks.append(_ns())
         return tau, rec

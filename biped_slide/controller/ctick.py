@@ -33,6 +33,7 @@ uses it.  :func:`tick_support` says why a controller cannot have a C tick
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import importlib.machinery
 import importlib.util
 import json
@@ -49,20 +50,12 @@ import numpy as np
 
 from biped_slide import build
 from biped_slide.codegen import LIBRARY_STEM, compile_into_manifest, generate_sources, term_functions
-from biped_slide.config import ControllerConfig, ModeParams
+from biped_slide.config import ControllerConfig
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
-from biped_slide.controller.modes import (
-    Mode,
-    mode_constraints,
-    mode_formulations,
-    mode_params,
-    mode_role,
-    torque_limits,
-)
-from biped_slide.controller.pd import saturated_rate
-from biped_slide.controller.rate import stage_gain
-from biped_slide.controller.stopping import plans_capture
+from biped_slide.controller.law import RobotConstants, law_parameters
+from biped_slide.controller.law_codegen import LawLayouts, Layout, stages_of, trace_law
+from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -75,6 +68,10 @@ HAND_WRITTEN = {"bs_tick.h": "tick.h", "bs_tick.c": "tick.c", "bs_qp.c": "qp_act
                 "main.c": "tick_main.c"}  # fmt: skip
 #: The files compiled into the library (and the example, with main.c).
 LIBRARY_SOURCES = ("bs_tick.c", "bs_qp.c", "bs_kkt.c", "bs_tick_model.c", f"{LIBRARY_STEM}.c")
+#: The configured parameters (``bs_tick_default_params``), compiled into the example, not into the library.
+PARAMS_SOURCE = "bs_tick_params.c"
+#: The files the library's build does not read (its cache key leaves them out): the values, the example.
+UNBUILT = (PARAMS_SOURCE, "main.c", "Makefile")
 TICK_STEM = "bs_tick"
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
@@ -129,42 +126,29 @@ def tick_support(model: BipedModel, config: ControllerConfig, explicit_force: bo
 
 @dataclass(frozen=True)
 class TickSources:
-    """What :func:`tick_sources` generated: the files by name, and the sizes."""
+    """What :func:`tick_sources` generated: the files by name, the sizes, the law's layouts and its parameters."""
 
     files: dict[str, bytes]
     nq: int
     n_act: int
     n_posture: int
+    layouts: LawLayouts
+    #: The configured parameters as the vector of ``bs_tick_params`` (what ``bs_tick_params.c`` holds).
+    params: np.ndarray
 
 
-def _mode_block(
-    mode: Mode, p: ModeParams, f: Formulation, first_order: bool, equation_friction: bool, dt: float
-) -> tuple[str, str]:
-    """The constant arrays of one mode's QP and its bs_mode_params initialiser."""
+def _qp_layout_block(k: int, mode: Mode, f: Formulation) -> str:
+    """The constant arrays of one mode's QP and its bs_qp_layout (the QP's structure, not a parameter)."""
     lay = f.layout
     own = f.problem
     key = mode.value
     arrays = _array(f"H0_{key}", f.H0) + _array(f"g0_{key}", np.zeros(lay.n))
     arrays += _array(f"lower_{key}", own.lower) + _array(f"upper_{key}", own.upper)
-    t, pu, pp = p.torso, p.pd_U, p.pd_posture
-    names = ("rho_E", "delta_rho_E", "rho_U", "delta_rho_U", "delta_theta", "delta_thetadot", "beta_theta",
-             "beta_thetadot", "theta_ref", "integral_rate", "integral_max", "integral_hold_time")  # fmt: skip
-    torso = ", ".join(_c(getattr(t, k)) for k in names)
-    pd = [", ".join(_c(getattr(x, k)) for k in ("kp1", "delta_x", "kd1", "kc", "kp2", "delta_xdot")) for x in (pu, pp)]
-    sliding_contact = 0 if mode is Mode.STANDING else 1
-    rate_alpha = stage_gain(p.parameter_rate_time_constant, dt)  # as the Python tick computes it
-    block = (
-        f"        {{ /* {key} */\n"
-        f"            {_c(p.epsilon)}, {_c(p.qp.alpha_min)}, {_c(p.qp.alpha_max)},\n"
-        f"            {{{torso}}},\n"
-        f"            {{{pd[0]}}},\n"
-        f"            {{{pd[1]}}},\n"
-        f"            {sliding_contact}, {int(first_order)}, {int(equation_friction)}, {_c(rate_alpha)},\n"
-        f"            {{{lay.n}, {f.n_eq}, {f.n_in}, {lay.tau.start}, {lay.blocks['delta_U'].start}, "
-        f"{lay.blocks['delta_q'].start}, {int(bool(f.cost_blocks))}, H0_{key}, g0_{key}, lower_{key}, upper_{key}}},\n"
-        f"        }}"
+    return arrays + (
+        f"static const bs_qp_layout QP_{key.upper()} = {{{lay.n}, {f.n_eq}, {f.n_in}, {lay.tau.start}, "
+        f"{lay.blocks['delta_U'].start}, {lay.blocks['delta_q'].start}, {int(bool(f.cost_blocks))}, H0_{key}, "
+        f"g0_{key}, lower_{key}, upper_{key}}};\n"
     )
-    return arrays, block
 
 
 def _out_index(fn: ca.Function) -> dict[str, int]:
@@ -172,38 +156,68 @@ def _out_index(fn: ca.Function) -> dict[str, int]:
     return {fn.name_out(i): i for i in range(fn.n_out())}
 
 
+def _parameter_field(layouts: LawLayouts, role: str, name: str) -> str:
+    """The ``bs_tick_params`` field of a role's equation parameter."""
+    for f in layouts.params.fields:
+        if f.path == ("equation_parameters", role, name):
+            return f.name
+    raise BipedSlideError(f"equation parameter {role}.parameters.{name} is not in the tick's parameters")
+
+
 def _equation_cases(
-    equations: ModeEquations, config: ControllerConfig, by_name: dict, qp: str, dqp: str, outputs: Sequence[str]
+    equations: ModeEquations, layouts: LawLayouts, by_name: dict, qp: str, dqp: str, outputs: Sequence[str]
 ) -> list[str]:
     """The ``case`` of each mode calling its equation's function at (``qp``, ``dqp``) (C expressions), its friction
-    parameter the variable ``mu`` and its other parameters baked in, writing each of ``outputs`` to the C
-    variable of that name."""
+    parameter the variable ``mu`` and its other parameters read from ``par``, writing each of ``outputs`` (pairs
+    of an output's name and a C destination)."""
     c = []
     for k, mode in enumerate(Mode):
-        eq = equations.role(mode_role(mode))
+        role = mode_role(mode)
+        eq = equations.role(role)
         fn = by_name[eq.function().name()]
-        values = dict(mode_params(config, mode).parameters)
-        missing = [n for n in eq.parameters if n != eq.friction_parameter and n not in values]
-        if missing:
-            raise BipedSlideError(f"equation {eq.name!r} needs {mode_role(mode)}.parameters {missing}")
-        pars = [("mu" if n == eq.friction_parameter else _c(values[n])) for n in eq.parameters]
+        pars = [("mu" if n == eq.friction_parameter else f"par->{_parameter_field(layouts, role, n)}")
+                for n in eq.parameters]  # fmt: skip
         idx = _out_index(fn)
         c.append(f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n")
         if pars:
-            c.append(f"        const double par[{len(pars)}] = {{{', '.join(pars)}}};\n")
+            c.append(f"        const double pars[{len(pars)}] = {{{', '.join(pars)}}};\n")
         c.append(
             f"        const double *arg[{max(fn.sz_arg(), fn.n_in())}] = {{0}};\n"
             f"        double *res[{max(fn.sz_res(), fn.n_out())}] = {{0}};\n"
             f"        arg[0] = {qp};\n        arg[1] = {dqp};\n"
         )
         for i in range(len(pars)):
-            c.append(f"        arg[{2 + i}] = &par[{i}];\n")
+            c.append(f"        arg[{2 + i}] = &pars[{i}];\n")
         c.append(
-            "".join(f"        res[{idx[name]}] = {name};\n" for name in outputs)
+            "".join(f"        res[{idx[name]}] = {dest};\n" for name, dest in outputs)
             + ("        (void)mu;\n" if eq.friction_parameter is None else "")
+            + ("        (void)par;\n" if not [n for n in eq.parameters if n != eq.friction_parameter] else "")
             + f"        return {fn.name()}(arg, res, iw, w, 0);\n    }}\n"
         )
     return c
+
+
+def _c_initialiser(layout: Layout, values: np.ndarray) -> str:
+    """A designated initialiser of ``layout``'s struct with ``values`` (no positional initialiser)."""
+    lines = []
+    for f in layout.fields:
+        vals = values[f.offset : f.offset + f.size]
+        if f.size == 1 and not _is_array_field(layout, f):
+            lines.append(f"    .{f.name} = {_c(vals[0])},")
+        else:
+            lines.append(f"    .{f.name} = {{{', '.join(_c(x) for x in vals)}}},")
+    return "\n".join(lines)
+
+
+def _is_array_field(layout: Layout, f) -> bool:
+    return f"double {f.name}[" in layout.c_struct("")
+
+
+def law_parameter_values(model: BipedModel, config: ControllerConfig, dt: float, layouts: LawLayouts) -> np.ndarray:
+    """The vector of ``bs_tick_params`` for this robot and config (the Python backend's parameters, as numbers)."""
+    robot = RobotConstants(dt, model.gravity, model.total_mass, tuple(model.torque_limits.tolist()),
+                           tuple(float(x) for x in model.posture_references))  # fmt: skip
+    return layouts.params.values(law_parameters(config, robot))
 
 
 def tick_sources(
@@ -213,11 +227,14 @@ def tick_sources(
     dt: float = 1e-3,
     constraints: dict[Mode, list[Constraint]] | None = None,
 ) -> TickSources:
-    """Every file of the C tick of this robot, equations and parameters, in memory.
+    """Every file of the C tick of this robot, equations and constraints, in memory.
 
     ``constraints`` are each mode's constraints and weighted tasks beyond the
     paper's (default the config's, :func:`~biped_slide.controller.modes.mode_constraints`;
-    a controller passes its own, those given to it as objects included).
+    a controller passes its own, those given to it as objects included).  The
+    parameters' values are in ``bs_tick_params.c`` only (and
+    :attr:`TickSources.params`): the library's other sources hold none, so
+    one build serves every value.
 
     Raises
     ------
@@ -238,10 +255,13 @@ def tick_sources(
     terms = term_functions(model, equations.unique())
     model_fn = next(fn for fn in terms if fn.name() == MODEL_FUNCTION)
     qps = qp_functions(model, equations, formulations, model_fn)
-    functions = [*terms, *qps]
+    law = trace_law(model, config, equations, stages_of(config), dt)
+    law_fns = [_cse(fn) for fn in law.functions.values()]
+    functions = [*terms, *qps, *law_fns]
     files = dict(generate_sources(functions))
     nq, n_act, n_posture = model.nq, model.actuation_matrix().shape[1], len(model.posture_joints)
     by_name = {fn.name(): fn for fn in functions}
+    layouts = law.layouts
 
     # ---- bs_tick_config.h
     n_max = max(f.layout.n for f in formulations.values())
@@ -261,51 +281,58 @@ def tick_sources(
         f"#define BS_NIN_MAX {nin_max}     /* QP inequality rows, largest over the modes */\n"
         f"#define BS_CASADI_W {w_max}    /* work of the CasADi functions */\n"
         f"#define BS_CASADI_IW {iw_max}\n"
+        f"#define BS_LAW_SZ_ARG {max(5, *(fn.sz_arg() for fn in law_fns))}  /* the law's functions' arguments */\n"
+        f"#define BS_LAW_SZ_RES {max(2, *(fn.sz_res() for fn in law_fns))}\n"
         "#endif\n"
     ).encode()
 
-    # ---- bs_tick_model.c
+    # ---- bs_tick_layout.h: the structs of the law's layouts
+    docs = {
+        "params": "the parameters (biped_slide.controller.law.LawParams: the config's sections, the robot's constants)",
+        "ground_map": "the ground map (biped_slide.controller.preview.GroundMap)",
+        "state": "the law's state (biped_slide.controller.law.TickState)",
+        "inputs": "one tick's inputs (biped_slide.controller.law.TickInputs)",
+        "targets": "what the law asks of the QP (biped_slide.controller.law.Targets)",
+        "qp": "the QP's solution as the law reads it (biped_slide.controller.law.QPResult)",
+        "record": "the tick's record (biped_slide.controller.law.Output, TickRecord's fields)",
+        "flight": "the landing law's free-flight terms",
+    }
+    h = ["/* The structs the law's generated functions read and write (generated by biped-slide codegen --controller\n"
+         " * from the Python structures of biped_slide.controller.law; do not edit).  Each is a block of doubles, one\n"
+         " * per leaf of the Python structure in its order: a pointer to it is the vector the generated function\n"
+         " * takes. */\n"
+         "#ifndef BS_TICK_LAYOUT_H\n#define BS_TICK_LAYOUT_H\n\n"]  # fmt: skip
+    for key, doc in docs.items():
+        layout = getattr(layouts, key)
+        h.append(layout.c_struct(doc))
+        h.append(f"#define {layout.name.upper()}_SIZE {layout.size}\n")
+        h.append(f"_Static_assert(sizeof({layout.name}) == {layout.size} * sizeof(double), \"{layout.name}: one "
+                 "double per leaf\");\n\n")  # fmt: skip
+    h.append("#endif\n")
+    files["bs_tick_layout.h"] = "".join(h).encode()
+
+    # ---- bs_tick_params.c: the configured values
+    values = law_parameter_values(model, config, dt, layouts)
+    files["bs_tick_params.c"] = (
+        "/* The parameters of the configuration the tick was generated for (generated by biped-slide codegen\n"
+        " * --controller; do not edit): each value printed so that it reads back to the same double. */\n"
+        '#include <math.h>\n\n#include "bs_tick.h"\n\n'
+        f"const bs_tick_params bs_tick_default_params = {{\n{_c_initialiser(layouts.params, values)}\n}};\n"
+    ).encode()
+
+    # ---- bs_tick_model.c: the glue to the model's functions, each mode's QP
     c = [
-        "/* The configured parameters and the glue to the CasADi functions of the C tick.\n"
-        " * Generated by biped-slide codegen --controller (do not edit): the robot, its equations and the\n"
-        " * parameters of biped_slide.config, each value printed so that it reads back to the same double. */\n",
+        "/* The glue of the C tick to the model's, the equations' and the QPs' CasADi functions, and each mode's QP\n"
+        " * structure.  Generated by biped-slide codegen --controller (do not edit): no parameter's value is here\n"
+        " * (they come in par, bs_tick_params). */\n",
         '#include <math.h>\n#include <stddef.h>\n\n#include "bs_tick.h"\n#include "biped_slide_terms.h"\n\n',
     ]
-    first_order = {mode: equations.role(mode_role(mode)).order == 1 for mode in Mode}
-    friction_parameter = {mode: equations.role(mode_role(mode)).friction_parameter is not None for mode in Mode}
-    blocks = []
-    for mode in Mode:
-        arrays, block = _mode_block(mode, mode_params(config, mode), formulations[mode], first_order[mode],
-                                    friction_parameter[mode], dt)  # fmt: skip
-        c.append(arrays)
-        blocks.append(block)
-    fr, sw, st, gr, fl = config.friction, config.switch, config.stopping, config.ground, config.flight
-    alpha = 1.0 if fr.time_constant == 0.0 else 1.0 - math.exp(-dt / fr.time_constant)  # FrictionEstimator
-    alpha_ground = 1.0 if gr.time_constant == 0.0 else 1.0 - math.exp(-dt / gr.time_constant)  # GroundEstimate
-    fy_min = fr.fy_min_ratio * model.total_mass * model.gravity
-    tau_max = torque_limits(model, config)
+    for k, mode in enumerate(Mode):
+        c.append(_qp_layout_block(k, mode, formulations[mode]))
     c.append(
-        "const bs_tick_params bs_tick_default_params = {\n"
-        f"    {_c(dt)}, {_c(model.gravity)}, {_c(model.total_mass)},\n"
-        f"    {{{', '.join(_c(x) for x in tau_max)}}},\n"
-        f"    {{{', '.join(str(j) for j in model.posture_joints)}}},\n"
-        f"    {{{', '.join(_c(x) for x in model.posture_references)}}},\n"
-        f"    {{{', '.join(str(j) for j in model.actuated)}}},\n"
-        f"    {_c(fl.fy_max)},\n"
-        f"    {{{int(fl.landing)}, {_c(fl.extension_rate)}, {_c(fl.extension_max)}, {_c(fl.height_kp)}, "
-        f"{_c(fl.height_kd)}}},\n"
-        f"    {{{_c(fr.mu_0)}, {_c(fr.mu_abs_max)}, {_c(fr.friction_margin)}, {_c(fy_min)}, {_c(alpha)}, "
-        f"{_c(fr.slid_mu)}}},\n"
-        f"    {{{_c(sw.stop_speed)}, {_c(sw.stop_time)}, {_c(sw.slip_speed)}, {_c(sw.stuck_time)}}},\n"
-        f"    {{{int(st.enabled)}, {int(st.pace_shift)}, {int(st.plan_shift)}, {int(plans_capture(config))}, "
-        f"{_c(st.duration)}, "
-        f"{_c(st.pace_speed)}, {_c(st.exit_duration)}, {_c(st.reversal_duration)}, "
-        f"{_c(saturated_rate(mode_params(config, Mode.STOPPING).pd_U))}, {_c(st.capture_max_rate)}, "
-        f"{_c(st.capture_max_accel)}}},\n"
-        f"    {{{_c(gr.slope_speed)}, {_c(gr.stick_margin)}, {_c(alpha_ground)}, {_c(gr.preview_duration)}}},\n"
-        "    {\n" + ",\n".join(blocks) + "\n    },\n};\n\n"
+        "\nconst bs_qp_layout *bs_model_qp_layout(int mode)\n{\n"
+        "    return mode == 0 ? &QP_SLIDING : mode == 1 ? &QP_STOPPING : &QP_STANDING;\n}\n\n"
     )
-    # kinematics
     mt = by_name[MODEL_FUNCTION]
     idx = _out_index(mt)
     c.append(
@@ -318,46 +345,41 @@ def tick_sources(
         f"    res[{idx['J_com_rel']}] = J_com_rel;\n    res[{idx['Lc']}] = Lc;\n"
         f"    return {MODEL_FUNCTION}(arg, res, iw, w, 0);\n}}\n\n"
     )
-    # equations
+    n_c = nq - N_BASE
     c.append(
-        "int bs_model_equation(int mode, const double *qp, const double *dqp, double mu, double *E, double *U,\n"
-        "                      double *J_U, long long *iw, double *w)\n{\n    switch (mode) {\n"
-    )
-    c += _equation_cases(equations, config, by_name, "qp", "dqp", ("E", "U", "J_U"))
-    c.append("    default:\n        return -1;\n    }\n}\n\n")
-    # the terms of the landing law (flight.flight_task_map)
-    idx = _out_index(mt)
-    c.append(
-        "int bs_model_flight(int mode, const double *q, const double *v, double mu, double *D, double *h,\n"
-        "                    double *com_rel_drift, double *task_row, double *task_drift, long long *iw, double *w)\n"
-        f"{{\n    double G[{nq}];\n    int i, rc;\n"
+        "int bs_model_flight(int mode, const bs_tick_params *par, const double *q, const double *v, double mu,\n"
+        "                    bs_tick_flight_terms *out, long long *iw, double *w)\n"
+        f"{{\n    double G[{nq}], com_rel[2], drift[2], J_rel[{2 * n_c}];\n    int i, rc;\n"
         "    {\n"
         f"        const double *arg[{max(mt.sz_arg(), 2)}] = {{0}};\n"
         f"        double *res[{max(mt.sz_res(), mt.n_out())}] = {{0}};\n"
         "        arg[0] = q;\n        arg[1] = v;\n"
-        f"        res[{idx['D']}] = D;\n        res[{idx['Cv']}] = h;\n        res[{idx['G']}] = G;\n"
-        f"        res[{idx['com_rel_drift']}] = com_rel_drift;\n"
+        f"        res[{idx['D']}] = out->D;\n        res[{idx['Cv']}] = out->h;\n        res[{idx['G']}] = G;\n"
+        f"        res[{idx['com_rel_drift']}] = drift;\n        res[{idx['com_rel']}] = com_rel;\n"
+        f"        res[{idx['J_com_rel']}] = J_rel;\n"
         f"        rc = {MODEL_FUNCTION}(arg, res, iw, w, 0);\n"
         "        if (rc) return rc;\n"
         "    }\n"
-        f"    for (i = 0; i < {nq}; ++i) h[i] += G[i];\n"
+        f"    for (i = 0; i < {nq}; ++i) out->h[i] += G[i], out->v[i] = v[i];\n"
+        f"    for (i = 0; i < {n_c}; ++i) out->J_y[i] = J_rel[2 * i + 1];\n"
+        "    out->drift_y = drift[1];\n    out->y = com_rel[1];\n"
         "    switch (mode) {\n"
     )
-    c += _equation_cases(equations, config, by_name, f"q + {N_BASE}", f"v + {N_BASE}", ("task_row", "task_drift"))
+    c += _equation_cases(equations, layouts, by_name, f"q + {N_BASE}", f"v + {N_BASE}",
+                         (("task_row", "out->task_row"), ("task_drift", "&out->task_drift")))  # fmt: skip
     c.append("    default:\n        return -1;\n    }\n}\n\n")
-    # QP assembly
     c.append(
-        "int bs_model_qp(int mode, const double *q, const double *v, double mu, double task_ref,\n"
-        "                const double *posture_ddot, double alpha_min, double alpha_max, double *A, double *b,\n"
-        "                double *C, double *l, double *u, double *S, double *s0, double *H, double *g,\n"
+        "int bs_model_qp(int mode, const bs_tick_params *par, const double *q, const double *v, double mu,\n"
+        "                double task_ref, const double *posture_ddot, double alpha_min, double alpha_max, double *A,\n"
+        "                double *b, double *C, double *l, double *u, double *S, double *s0, double *H, double *g,\n"
         "                long long *iw, double *w)\n{\n    switch (mode) {\n"
     )
     for k, mode in enumerate(Mode):
-        eq = equations.role(mode_role(mode))
+        role = mode_role(mode)
+        eq = equations.role(role)
         fn = by_name[qp_function_name(mode.value)]
         names = qp_parameter_names(n_posture, eq)
         slot = {n: i for i, n in enumerate(names)}
-        values = dict(mode_params(config, mode).parameters)
         idx = _out_index(fn)
         c.append(
             f"    case {k}: {{ /* {mode.value}: {fn.name()} */\n"
@@ -369,9 +391,12 @@ def tick_sources(
         for j in range(n_posture):
             c.append(f"        p[{slot[f'posture_ddot_ref[{j}]']}] = posture_ddot[{j}];\n")
         c.append(f"        p[{slot['alpha_min']}] = alpha_min;\n        p[{slot['alpha_max']}] = alpha_max;\n")
-        for name in names:
-            if name.startswith("equation."):
-                c.append(f"        p[{slot[name]}] = {_c(values[name.removeprefix('equation.')])};\n")
+        own = [name for name in names if name.startswith("equation.")]
+        for name in own:
+            field = _parameter_field(layouts, role, name.removeprefix("equation."))
+            c.append(f"        p[{slot[name]}] = par->{field};\n")
+        if not own:
+            c.append("        (void)par;\n")
         c.append("        arg[0] = q;\n        arg[1] = v;\n        arg[2] = p;\n")
         for out in ("A", "b", "C", "l", "u", "S", "s0"):
             c.append(f"        res[{idx[out]}] = {out};\n")
@@ -386,7 +411,14 @@ def tick_sources(
     for name, src in HAND_WRITTEN.items():
         files[name] = (HERE / src).read_bytes()
     files["Makefile"] = _makefile().encode()
-    return TickSources(files, nq, n_act, n_posture)
+    return TickSources(files, nq, n_act, n_posture, layouts, values)
+
+
+def _cse(fn: ca.Function) -> ca.Function:
+    """``fn`` with its common subexpressions shared (CasADi's ``cse``): the same numbers, fewer operations."""
+    ins = fn.sx_in()
+    outs = ca.cse(fn.call(ins))
+    return ca.Function(fn.name(), ins, outs, fn.name_in(), fn.name_out())
 
 
 def _makefile() -> str:
@@ -394,14 +426,14 @@ def _makefile() -> str:
     return (
         "# The C tick of biped_slide (generated by biped-slide codegen --controller).\n"
         "# make            the example bs_tick_example (main.c): ./bs_tick_example IN.csv OUT.csv [MODE MU REPEATS]\n"
-        "# make library    the shared library libbs_tick.so\n"
+        "# make library    the shared library libbs_tick.so (its parameters given at run time: bs_tick_init)\n"
         "CC ?= cc\n"
         "CFLAGS ?= -O2\n"
         f"SOURCES = {srcs}\n"
-        "HEADERS = bs_tick.h bs_tick_config.h biped_slide_terms.h\n\n"
+        "HEADERS = bs_tick.h bs_tick_config.h bs_tick_layout.h biped_slide_terms.h\n\n"
         f"all: {EXAMPLE}\n\n"
-        f"{EXAMPLE}: main.c $(SOURCES) $(HEADERS)\n"
-        "\t$(CC) $(CFLAGS) -o $@ main.c $(SOURCES) -lm\n\n"
+        f"{EXAMPLE}: main.c {PARAMS_SOURCE} $(SOURCES) $(HEADERS)\n"
+        f"\t$(CC) $(CFLAGS) -o $@ main.c {PARAMS_SOURCE} $(SOURCES) -lm\n\n"
         "library: libbs_tick.so\n\n"
         "libbs_tick.so: $(SOURCES) $(HEADERS)\n"
         "\t$(CC) $(CFLAGS) -fPIC -shared -o $@ $(SOURCES) -lm\n\n"
@@ -435,26 +467,39 @@ def generate_tick(
     cc: str | None = None,
     cflags: tuple[str, ...] = CFLAGS,
     sources: TickSources | None = None,
+    hand_written: bool = True,
 ) -> dict:
     """Write the C tick's files and ``manifest.json`` into ``out_dir`` (and ``libbs_tick.so`` with ``compile``).
+
+    ``hand_written`` False writes the generated files only: the hand-written C (:data:`HAND_WRITTEN`, the binding,
+    the solver, the example) stays in ``biped_slide/controller``, and the manifest names it under ``omitted``
+    (the committed ``codegen/controller``: each generated file once, no copies).
 
     Returns the manifest.  Raises :class:`CodegenError` without a compiler
     (``compile``), for a failed build, or when the controller has no C tick.
     """
     out = prepare_output_dir(out_dir)
     sources = sources or tick_sources(model, config)
+    if not hand_written and compile:
+        raise CodegenError("the generated files alone do not compile: write the hand-written ones too")
     for name, data in sources.files.items():
-        write_bytes_atomic(out / name, data)
+        if hand_written or name not in HAND_WRITTEN:
+            write_bytes_atomic(out / name, data)
     manifest = _manifest(sources, build.sha256(model.urdf_path.read_bytes()))
+    if not hand_written:
+        manifest["omitted"] = {name: f"biped_slide/controller/{HAND_WRITTEN[name]}" for name in sorted(HAND_WRITTEN)}
     if compile:
         compile_into_manifest(manifest, out, LIBRARY_SOURCES, build.shared_library_name(TICK_STEM), cc, cflags)
     write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
     return manifest
 
 
-def check_tick(directory: str | Path, sources: TickSources, require_library: bool = True) -> list[str]:
+def check_tick(
+    directory: str | Path, sources: TickSources, require_library: bool = True, ignore: Sequence[str] = ()
+) -> list[str]:
     """Problems that make the C tick in ``directory`` untrustworthy (empty if none): stale sources (the current
-    robot, equations or parameters generate others), edited files, a missing or corrupt library."""
+    robot, equations or parameters generate others), edited files, a missing or corrupt library.  Files named in
+    ``ignore`` are not compared (the build cache's: the parameters' values, which the library does not hold)."""
     directory = Path(directory)
     path = directory / MANIFEST
     if not path.is_file():
@@ -466,10 +511,16 @@ def check_tick(directory: str | Path, sources: TickSources, require_library: boo
     if manifest.get("format") != MANIFEST_FORMAT or manifest.get("kind") != "controller tick":
         return [f"{path} is not the manifest of a controller tick of format {MANIFEST_FORMAT}"]
     problems = []
-    expected = {name: build.sha256(data) for name, data in sources.files.items()}
-    if manifest.get("sources") != expected:
+    expected = {name: build.sha256(data) for name, data in sources.files.items() if name not in ignore}
+    recorded = {name: d for name, d in (manifest.get("sources") or {}).items() if name not in ignore}
+    if recorded != expected:
         problems.append("sources differ from what the current robot, equations and parameters generate (stale)")
-    for name, digest in (manifest.get("sources") or {}).items():
+    omitted = set(manifest.get("omitted") or {})  # hand-written files the folder refers to instead of holding
+    if not omitted <= set(HAND_WRITTEN):
+        problems.append(f"the manifest omits files that are not hand-written: {sorted(omitted - set(HAND_WRITTEN))}")
+    for name, digest in recorded.items():
+        if name in omitted:
+            continue
         p = directory / name
         if not p.is_file() or build.sha256(p.read_bytes()) != digest:
             problems.append(f"{name} does not match its hash in the manifest")
@@ -487,12 +538,36 @@ def check_tick(directory: str | Path, sources: TickSources, require_library: boo
 
 
 # ------------------------------------------------------------------ runtime
-class _Record:
-    """Layout of bs_tick_record: the doubles, then 8 ints (mode ... force_held)."""
+#: The kinds of a record field for the CPython extension (tick_python.c's spec), by TickRecord's annotation.
+_KIND = {"float": 0, "bool": 1, "int": 2, "tuple[float, ...]": 5}
 
-    def __init__(self, n_act: int, n_posture: int) -> None:
-        self.n_double = 15 + 4 * n_posture + 3 + n_act
-        self.nbytes = 8 * self.n_double + 4 * 8
+
+def record_spec(layout: Layout, record_type: type) -> tuple[tuple[int, int, int], ...]:
+    """The extension's spec of the record: (kind, offset, size) per field of ``record_type``, in its order, from
+    the record's layout (the one definition the C struct is generated from).
+
+    Raises
+    ------
+    CodegenError
+        When a field of ``record_type`` is not in the layout, or has a type the extension cannot build.
+    """
+    by_name = {f.path[0]: f for f in layout.fields}
+    spec = []
+    for field in dataclasses.fields(record_type):
+        f = by_name.get(field.name)
+        if f is None:
+            raise CodegenError(f"the record's layout has no field {field.name!r}")
+        annotation = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", str(field.type))
+        if field.name == "mode":
+            kind = 3
+        elif field.name == "qp_status":
+            kind = 4
+        elif annotation in _KIND:
+            kind = _KIND[annotation]
+        else:
+            raise CodegenError(f"record field {field.name!r} of type {annotation!r} has no kind in the extension")
+        spec.append((kind, f.offset, f.size))
+    return tuple(spec)
 
 
 @cache
@@ -531,12 +606,16 @@ def _bind(path: str) -> ctypes.CDLL:
     lib.bs_tick_init.restype = vp
     lib.bs_tick_reset.argtypes = [vp, ctypes.c_int, d]
     lib.bs_tick_reset.restype = ctypes.c_int
+    lib.bs_tick_set_params.argtypes = [vp, vp]
+    lib.bs_tick_set_params.restype = ctypes.c_int
     lib.bs_tick_step.argtypes = [vp, vp, vp, vp, d, vp, vp]
     lib.bs_tick_step.restype = ctypes.c_int
     lib.bs_tick_qp_buffers.argtypes = [vp, ctypes.c_int, vp]
     lib.bs_tick_qp_buffers.restype = ctypes.c_int
     lib.bs_tick_mode.argtypes = [vp]
     lib.bs_tick_mode.restype = ctypes.c_int
+    lib.bs_tick_law_state.argtypes = [vp]
+    lib.bs_tick_law_state.restype = vp
     lib.bs_tick_set_ground_map.argtypes = [vp, ctypes.c_int, vp, vp, vp]
     lib.bs_tick_set_ground_map.restype = ctypes.c_int
     return lib
@@ -549,25 +628,30 @@ class CompiledTick:
     ----------
     library : Path
         The built ``libbs_tick.so``.
-    nq, n_act, n_posture : int
+    layouts : LawLayouts
+        The law's layouts (:func:`~biped_slide.controller.law_codegen.law_layouts`): the structs' one definition.
+    params : numpy.ndarray
+        The parameters, the vector of ``bs_tick_params`` (:func:`law_parameter_values`).
+    nq, n_act : int
         The robot's sizes (the library's ``bs_tick_config.h``).
     """
 
-    def __init__(self, library: Path, nq: int, n_act: int, n_posture: int) -> None:
+    def __init__(self, library: Path, layouts: LawLayouts, params: np.ndarray, nq: int, n_act: int) -> None:
         self.lib = _bind(str(library))
         self.path = Path(library)
-        self.nq, self.n_act, self.n_posture = nq, n_act, n_posture
+        self.layouts = layouts
+        self.nq, self.n_act = nq, n_act
         self._memory = np.zeros(int(self.lib.bs_tick_size()) // 8 + 1)
-        params = ctypes.c_void_p.in_dll(self.lib, "bs_tick_default_params")
-        self.state = self.lib.bs_tick_init(self._memory.ctypes.data, ctypes.addressof(params))
+        self._params = np.ascontiguousarray(params, dtype=float).copy()
+        if self._params.shape != (layouts.params.size,):
+            raise CodegenError(f"{self._params.size} parameters for a tick of {layouts.params.size}")
+        self.state = self.lib.bs_tick_init(self._memory.ctypes.data, self._params.ctypes.data)
         if not self.state:
             raise CodegenError(f"bs_tick_init failed in {library}")
-        rec = _Record(n_act, n_posture)
+        #: One record (bs_tick_record: doubles only), and views of its fields by name.
+        self.record = np.zeros(layouts.record.size)
         #: Bytes of one bs_tick_record.
-        self.record_nbytes = rec.nbytes
-        self._rec_bytes = np.zeros(rec.nbytes // 8, dtype=np.float64)
-        self.record_doubles = self._rec_bytes[: rec.n_double]
-        self.record_ints = self._rec_bytes[rec.n_double :].view(np.int32)
+        self.record_nbytes = self.record.nbytes
         #: The packed input [q, v, fx, fy, t] of bs_tick_step_packed.
         self.inputs = np.zeros(2 * nq + 3)
         self.q, self.v, self.force = self.inputs[:nq], self.inputs[nq : 2 * nq], self.inputs[2 * nq : 2 * nq + 2]
@@ -577,16 +661,33 @@ class CompiledTick:
         self._step.restype = ctypes.c_int
         vp = ctypes.c_void_p
         self._args = (vp(self.state), vp(self.inputs.ctypes.data), vp(self.tau.ctypes.data),
-                      vp(self._rec_bytes.ctypes.data))  # fmt: skip
+                      vp(self.record.ctypes.data))  # fmt: skip
         self.i_t = 2 * nq + 2
         self.shape = (nq,)
+        offsets = {f.path[0]: f.offset for f in layouts.record.fields}
+        #: Where (mode, qp_ok, qp_status, qp_iterations) are in a record (doubles).
+        self.info_offsets = tuple(offsets[k] for k in ("mode", "qp_ok", "qp_status", "qp_iterations"))
+
+    def set_params(self, params: np.ndarray) -> None:
+        """bs_tick_set_params: new parameters (the vector of ``bs_tick_params``), the history kept."""
+        values = np.ascontiguousarray(params, dtype=float)
+        if values.shape != self._params.shape:
+            raise CodegenError(f"{values.size} parameters for a tick of {self._params.size}")
+        self._params[:] = values
+        self.lib.bs_tick_set_params(self.state, self._params.ctypes.data)
+
+    def law_state(self) -> np.ndarray:
+        """A copy of the law's state (bs_tick_state, the layout's vector)."""
+        ptr = ctypes.cast(self.lib.bs_tick_law_state(self.state), ctypes.POINTER(ctypes.c_double))
+        return np.ctypeslib.as_array(ptr, shape=(self.layouts.state.size,)).copy()
 
     def python_step(self, record_type: type, mode_names: tuple[str, ...], status_names: tuple[str, ...]):
-        """``step(q, v, force, t) -> (tau, record, ints) or None``: a tick through :func:`python_extension`.
+        """``step(q, v, force, t) -> (tau, record, info) or None``: a tick through :func:`python_extension`.
 
         It fills :attr:`inputs` and runs ``bs_tick_step_packed`` on this state as :meth:`step` does,
-        and builds ``record_type(...)`` from the record struct; it returns None, doing nothing, for
-        inputs that are not float64 vectors of the right sizes and a float t.
+        and builds ``record_type(...)`` from the record struct (:func:`record_spec`); ``info`` is (mode, qp_ok,
+        qp_status, qp_iterations), None for an invalid input.  It returns None, doing nothing, for inputs that are
+        not float64 vectors of the right sizes and a float t.
 
         Raises
         ------
@@ -594,10 +695,11 @@ class CompiledTick:
             When the extension cannot be built (:func:`python_extension`).
         """
         fn = ctypes.cast(self._step, ctypes.c_void_p).value
+        spec = record_spec(self.layouts.record, record_type)
         return python_extension().bind(
-            fn, self.state, self.inputs.ctypes.data, self.tau.ctypes.data, self._rec_bytes.ctypes.data, self.nq,
-            self.n_act, self.n_posture, self.record_doubles.size, record_type, mode_names, status_names, self.tau,
-            self,
+            fn, self.state, self.inputs.ctypes.data, self.tau.ctypes.data, self.record.ctypes.data, self.nq,
+            self.n_act, self.layouts.record.size, spec, self.info_offsets, record_type, mode_names, status_names,
+            self.tau, self,
         )  # fmt: skip
 
     @staticmethod
@@ -664,11 +766,12 @@ def load_tick(
     if build.find_compiler(cc) is None:
         raise CodegenError(f"no C compiler found (tried {cc or 'cc'!r}) for the C tick")
     sources = tick_sources(model, config, equations, dt, constraints)
-    key = build.cache_key([sources.files[k] for k in sorted(sources.files)], CFLAGS)
+    built = [k for k in sorted(sources.files) if k not in UNBUILT]  # no parameter's value: one build for all
+    key = build.cache_key([sources.files[k] for k in built], CFLAGS)
     directory = (Path(cache_dir) if cache_dir is not None else build.default_cache_dir()) / f"tick-{key}"
-    if check_tick(directory, sources):
+    if check_tick(directory, sources, ignore=UNBUILT):
         generate_tick(directory, model, config, cc=cc, sources=sources)
-        problems = check_tick(directory, sources)
+        problems = check_tick(directory, sources, ignore=UNBUILT)
         if problems:  # pragma: no cover - a fresh build is consistent
             raise CodegenError(f"the C tick built in {directory} is inconsistent: " + "; ".join(problems))
     manifest = json.loads((directory / MANIFEST).read_text())

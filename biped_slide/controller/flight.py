@@ -32,15 +32,42 @@ y_dd_ref] - b, clipped to the limits.  :func:`flight_task_map` is the map,
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from biped_slide.config import FlightParams
+from biped_slide.controller.ops import FLOAT, Ops
 from biped_slide.conventions import N_BASE
 from biped_slide.terms import EquationTerms, ModelTerms
 
 #: The least-squares regularisation, relative to trace(A^T A): it keeps a singular A (a straight leg) finite.
 RIDGE = 1e-8
+
+
+def free_flight_map(
+    D: Any,
+    h: Any,
+    actuation: np.ndarray,
+    task_row: Any,
+    task_drift: Any,
+    J_y: Any,
+    drift_y: Any,
+    *,
+    o: Ops = FLOAT,
+) -> tuple[Any, Any]:
+    """A and b of [task; y_dd] = A tau + b in free flight (no contact force in Eq. 38), from the terms.
+
+    ``D`` is the mass matrix, ``h`` = C qd + G, ``actuation`` B (nq x n_act), ``task_row`` and ``task_drift``
+    the equation's task row and drift, ``J_y`` and ``drift_y`` the CoM height's row of J_com_rel and its drift.
+    """
+    n_act = actuation.shape[1]
+    X = o.solve(D, o.hcat([actuation, o.column(h)]))
+    qdd_tau, qdd_0 = X[N_BASE:, :n_act], -X[N_BASE:, n_act]
+    rows = o.vcat([o.row(task_row), o.row(J_y)])
+    A = rows @ qdd_tau
+    b = rows @ o.column(qdd_0) + o.column(o.vector([task_drift, drift_y]))
+    return A, b
 
 
 def flight_task_map(terms: ModelTerms, equation: EquationTerms, actuation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,38 +90,82 @@ def flight_task_map(terms: ModelTerms, equation: EquationTerms, actuation: np.nd
     b : numpy.ndarray
         (2,): both at zero torque.
     """
-    n_act = actuation.shape[1]
-    X = np.linalg.solve(terms.D, np.column_stack([actuation, terms.Cv + terms.G]))
-    qdd_tau, qdd_0 = X[N_BASE:, :n_act], -X[N_BASE:, n_act]
-    rows = np.vstack([equation.task_row, terms.J_com_rel[1]])
-    A = rows @ qdd_tau
-    b = rows @ qdd_0 + np.array([equation.task_drift, terms.com_rel_drift[1]])
-    return A, b
+    A, b = free_flight_map(terms.D, terms.Cv + terms.G, actuation, equation.task_row, equation.task_drift,
+                           terms.J_com_rel[1], terms.com_rel_drift[1])  # fmt: skip
+    return A, b[:, 0]
 
 
-def height_reference(takeoff_height: float, ticks: int, dt: float, params: FlightParams) -> float:
+def height_reference(takeoff_height: float, ticks: float, dt: float, params: FlightParams, *, o: Ops = FLOAT) -> float:
     """The CoM's height above the contact point asked ``ticks`` ticks into a flight, m.
 
     The take-off height plus min(``extension_max``, ``extension_rate`` ticks dt).
     """
-    return takeoff_height + min(params.extension_max, params.extension_rate * ticks * dt)
+    return takeoff_height + o.min(params.extension_max, params.extension_rate * ticks * dt)
 
 
-def landing_torque(A: np.ndarray, b: np.ndarray, target: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
+def landing_torque(A: Any, b: Any, target: Any, tau_max: Any, *, o: Ops = FLOAT) -> Any:
     """The torque of A tau = target - b in the least-squares sense (regularised by :data:`RIDGE`), clipped.
 
     Zero when it is not finite (a model that is not).
     """
     M = A.T @ A
-    ridge = RIDGE * float(np.trace(M))
-    M = M + (ridge if ridge > 0.0 else RIDGE) * np.eye(M.shape[0])
-    try:
-        tau = np.linalg.solve(M, A.T @ (target - b))
-    except np.linalg.LinAlgError:
-        return np.zeros_like(tau_max)
-    if not np.isfinite(tau).all():
-        return np.zeros_like(tau_max)
-    return np.minimum(np.maximum(tau, -tau_max), tau_max)
+    ridge = RIDGE * o.trace(M)
+    M = M + o.where(ridge > 0.0, ridge, RIDGE) * o.eye(M.shape[0])
+    tau = o.solve(M, A.T @ (o.column(target) - o.column(b)))
+    n = len(tau_max)
+    tau = [tau[k] if o.symbolic else float(tau[k, 0]) for k in range(n)]
+    finite = o.all_finite(tau)
+    return [o.where(finite, lambda k=k: o.min(o.max(tau[k], -tau_max[k]), tau_max[k]), 0.0) for k in range(n)]
+
+
+def landing_clock(
+    flying: bool, takeoff_set: bool, takeoff: float, ticks: float, y: float, *, o: Ops = FLOAT
+) -> tuple[bool, float, float]:
+    """The landing law's clock after a tick: (a take-off height is held, that height [m], ticks into the flight).
+
+    In flight the first tick reads the take-off height (the CoM's height ``y`` above the contact point) and each
+    tick counts; on the ground the next flight starts anew.
+    """
+    return o.where(
+        flying,
+        lambda: (True, o.where(takeoff_set, takeoff, y), o.where(takeoff_set, ticks, 0.0) + 1.0),
+        (False, 0.0, 0.0),
+    )
+
+
+def flight_torque(
+    D: Any,
+    h: Any,
+    actuation: np.ndarray,
+    task_row: Any,
+    task_drift: Any,
+    J_y: Any,
+    drift_y: Any,
+    y: float,
+    y_dot: float,
+    task_ref: float,
+    takeoff: float,
+    ticks: float,
+    params: FlightParams,
+    dt: float,
+    tau_max: Any,
+    *,
+    o: Ops = FLOAT,
+) -> list:
+    """One flight tick's torque (N m), within +-``tau_max``: the task on ``task_ref``, the leg extending.
+
+    ``takeoff`` and ``ticks`` are the clock after this tick (:func:`landing_clock`), ``y`` and ``y_dot`` the CoM's
+    height above the contact point and its rate; the other terms those of :func:`free_flight_map`.  A task
+    reference that is not finite gives zero torque.
+    """
+
+    def torque() -> list:
+        y_ref = height_reference(takeoff, ticks, dt, params, o=o)
+        target = o.vector([task_ref, params.height_kp * (y_ref - y) - params.height_kd * y_dot])
+        A, b = free_flight_map(D, h, actuation, task_row, task_drift, J_y, drift_y, o=o)
+        return landing_torque(A, b, target, tau_max, o=o)
+
+    return o.where(o.isfinite(task_ref), torque, [0.0] * len(tau_max))
 
 
 class LandingLaw:
@@ -139,15 +210,10 @@ class LandingLaw:
         Eqs. 36-37, or U_dot_ref for an equation of order 1); a non-finite one gives zero torque.
         """
         y = float(terms.com_rel[1])
-        if math.isnan(self.takeoff_height):
-            self.takeoff_height = y
-            self.ticks = 0
-        self.ticks += 1
-        if not math.isfinite(task_ref):
-            return np.zeros_like(tau_max)
-        p = self.params
-        y_dot = float(terms.J_com_rel[1] @ qd_p)
-        y_ref = height_reference(self.takeoff_height, self.ticks, self.dt, p)
-        target = np.array([task_ref, p.height_kp * (y_ref - y) - p.height_kd * y_dot])
-        A, b = flight_task_map(terms, equation, actuation)
-        return landing_torque(A, b, target, tau_max)
+        held = not math.isnan(self.takeoff_height)
+        _, self.takeoff_height, ticks = landing_clock(True, held, self.takeoff_height, float(self.ticks), y)
+        self.ticks = int(ticks)
+        tau = flight_torque(terms.D, terms.Cv + terms.G, actuation, equation.task_row, equation.task_drift,
+                            terms.J_com_rel[1], terms.com_rel_drift[1], y, float(terms.J_com_rel[1] @ qd_p),
+                            task_ref, self.takeoff_height, self.ticks, self.params, self.dt, tau_max)  # fmt: skip
+        return np.array(tau, dtype=float)

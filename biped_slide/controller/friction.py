@@ -2,21 +2,126 @@
 
 from __future__ import annotations
 
-import math
-
 from biped_slide.config import FrictionParams, SwitchParams
 from biped_slide.controller.modes import Mode
+from biped_slide.controller.ops import FLOAT, Ops
+
+#: The modes by their code in the law's state (the order of :class:`Mode`).
+MODE_CODES = tuple(Mode)
+SLIDING, STOPPING, STANDING = (float(k) for k in range(len(MODE_CODES)))
 
 
-def standing_friction(params: FrictionParams, ground_read: bool) -> float:
+def standing_friction(params: FrictionParams, ground_read: bool, *, o: Ops = FLOAT) -> float:
     """The standing friction cone's coefficient of Eq. (51): friction_margin times mu_0, or times slid_mu.
 
     ``ground_read`` says the foot has slid on this ground (its friction is read,
     :class:`~biped_slide.controller.ground.GroundEstimate`); then ``slid_mu``, where it is set (> 0), takes the
     place of Table 3's reference ground mu_0 (docs/controller.md, "The operating envelope").
     """
-    mu = params.slid_mu if ground_read and params.slid_mu > 0.0 else params.mu_0
+    mu = o.where(o.and_(ground_read, params.slid_mu > 0.0), params.slid_mu, params.mu_0)
     return params.friction_margin * mu
+
+
+def filter_gain(time_constant: float, dt: float, *, o: Ops = FLOAT) -> float:
+    """A first-order low-pass filter's gain a = 1 - exp(-dt / T) after dt (exact discretisation); 1 for T = 0."""
+    return o.where(time_constant == 0.0, 1.0, lambda: 1.0 - o.exp(-dt / time_constant))
+
+
+def friction_estimate(
+    mu: float, fx: float, fy: float, params: FrictionParams, mass: float, gravity: float, dt: float, *, o: Ops = FLOAT
+) -> tuple[float, bool]:
+    """One tick of the estimate mu* = -F_x / F_y of Eq. (15): (mu* after it, whether the force was used).
+
+    The raw ratio is used only while F_y > ``fy_min_ratio`` m g, clipped to
+    ``|mu*| <= mu_abs_max`` and low-passed with time constant
+    ``time_constant`` (:func:`filter_gain`); otherwise ``mu`` is held.
+
+    Parameters
+    ----------
+    mu : float
+        The estimate before this tick.
+    fx, fy : float
+        The measured contact force on the robot, N.
+    params : FrictionParams
+        The estimate's settings.
+    mass, gravity, dt : float
+        kg, m/s^2, s.
+    o : Ops
+        The arithmetic (:mod:`biped_slide.controller.ops`).
+    """
+    fy_min = params.fy_min_ratio * mass * gravity
+    used = o.and_(o.and_(o.isfinite(fx), o.isfinite(fy)), fy > fy_min)
+
+    def filtered() -> float:
+        bound = params.mu_abs_max
+        raw = o.min(o.max(-fx / fy, -bound), bound)
+        return mu + filter_gain(params.time_constant, dt, o=o) * (raw - mu)
+
+    return o.where(used, filtered, mu), used
+
+
+def mode_switch(
+    mode: float,
+    slow_since: float,
+    slow: bool,
+    foot_speed: float,
+    t: float,
+    prepare: bool,
+    can_stick: bool,
+    params: SwitchParams,
+    *,
+    o: Ops = FLOAT,
+) -> tuple[float, float, bool, bool]:
+    """One tick of the sliding/stopping/standing switch (see :class:`ModeSwitch`).
+
+    Parameters
+    ----------
+    mode : float
+        The mode's code (:data:`SLIDING`, :data:`STOPPING`, :data:`STANDING`).
+    slow_since, slow : float, bool
+        Since when the foot has been slower than ``stop_speed`` (s), and whether it is.
+    foot_speed : float
+        The foot's horizontal speed, m/s (not finite counts as fast).
+    t : float
+        Time, s.
+    prepare, can_stick : bool
+        The stopping phase is asked for; a stopped foot can stay stopped.
+    params : SwitchParams
+        The thresholds.
+    o : Ops
+        The arithmetic.
+
+    Returns
+    -------
+    tuple
+        (mode, slow_since, slow, switched) after this tick.
+    """
+    speed = o.where(o.isfinite(foot_speed), lambda: o.abs(foot_speed), o.inf)
+    to_stopping = o.and_(mode == SLIDING, prepare)
+    back_to_sliding = o.and_(o.and_(mode == STOPPING, o.not_(prepare)), o.or_(speed > params.slip_speed,
+                                                                              o.not_(can_stick)))
+
+    def moving() -> tuple:
+        def slower() -> tuple:
+            since = o.where(slow, slow_since, t)
+            hold = o.where(can_stick, params.stop_time, lambda: o.max(params.stop_time, params.stuck_time))
+            stopped = t - since >= hold
+            return o.where(stopped, (STANDING, 0.0, False, True), (mode, since, True, False))
+
+        return o.where(speed < params.stop_speed, slower, (mode, 0.0, False, False))
+
+    def standing() -> tuple:
+        return o.where(speed > params.slip_speed, (SLIDING, slow_since, slow, True), (mode, slow_since, slow, False))
+
+    return o.where(
+        to_stopping,
+        (STOPPING, 0.0, False, True),
+        lambda: o.where(
+            back_to_sliding,
+            (SLIDING, slow_since, slow, True),
+            lambda: o.where(mode != STANDING, moving, standing),
+        ),
+    )
 
 
 class FrictionEstimator:
@@ -47,7 +152,7 @@ class FrictionEstimator:
         """Take new settings, keeping the estimate and its validity (the filter goes on from where it is)."""
         self.params = params
         self.fy_min = params.fy_min_ratio * self.mass * self.gravity
-        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-self.dt / params.time_constant)
+        self.alpha = filter_gain(params.time_constant, self.dt)
 
     def reset(self, mu: float | None = None) -> None:
         """Restart from ``mu`` (default mu_0)."""
@@ -55,14 +160,8 @@ class FrictionEstimator:
         self.valid = False
 
     def update(self, fx: float, fy: float) -> float:
-        """Feed one measured force [F_x, F_y] (N, on the robot); return mu*."""
-        if math.isfinite(fx) and math.isfinite(fy) and fy > self.fy_min:
-            bound = self.params.mu_abs_max
-            raw = min(max(-fx / fy, -bound), bound)
-            self.mu += self.alpha * (raw - self.mu)
-            self.valid = True
-        else:
-            self.valid = False
+        """Feed one measured force [F_x, F_y] (N, on the robot); return mu* (:func:`friction_estimate`)."""
+        self.mu, self.valid = friction_estimate(self.mu, fx, fy, self.params, self.mass, self.gravity, self.dt)
         return self.mu
 
 
@@ -96,27 +195,11 @@ class ModeSwitch:
         back, unless it stays stopped for ``stuck_time`` (the estimate was
         wrong: near the limit the ground holds it after all).
         """
-        p = self.params
-        speed = abs(foot_speed) if math.isfinite(foot_speed) else math.inf
-        if self.mode is Mode.SLIDING and prepare:
-            self.mode = Mode.STOPPING
-            self._slow_since = None
-            return True
-        if self.mode is Mode.STOPPING and not prepare and (speed > p.slip_speed or not can_stick):
-            self.mode = Mode.SLIDING
-            return True
-        if self.mode is not Mode.STANDING:
-            if speed < p.stop_speed:
-                if self._slow_since is None:
-                    self._slow_since = t
-                if t - self._slow_since >= (p.stop_time if can_stick else max(p.stop_time, p.stuck_time)):
-                    self.mode = Mode.STANDING
-                    self._slow_since = None
-                    return True
-            else:
-                self._slow_since = None
-            return False
-        if speed > p.slip_speed:
-            self.mode = Mode.SLIDING
-            return True
-        return False
+        code = float(MODE_CODES.index(self.mode))
+        slow = self._slow_since is not None
+        code, since, slow, switched = mode_switch(
+            code, self._slow_since if slow else 0.0, slow, foot_speed, t, prepare, can_stick, self.params
+        )
+        self.mode = MODE_CODES[int(code)]
+        self._slow_since = since if slow else None
+        return switched

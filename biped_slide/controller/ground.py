@@ -27,12 +27,56 @@ from __future__ import annotations
 import math
 
 from biped_slide.config import GroundParams
+from biped_slide.controller.friction import filter_gain
+from biped_slide.controller.ops import FLOAT, Ops
 
 
-def sliding_mu_star(slope: float, mu: float, direction: float) -> float:
+def sliding_mu_star(slope: float, mu: float, direction: float, *, o: Ops = FLOAT) -> float:
     """mu* of Eq. (15) for a foot sliding in ``direction`` (its sign) on ground of angle ``slope`` (rad) with
     kinetic friction ``mu``: tan(slope + s atan mu) (see the module docstring)."""
-    return math.tan(slope + math.copysign(1.0, direction) * math.atan(mu))
+    return o.tan(slope + o.copysign(1.0, direction) * o.atan(mu))
+
+
+def ground_estimate(
+    slope: float,
+    mu: float,
+    foot_velocity_x: float,
+    foot_velocity_y: float,
+    mu_star: float,
+    in_contact: bool,
+    params: GroundParams,
+    dt: float,
+    *,
+    o: Ops = FLOAT,
+) -> tuple[float, float]:
+    """One tick of the slope and kinetic-friction estimates (module docstring): (slope, mu) after it.
+
+    ``mu`` is inf while the ground's friction is unknown (the foot has not slid on it).  Both hold while the foot
+    is off the ground or slower than ``slope_speed``.
+    """
+    speed = o.sqrt(foot_velocity_x * foot_velocity_x + foot_velocity_y * foot_velocity_y)
+    reads = o.and_(o.and_(in_contact, speed > params.slope_speed), o.and_(o.isfinite(speed), o.isfinite(mu_star)))
+
+    def read() -> tuple[float, float]:
+        alpha = filter_gain(params.time_constant, dt, o=o)
+        raw = o.where(foot_velocity_x != 0.0, lambda: o.atan(foot_velocity_y / foot_velocity_x), slope)
+        new_slope = slope + alpha * (raw - slope)
+        s = o.sign(foot_velocity_x)
+        kinetic = o.max(s * o.tan(o.atan(mu_star) - new_slope), 0.0)
+        return new_slope, o.where(o.isinf(mu), kinetic, lambda: mu + alpha * (kinetic - mu))
+
+    return o.where(reads, read, (slope, mu))
+
+
+def can_stick(slope: float, mu: float, params: GroundParams, *, o: Ops = FLOAT) -> bool:
+    """A stopped foot can stay stopped: mu >= stick_margin tan|slope| (mu inf, unknown: it can)."""
+    return mu >= params.stick_margin * o.tan(o.abs(slope))
+
+
+def mu_star_after(slope: float, mu: float, direction: float, *, o: Ops = FLOAT) -> float:
+    """mu* of Eq. (15) once a slide in ``direction`` (the sign of v_x) has turned: tan(slope - s atan mu)
+    (an unknown friction, mu inf, counts as 0)."""
+    return sliding_mu_star(slope, o.where(o.isinf(mu), 0.0, mu), -direction, o=o)
 
 
 class GroundEstimate:
@@ -54,7 +98,7 @@ class GroundEstimate:
     def set_params(self, params: GroundParams) -> None:
         """Take new settings, keeping the slope and friction estimates."""
         self.params = params
-        self.alpha = 1.0 if params.time_constant == 0.0 else 1.0 - math.exp(-self.dt / params.time_constant)
+        self.alpha = filter_gain(params.time_constant, self.dt)
 
     def reset(self, mu: float | None = None) -> None:
         """Flat ground, and ``mu`` (None: unknown, taken as able to hold the foot) for the friction."""
@@ -63,20 +107,13 @@ class GroundEstimate:
 
     def update(self, foot_velocity_x: float, foot_velocity_y: float, mu_star: float, in_contact: bool) -> None:
         """Feed the foot centre's velocity (m/s) and the friction estimate mu* of this tick."""
-        p = self.params
-        speed = math.hypot(foot_velocity_x, foot_velocity_y)
-        if not (in_contact and speed > p.slope_speed and math.isfinite(speed) and math.isfinite(mu_star)):
-            return
-        raw = math.atan(foot_velocity_y / foot_velocity_x) if foot_velocity_x != 0.0 else self.slope
-        self.slope += self.alpha * (raw - self.slope)
-        s = 1.0 if foot_velocity_x > 0.0 else -1.0
-        mu = max(s * math.tan(math.atan(mu_star) - self.slope), 0.0)
-        self.mu = self.mu + self.alpha * (mu - self.mu) if self.read else mu
+        self.slope, self.mu = ground_estimate(
+            self.slope, self.mu, foot_velocity_x, foot_velocity_y, mu_star, in_contact, self.params, self.dt
+        )
 
     def mu_star_after(self, direction: float) -> float:
         """mu* of Eq. (15) once a slide in ``direction`` (the sign of v_x) has turned: tan(gamma - s atan mu)."""
-        mu = self.mu if self.read else 0.0
-        return sliding_mu_star(self.slope, mu, -direction)
+        return mu_star_after(self.slope, self.mu, direction)
 
     @property
     def read(self) -> bool:
@@ -86,4 +123,4 @@ class GroundEstimate:
     @property
     def can_stick(self) -> bool:
         """True when a stopped foot can stay stopped: mu >= stick_margin tan|slope|."""
-        return self.mu >= self.params.stick_margin * math.tan(abs(self.slope))
+        return can_stick(self.slope, self.mu, self.params)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from biped_slide.config import PDParams
-from biped_slide.controller.torso import clamp
+from biped_slide.controller.ops import FLOAT, Ops
 
 
-def saturated_pd(x_ref: float, x: float, xdot: float, params: PDParams) -> tuple[float, float]:
+def saturated_pd(x_ref: float, x: float, xdot: float, params: PDParams, *, o: Ops = FLOAT) -> tuple[float, float]:
     """Reference rate and acceleration of a task X (U_sl, U_st or q2).
 
     Xdot_ref  = Kp1 clamp((X_ref - X) / Delta_X, -1, 1) - Kd1 clamp(k_c Xdot, -1, 1)   (Eq. 36)
@@ -14,20 +14,18 @@ def saturated_pd(x_ref: float, x: float, xdot: float, params: PDParams) -> tuple
 
     So |Xdot_ref| <= Kp1 + Kd1 and |Xddot_ref| <= Kp2.
     """
-    xdot_ref = params.kp1 * clamp((x_ref - x) / params.delta_x, -1.0, 1.0) - params.kd1 * clamp(
+    xdot_ref = params.kp1 * o.clamp((x_ref - x) / params.delta_x, -1.0, 1.0) - params.kd1 * o.clamp(
         params.kc * xdot, -1.0, 1.0
     )
-    xddot_ref = params.kp2 * clamp((xdot_ref - xdot) / params.delta_xdot, -1.0, 1.0)
+    xddot_ref = params.kp2 * o.clamp((xdot_ref - xdot) / params.delta_xdot, -1.0, 1.0)
     return xdot_ref, xddot_ref
 
 
-def saturated_rate(params: PDParams) -> float:
+def saturated_rate(params: PDParams, *, o: Ops = FLOAT) -> float:
     """The steady rate |Xdot| of Eq. (36) with the position error saturated: the fastest the PD carries X.
 
     Xdot_ref = Kp1 - Kd1 clamp(k_c Xdot, -1, 1) has the fixed point
     Xdot = Kp1 / (1 + Kd1 k_c) while k_c Xdot < 1, else Kp1 - Kd1 (0 when Kd1 >= Kp1: no steady rate).
     """
     rate = params.kp1 / (1.0 + params.kd1 * params.kc)
-    if params.kc * rate <= 1.0:
-        return rate
-    return max(params.kp1 - params.kd1, 0.0)
+    return o.where(params.kc * rate <= 1.0, rate, lambda: o.max(params.kp1 - params.kd1, 0.0))

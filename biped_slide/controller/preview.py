@@ -44,12 +44,125 @@ slid back at the top's downhill edge and the robot fell).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 from biped_slide.controller.ground import sliding_mu_star
+from biped_slide.controller.ops import FLOAT, Ops
 
 #: The most slope changes a ground map holds (the C tick's BS_MAP_MAX).
 MAP_MAX = 32
+
+
+@dataclass(frozen=True)
+class GroundMap:
+    """The ground map as the law reads it: the kinks' x (ascending, m) and the ground's angle before and after
+    each (rad); ``n`` of them are in use (the C tick's map holds :data:`MAP_MAX` slots)."""
+
+    n: Any
+    x: Sequence[Any]
+    before: Sequence[Any]
+    after: Sequence[Any]
+
+    @classmethod
+    def of(cls, kinks: Sequence[tuple[float, float, float]]) -> GroundMap:
+        """The map of (x, before, after) kinks, x ascending."""
+        return cls(float(len(kinks)), tuple(k[0] for k in kinks), tuple(k[1] for k in kinks),
+                   tuple(k[2] for k in kinks))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PreviewState:
+    """What :func:`slope_preview` keeps between ticks: the kink approached (``ahead``, at ``ahead_x`` in
+    ``direction``, the estimate ``mu_last`` then) and a crossing under way (``crossing``, since ``t_cross``, from
+    ``mu_before``)."""
+
+    ahead: bool = False
+    ahead_x: float = 0.0
+    direction: float = 0.0
+    mu_last: float = 0.0
+    crossing: bool = False
+    t_cross: float = 0.0
+    mu_before: float = 0.0
+
+
+def slope_preview(
+    r: PreviewState,
+    ground_map: GroundMap,
+    duration: float,
+    t: float,
+    x_foot: float,
+    speed: float,
+    mu_est: float,
+    mu_kinetic: float,
+    *,
+    o: Ops = FLOAT,
+) -> tuple[PreviewState, bool, float]:
+    """One tick of the sliding equation's friction parameter around a slope change ahead (:class:`SlopePreview`).
+
+    Returns (the state after this tick, whether the equation takes the previewed parameter, that parameter;
+    0 when not).  ``duration`` is D [s]; the other arguments are those of :meth:`SlopePreview.update`.
+    """
+    D = duration
+    off = o.or_(o.or_(D <= 0.0, ground_map.n == 0.0), o.not_(o.and_(o.isfinite(x_foot), o.isfinite(speed))))
+    none = lambda state: (state, False, 0.0)  # noqa: E731
+
+    def approach(r2: PreviewState) -> tuple[PreviewState, bool, float]:
+        no_ahead = PreviewState(False, r2.ahead_x, r2.direction, r2.mu_last, r2.crossing, r2.t_cross, r2.mu_before)
+
+        def towards() -> tuple[PreviewState, bool, float]:
+            s = o.sign(speed)
+            found: Any = False
+            best_d: Any = math.inf
+            best_x = best_before = best_after = 0.0
+            for k in range(len(ground_map.x)):
+                d = (ground_map.x[k] - x_foot) * s
+                nearer = o.and_(o.and_(k < ground_map.n, 0.0 < d), d < best_d)
+                found = o.or_(found, nearer)
+                best_d = o.where(nearer, d, best_d)
+                best_x = o.where(nearer, ground_map.x[k], best_x)
+                best_before = o.where(nearer, ground_map.before[k], best_before)
+                best_after = o.where(nearer, ground_map.after[k], best_after)
+
+            def near() -> tuple[PreviewState, bool, float]:
+                T = (best_x - x_foot) * s / o.abs(speed)
+
+                def turn() -> tuple[PreviewState, bool, float]:
+                    gamma_after = o.where(s > 0.0, best_after, best_before)
+                    mu_after = sliding_mu_star(gamma_after, o.max(mu_kinetic, 0.0), s, o=o)
+                    w = 0.5 * (1.0 - T / D)
+                    state = PreviewState(True, best_x, s, mu_est, r2.crossing, r2.t_cross, r2.mu_before)
+                    return state, True, (1.0 - w) * mu_est + w * mu_after
+
+                far_or_convex = o.or_(T >= D, best_after <= best_before)  # the ground falls away: no turn
+                return o.where(far_or_convex, lambda: none(no_ahead), turn)
+
+            return o.where(found, near, lambda: none(no_ahead))
+
+        still = o.or_(speed == 0.0, o.not_(o.isfinite(mu_kinetic)))
+        return o.where(still, lambda: none(no_ahead), towards)
+
+    def ahead(r2: PreviewState) -> tuple[PreviewState, bool, float]:
+        crossed = o.and_(r2.ahead, (r2.ahead_x - x_foot) * r2.direction <= 0.0)
+
+        def cross() -> tuple[PreviewState, bool, float]:
+            state = PreviewState(False, r2.ahead_x, r2.direction, r2.mu_last, True, t, r2.mu_last)
+            return state, True, 0.5 * (r2.mu_last + mu_est)
+
+        return o.where(crossed, cross, lambda: approach(r2))
+
+    def on() -> tuple[PreviewState, bool, float]:
+        w = 0.5 + (t - r.t_cross) / (2.0 * D)
+        blending = o.and_(r.crossing, w < 1.0)
+        done = PreviewState(r.ahead, r.ahead_x, r.direction, r.mu_last, False, r.t_cross, r.mu_before)
+        return o.where(
+            blending,
+            lambda: (r, True, (1.0 - w) * r.mu_before + w * mu_est),
+            lambda: ahead(o.where(r.crossing, done, r)),
+        )
+
+    return o.where(off, lambda: none(r), on)
 
 
 class SlopePreview:
@@ -87,24 +200,18 @@ class SlopePreview:
 
     def reset(self) -> None:
         """No turn under way (a new run, a new mode)."""
-        self._ahead: int | None = None  # the kink being approached, within D
-        self._direction = 0.0
-        self._mu_last = 0.0
-        self.t_cross: float | None = None
-        self._mu_before = 0.0
+        self.state = PreviewState()
+        self._map = GroundMap.of(self.kinks)
+
+    @property
+    def t_cross(self) -> float | None:
+        """When the foot crossed the last kink (s), while the turn after it lasts; None otherwise."""
+        return self.state.t_cross if self.state.crossing else None
 
     @property
     def active(self) -> bool:
         """True while a turn is under way (approaching a kink within D, or within D after crossing one)."""
-        return self._ahead is not None or self.t_cross is not None
-
-    def _next_kink(self, x_foot: float, direction: float) -> int | None:
-        best, best_d = None, math.inf
-        for k, (x, _, _) in enumerate(self.kinks):
-            d = (x - x_foot) * direction
-            if 0.0 < d < best_d:
-                best, best_d = k, d
-        return best
+        return self.state.ahead or self.state.crossing
 
     def update(self, t: float, x_foot: float, speed: float, mu_est: float, mu_kinetic: float) -> float | None:
         """The friction parameter for the sliding equation this tick, or None (no slope change near: mu*).
@@ -123,35 +230,7 @@ class SlopePreview:
         mu_kinetic : float
             The ground's kinetic friction coefficient (its estimate); not finite: unknown, no preview ahead.
         """
-        D = self.duration
-        if D <= 0.0 or not self.kinks or not (math.isfinite(x_foot) and math.isfinite(speed)):
-            return None
-        if self.t_cross is not None:
-            w = 0.5 + (t - self.t_cross) / (2.0 * D)
-            if w < 1.0:
-                return (1.0 - w) * self._mu_before + w * mu_est
-            self.t_cross = None
-        if self._ahead is not None:
-            x_k = self.kinks[self._ahead][0]
-            if (x_k - x_foot) * self._direction <= 0.0:  # crossed
-                self._ahead = None
-                self.t_cross, self._mu_before = t, self._mu_last
-                return 0.5 * (self._mu_before + mu_est)
-        if speed == 0.0 or not math.isfinite(mu_kinetic):
-            self._ahead = None
-            return None
-        s = 1.0 if speed > 0.0 else -1.0
-        k = self._next_kink(x_foot, s)
-        if k is None:
-            self._ahead = None
-            return None
-        x_k, before, after = self.kinks[k]
-        T = (x_k - x_foot) * s / abs(speed)
-        if T >= D or after <= before:  # far, or a convex edge (the ground falls away: no turn, see the docstring)
-            self._ahead = None
-            return None
-        gamma_after = after if s > 0.0 else before
-        mu_after = sliding_mu_star(gamma_after, max(mu_kinetic, 0.0), s)
-        self._ahead, self._direction, self._mu_last = k, s, mu_est
-        w = 0.5 * (1.0 - T / D)
-        return (1.0 - w) * mu_est + w * mu_after
+        self.state, previewed, value = slope_preview(
+            self.state, self._map, self.duration, t, x_foot, speed, mu_est, mu_kinetic
+        )
+        return value if previewed else None

@@ -25,11 +25,51 @@ jump of mu*, which the PD's position loop takes), as does a new mode.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+from biped_slide.controller.ops import FLOAT, Ops
 
 
-def stage_gain(time_constant: float, dt: float) -> float:
+def stage_gain(time_constant: float, dt: float, *, o: Ops = FLOAT) -> float:
     """Each low-pass stage's gain a = 1 - exp(-dt / T) after a period dt (0 for T = 0: no rate)."""
-    return 0.0 if time_constant <= 0.0 else 1.0 - math.exp(-dt / time_constant)
+    return o.where(time_constant <= 0.0, 0.0, lambda: 1.0 - o.exp(-dt / time_constant))
+
+
+@dataclass(frozen=True)
+class RateState:
+    """What :func:`parameter_rate` keeps between ticks: U and J_U qdot of the last tick (``has_prev``: there was
+    one in this mode), the two filter stages."""
+
+    has_prev: bool = False
+    U_prev: float = 0.0
+    U_dot_prev: float = 0.0
+    stage1: float = 0.0
+    value: float = 0.0
+
+
+def parameter_rate(
+    r: RateState, U: float, U_dot: float, time_constant: float, dt: float, restart: bool, *, o: Ops = FLOAT
+) -> tuple[RateState, float]:
+    """One tick of :class:`ParameterRate`: (the state after it, r in U's unit per second).
+
+    The arguments are those of :meth:`ParameterRate.update`; ``dt`` is the control period [s].
+    """
+    a = stage_gain(time_constant, dt, o=o)
+
+    def rate() -> tuple[RateState, float]:
+        def filtered() -> tuple[float, float]:
+            raw = (U - r.U_prev) / dt - 0.5 * (U_dot + r.U_dot_prev)
+
+            def step() -> tuple[float, float]:
+                stage1 = r.stage1 + a * (raw - r.stage1)
+                return stage1, r.value + a * (stage1 - r.value)
+
+            return o.where(o.isfinite(raw), step, (r.stage1, r.value))  # a garbage state leaves the filter
+
+        stage1, value = o.where(restart, (0.0, 0.0), lambda: o.where(r.has_prev, filtered, (r.stage1, r.value)))
+        return RateState(True, U, U_dot, stage1, value), value
+
+    return o.where(a == 0.0, (r, 0.0), rate)
 
 
 class ParameterRate:
@@ -49,13 +89,15 @@ class ParameterRate:
 
     def reset(self) -> None:
         """Forget U's history and the filter (a new mode, a new run)."""
-        self._U_prev = math.nan
-        self._U_dot_prev = math.nan
-        self._stage1 = 0.0
-        self.value = 0.0
+        self.state = RateState()
+
+    @property
+    def value(self) -> float:
+        """r after the last tick."""
+        return self.state.value
 
     def update(self, U: float, U_dot: float, time_constant: float, restart: bool = False) -> float:
-        """r after this tick, m/s (or U's unit per second).
+        """r after this tick, m/s (or U's unit per second) (:func:`parameter_rate`).
 
         Parameters
         ----------
@@ -70,15 +112,5 @@ class ParameterRate:
             contact there is no friction estimate to follow, and the landing's impact makes mu* jump: a step
             for the PD's position loop, not a rate.
         """
-        a = stage_gain(time_constant, self.dt)
-        if a == 0.0:
-            return 0.0
-        if restart:
-            self.reset()
-        elif self._U_prev == self._U_prev:  # a previous tick of the same mode
-            raw = (U - self._U_prev) / self.dt - 0.5 * (U_dot + self._U_dot_prev)
-            if math.isfinite(raw):  # a garbage state leaves the filter as it was
-                self._stage1 += a * (raw - self._stage1)
-                self.value += a * (self._stage1 - self.value)
-        self._U_prev, self._U_dot_prev = U, U_dot
-        return self.value
+        self.state, value = parameter_rate(self.state, U, U_dot, time_constant, self.dt, restart)
+        return value

@@ -25,30 +25,33 @@ lasts (:func:`paced_target`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from biped_slide.config import ControllerConfig, StoppingParams
+from biped_slide.controller.ops import FLOAT, Ops
 
 __all__ = [
     "ReversalBlend",
+    "ReversalState",
     "capture_error",
     "capture_rate",
     "paced_target",
     "planned_duration",
     "plans_capture",
+    "reversal_blend",
     "shift_time",
     "should_prepare_stop",
     "time_to_stop",
 ]
 
 
-def time_to_stop(foot_speed: float, decel: float) -> float:
+def time_to_stop(foot_speed: float, decel: float, *, o: Ops = FLOAT) -> float:
     """Predicted time until the foot stops, |v| / a_c (inf without deceleration)."""
-    if not (math.isfinite(foot_speed) and math.isfinite(decel)) or decel <= 0.0:
-        return math.inf
-    return abs(foot_speed) / decel
+    stops = o.and_(o.and_(o.isfinite(foot_speed), o.isfinite(decel)), decel > 0.0)
+    return o.where(stops, lambda: o.abs(foot_speed) / decel, o.inf)
 
 
-def shift_time(mu: float, y_com: float, gravity: float, rate: float) -> float:
+def shift_time(mu: float, y_com: float, gravity: float, rate: float, *, o: Ops = FLOAT) -> float:
     """How long the CoM must shift forward at ``rate`` before the foot stops for the stop to be captured.
 
     Sliding balance holds the CoM at x = -|mu*| y behind the foot (U_sl = 0,
@@ -73,16 +76,19 @@ def shift_time(mu: float, y_com: float, gravity: float, rate: float) -> float:
     whose positive root is returned, omega T = sqrt(2 omega |mu*| y / c - 1) - 1
     (0 when omega |mu*| y <= c: the shift's own momentum already captures it).
     """
-    if not (rate > 0.0 and gravity > 0.0 and y_com > 0.0 and math.isfinite(mu)):
-        return 0.0
-    omega = math.sqrt(gravity / y_com)
-    k = omega * abs(mu) * y_com / rate
-    if k <= 1.0:
-        return 0.0
-    return (math.sqrt(2.0 * k - 1.0) - 1.0) / omega
+    plans = o.and_(o.and_(rate > 0.0, gravity > 0.0), o.and_(y_com > 0.0, o.isfinite(mu)))
+
+    def planned() -> float:
+        omega = o.sqrt(gravity / y_com)
+        k = omega * o.abs(mu) * y_com / rate
+        return o.where(k <= 1.0, 0.0, lambda: (o.sqrt(2.0 * k - 1.0) - 1.0) / omega)
+
+    return o.where(plans, planned, 0.0)
 
 
-def planned_duration(params: StoppingParams, mu: float, y_com: float, gravity: float, rate: float) -> float:
+def planned_duration(
+    params: StoppingParams, mu: float, y_com: float, gravity: float, rate: float, *, o: Ops = FLOAT
+) -> float:
     """The stopping phase's length: ``params.duration``, or with ``params.plan_shift`` the planned shift's if longer.
 
     The CoM decelerates at |mu*| g whatever the joints do; the foot moves at
@@ -92,16 +98,16 @@ def planned_duration(params: StoppingParams, mu: float, y_com: float, gravity: f
     shift that is needed (T > 0) plans; the phase is never shorter than
     ``params.duration``.
     """
-    if not params.plan_shift or not (abs(mu) > 0.0 and gravity > 0.0):
-        return params.duration
-    T = shift_time(mu, y_com, gravity, rate)
-    if T <= 0.0:
-        return params.duration
-    return max(params.duration, T + rate / (abs(mu) * gravity))
+    def planned() -> float:
+        T = shift_time(mu, y_com, gravity, rate, o=o)
+        return o.where(T <= 0.0, params.duration, lambda: o.max(params.duration, T + rate / (o.abs(mu) * gravity)))
+
+    plans = o.and_(params.plan_shift, o.and_(o.abs(mu) > 0.0, gravity > 0.0))
+    return o.where(plans, planned, params.duration)
 
 
 def capture_error(
-    rate: float, x: float, Lc: float, speed: float, mu: float, y: float, mass: float, gravity: float
+    rate: float, x: float, Lc: float, speed: float, mu: float, y: float, mass: float, gravity: float, *, o: Ops = FLOAT
 ) -> float:
     """The capture point's offset from the foot at the stop, the CoM moving towards it at ``rate`` till then, m.
 
@@ -124,15 +130,24 @@ def capture_error(
     offset; 0 is a captured stop, negative a CoM that falls back, positive
     one that falls over the foot.
     """
-    omega = math.sqrt(gravity / y)
-    tau = max(speed - rate, 0.0) / (mu * gravity)
+    omega = o.sqrt(gravity / y)
+    tau = o.max(speed - rate, 0.0) / (mu * gravity)
     delta = x + mu * y
     L_stop = Lc - mass * gravity * (delta * tau + 0.5 * rate * tau * tau)
     return x + rate * tau - (L_stop - mass * y * rate) / (mass * y * omega)
 
 
 def capture_rate(
-    params: StoppingParams, x: float, Lc: float, com_speed: float, mu: float, y: float, mass: float, gravity: float
+    params: StoppingParams,
+    x: float,
+    Lc: float,
+    com_speed: float,
+    mu: float,
+    y: float,
+    mass: float,
+    gravity: float,
+    *,
+    o: Ops = FLOAT,
 ) -> float:
     """The CoM's rate towards the foot that, held until the foot stops, captures the stop, m/s.
 
@@ -162,26 +177,32 @@ def capture_rate(
         The CoM's height above the contact point, m.
     mass, gravity : float
         kg, m/s^2.
+    o : Ops
+        The arithmetic (:mod:`biped_slide.controller.ops`).
     """
-    x, Lc, com_speed, mu, y = float(x), float(Lc), float(com_speed), float(mu), float(y)  # no NumPy scalars:
-    s = 1.0 if com_speed >= 0.0 else -1.0  # garbage states overflow to inf without a warning, as in C
+    if not o.symbolic:  # no NumPy scalars: garbage states overflow to inf without a warning, as in C
+        x, Lc, com_speed, mu, y = float(x), float(Lc), float(com_speed), float(mu), float(y)
+    s = o.where(com_speed >= 0.0, 1.0, -1.0)
     speed, mu_s = s * com_speed, s * mu
-    if not (mu_s > 0.0 and y > 0.0 and speed > 0.0 and gravity > 0.0):
-        return math.nan
     x_s, L_s = s * x, s * Lc  # mirrored for a backward slide (x -> -x flips the angular momenta)
-    high = min(speed, params.capture_max_rate)
-    if capture_error(0.0, x_s, L_s, speed, mu_s, y, mass, gravity) >= 0.0:
-        return 0.0
-    if capture_error(high, x_s, L_s, speed, mu_s, y, mass, gravity) <= 0.0:
-        return s * high
-    low = 0.0
-    for _ in range(40):
-        mid = 0.5 * (low + high)
-        if capture_error(mid, x_s, L_s, speed, mu_s, y, mass, gravity) < 0.0:
-            low = mid
-        else:
-            high = mid
-    return s * 0.5 * (low + high)
+
+    def error(rate: float) -> float:
+        return capture_error(rate, x_s, L_s, speed, mu_s, y, mass, gravity, o=o)
+
+    def bisect() -> float:
+        low, high = 0.0, o.min(speed, params.capture_max_rate)
+        for _ in range(40):
+            mid = 0.5 * (low + high)
+            below = error(mid) < 0.0
+            low, high = o.where(below, mid, low), o.where(below, high, mid)
+        return s * 0.5 * (low + high)
+
+    def planned() -> float:
+        high = o.min(speed, params.capture_max_rate)
+        return o.where(error(0.0) >= 0.0, 0.0, lambda: o.where(error(high) <= 0.0, s * high, bisect))
+
+    plans = o.and_(o.and_(mu_s > 0.0, y > 0.0), o.and_(speed > 0.0, gravity > 0.0))
+    return o.where(plans, planned, math.nan)
 
 
 def plans_capture(config: ControllerConfig) -> bool:
@@ -203,6 +224,8 @@ def should_prepare_stop(
     stopping: bool = False,
     com_speed: float = math.nan,
     duration: float | None = None,
+    *,
+    o: Ops = FLOAT,
 ) -> bool:
     """True when the slide is predicted to end within ``duration`` (default ``params.duration``).
 
@@ -212,12 +235,17 @@ def should_prepare_stop(
     ``params.duration``: the paced target holds sliding balance anyway, and
     the foot's speed, which the shift itself changes, no longer decides.
     """
-    if not params.enabled:
-        return False
     duration = params.duration if duration is None else duration
-    if stopping and params.pace_shift:
-        return time_to_stop(com_speed, decel) <= params.exit_duration + max(duration - params.duration, 0.0)
-    return time_to_stop(foot_speed, decel) <= duration
+
+    def predicted() -> bool:
+        def paced() -> bool:
+            extra = o.max(duration - params.duration, 0.0)
+            return time_to_stop(com_speed, decel, o=o) <= params.exit_duration + extra
+
+        return o.where(o.and_(stopping, params.pace_shift), paced, lambda: time_to_stop(foot_speed, decel, o=o)
+                       <= duration)  # fmt: skip
+
+    return o.where(params.enabled, predicted, False)
 
 
 def paced_target(
@@ -229,6 +257,8 @@ def paced_target(
     foot_speed: float,
     decel: float,
     duration: float | None = None,
+    *,
+    o: Ops = FLOAT,
 ) -> float:
     """The stopping phase's U target: no further forward than the slide allows.
 
@@ -250,13 +280,83 @@ def paced_target(
     friction.  ``U_ref`` is returned unchanged otherwise or when
     ``params.pace_shift`` is off.
     """
-    if not params.pace_shift:
-        return U_ref
-    if not (mu * foot_speed > 0.0 and abs(foot_speed) > params.pace_speed):  # not sliding
-        return U_ref
-    s = min(time_to_stop(com_speed, decel) / (params.duration if duration is None else duration), 1.0)
-    floor = s * mu * y_com
-    return max(U_ref, floor) if mu > 0.0 else min(U_ref, floor)
+    sliding = o.and_(mu * foot_speed > 0.0, o.abs(foot_speed) > params.pace_speed)
+
+    def paced() -> float:
+        s = o.min(time_to_stop(com_speed, decel, o=o) / (params.duration if duration is None else duration), 1.0)
+        floor = s * mu * y_com
+        return o.where(mu > 0.0, lambda: o.max(U_ref, floor), lambda: o.min(U_ref, floor))
+
+    return o.where(o.and_(params.pace_shift, sliding), paced, U_ref)
+
+
+@dataclass(frozen=True)
+class ReversalState:
+    """What :func:`reversal_blend` keeps between ticks.
+
+    ``direction`` is the slide's direction before the reversal (0: none expected); ``turned`` whether it has
+    turned, at ``t_reversal`` (s); ``mu_before`` the estimate before the turn; ``mu_before_last`` the last
+    estimate while approaching it.
+    """
+
+    direction: float = 0.0
+    turned: bool = False
+    t_reversal: float = 0.0
+    mu_before: float = 0.0
+    mu_before_last: float = 0.0
+
+
+def reversal_blend(
+    r: ReversalState,
+    t: float,
+    com_speed: float,
+    foot_speed: float,
+    accel: float,
+    mu_est: float,
+    mu_after: float,
+    can_stick: bool,
+    params: StoppingParams,
+    *,
+    o: Ops = FLOAT,
+) -> tuple[ReversalState, bool, float]:
+    """One tick of the blend of the sliding equation's friction parameter over a reversal (:class:`ReversalBlend`).
+
+    Returns (the state after this tick, whether the equation takes the blend this tick, the blended parameter;
+    0 when not blended).  The arguments are those of :meth:`ReversalBlend.update`.
+    """
+    D = params.reversal_duration
+    idle = ReversalState()
+
+    def begins() -> tuple[ReversalState, bool]:
+        still = o.or_(o.or_(can_stick, com_speed == 0.0), foot_speed * com_speed <= 0.0)
+        far = lambda: time_to_stop(com_speed, o.where(com_speed > 0.0, -accel, accel), o=o) >= D  # noqa: E731
+        started = (ReversalState(o.sign(com_speed), r.turned, r.t_reversal, r.mu_before, mu_est), True)
+        return o.where(still, (r, False), lambda: o.where(far(), (r, False), started))
+
+    r1, live = o.where(r.direction == 0.0, begins, (r, True))
+
+    def after(r2: ReversalState) -> tuple[ReversalState, bool, float]:
+        w = 0.5 + (t - r2.t_reversal) / (2.0 * D)
+        return o.where(w >= 1.0, (idle, False, 0.0), lambda: (r2, True, (1.0 - w) * r2.mu_before + w * mu_est))
+
+    def approaching() -> tuple[ReversalState, bool, float]:
+        direction = r1.direction
+        has_turned = o.or_(foot_speed * direction <= 0.0, com_speed * direction <= 0.0)
+
+        def before() -> tuple[ReversalState, bool, float]:
+            T = time_to_stop(com_speed, -accel * direction, o=o)
+
+            def blend() -> tuple[ReversalState, bool, float]:
+                w = 0.5 * (1.0 - o.min(T / D, 1.0))
+                kept = ReversalState(direction, r1.turned, r1.t_reversal, r1.mu_before, mu_est)
+                return kept, True, (1.0 - w) * mu_est + w * mu_after
+
+            return o.where(o.or_(can_stick, T > 1.5 * D), (idle, False, 0.0), blend)  # it will not reverse
+
+        turn = lambda: after(ReversalState(direction, True, t, r1.mu_before_last, r1.mu_before_last))  # noqa: E731
+        return o.where(has_turned, turn, before)
+
+    return o.where(live, lambda: o.where(r1.turned, lambda: after(r1), approaching), (r1, False, 0.0))
 
 
 class ReversalBlend:
@@ -289,14 +389,25 @@ class ReversalBlend:
 
     def reset(self) -> None:
         """No reversal under way."""
-        self.direction = 0.0  # the slide's direction before the reversal; 0: none expected
-        self.t_reversal: float | None = None
-        self.mu_before = 0.0
-        self._mu_before_last = 0.0
+        self.state = ReversalState()
+
+    @property
+    def direction(self) -> float:
+        """The slide's direction before the reversal; 0: none expected."""
+        return self.state.direction
+
+    @property
+    def t_reversal(self) -> float | None:
+        """When the slide turned (s), None before."""
+        return self.state.t_reversal if self.state.turned else None
+
+    @property
+    def mu_before(self) -> float:
+        return self.state.mu_before
 
     @property
     def active(self) -> bool:
-        return self.direction != 0.0
+        return self.state.direction != 0.0
 
     def update(
         self,
@@ -328,28 +439,7 @@ class ReversalBlend:
         can_stick : bool
             Whether a stopped foot could stay stopped (then the slide ends, it does not reverse).
         """
-        D = self.params.reversal_duration
-        if not self.active:
-            if can_stick or com_speed == 0.0 or foot_speed * com_speed <= 0.0:
-                return None
-            if time_to_stop(com_speed, -accel if com_speed > 0.0 else accel) >= D:
-                return None
-            self.direction = 1.0 if com_speed > 0.0 else -1.0
-            self._mu_before_last = mu_est
-        if self.t_reversal is None:
-            if foot_speed * self.direction <= 0.0 or com_speed * self.direction <= 0.0:  # it has turned
-                self.t_reversal = t
-                self.mu_before = self._mu_before_last
-            else:
-                T = time_to_stop(com_speed, -accel * self.direction)
-                if can_stick or T > 1.5 * D:  # it will not reverse after all
-                    self.reset()
-                    return None
-                self._mu_before_last = mu_est
-                w = 0.5 * (1.0 - min(T / D, 1.0))
-                return (1.0 - w) * mu_est + w * mu_after
-        w = 0.5 + (t - self.t_reversal) / (2.0 * D)
-        if w >= 1.0:
-            self.reset()
-            return None
-        return (1.0 - w) * self.mu_before + w * mu_est
+        self.state, blended, value = reversal_blend(
+            self.state, t, com_speed, foot_speed, accel, mu_est, mu_after, can_stick, self.params
+        )
+        return value if blended else None

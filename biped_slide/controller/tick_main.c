@@ -101,7 +101,7 @@ int main(int argc, char **argv)
     fprintf(out, "t");
     for (i = 0; i < BS_NACT; ++i) fprintf(out, ",tau%d", i);
     fprintf(out, ",mode,status,qp_status\n");
-    s = bs_tick_create();
+    s = bs_tick_create(&bs_tick_default_params);
     times = malloc(sizeof(double) * (size_t)(n * repeats + 1));
     if (!s || !times) return 3;
     total = 0;
@@ -119,7 +119,7 @@ int main(int argc, char **argv)
             if (rep == 0) {
                 fprintf(out, "%.17g", row[0]);
                 for (k = 0; k < BS_NACT; ++k) fprintf(out, ",%.17g", tau[k]);
-                fprintf(out, ",%d,%d,%d\n", rec.mode, rc, rec.qp_status);
+                fprintf(out, ",%d,%d,%d\n", (int)rec.mode, rc, (int)rec.qp_status);
             }
         }
     }

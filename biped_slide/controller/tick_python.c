@@ -1,18 +1,21 @@
 /* The C tick called from Python without ctypes: a CPython extension of one function, bind().
  *
  * bind() takes the address of a C tick's bs_tick_step_packed and of its state, the addresses of the
- * packed input, torque and record buffers (NumPy arrays of `owner`, which the function keeps alive), the
- * sizes, the TickRecord class and the names of the modes and QP statuses, and returns a function
+ * packed input, torque and record buffers (NumPy arrays of `owner`, which the function keeps alive), nq,
+ * the record's field spec, the TickRecord class and the names of the modes and QP statuses, and returns
  *
- *     step(q, v, force, t) -> (tau, record, ints) or None
+ *     step(q, v, force, t) -> (tau, record, info) or None
  *
- * that copies q, v and force (float64 vectors of nq, nq and 2 values, read through the buffer
- * protocol) and t (a float) into the input, runs one tick, and builds the TickRecord from the
- * record struct (bs_tick_record of tick.h: the doubles, then 8 ints) exactly as the ctypes path of
- * BalanceController._step_c does; tau is a copy of the torque buffer; ints is the record's 8 ints
- * as a tuple, or None when the tick assembled no QP (an invalid input).  It returns None, doing
- * nothing, for inputs it does not take as they are (lists, other dtypes or shapes, a t that is
- * not a float): the caller then converts them on the ctypes path, whose checks name the bad value.
+ * that copies q, v and force (float64 vectors of nq, nq and 2 values, read through the buffer protocol)
+ * and t (a float) into the input, runs one tick, and builds the TickRecord from the record struct
+ * (bs_tick_record of bs_tick_layout.h: doubles only).  The spec is a tuple of (kind, offset, size), one
+ * per TickRecord field in order, made by biped_slide.controller.ctick from the record's layout (the same
+ * definition the struct is generated from): kind 0 a float, 1 a bool (nonzero), 2 an int, 3 a mode's name,
+ * 4 a QP status's name, 5 a tuple of `size` floats; offset in doubles.  tau is a copy of the torque buffer;
+ * info is (mode, qp_ok, qp_status, qp_iterations) as ints, or None when the tick assembled no QP (an
+ * invalid input: qp_status 3).  It returns None, doing nothing, for inputs it does not take as they are
+ * (lists, other dtypes or shapes, a t that is not a float): the caller then converts them on the ctypes
+ * path, whose checks name the bad value.
  *
  * records(step, address, count) builds the TickRecords of `count` record structs that a loop in C
  * (a compiled engine's, calling the tick itself) wrote one after the other at `address`, as step()
@@ -22,14 +25,17 @@
 #include <Python.h>
 #include <string.h>
 
+#define MAX_FIELDS 64
+
 typedef int (*packed_step)(void *state, const double *in, double *tau, void *record);
 
 typedef struct {
     packed_step fn;
     void *state;
-    double *inputs, *tau, *doubles;
-    int *ints;
-    Py_ssize_t nq, n_act, n_posture, n_double;
+    double *inputs, *tau, *record;
+    Py_ssize_t nq, n_act, n_record, n_fields;
+    int kind[MAX_FIELDS], offset[MAX_FIELDS], size[MAX_FIELDS];
+    int i_mode, i_ok, i_status, i_iterations; /* offsets of the fields info reads */
     PyObject *record_type, *mode_names, *status_names, *tau_copy, *owner; /* owner: keeps the buffers alive */
 } binding;
 
@@ -72,9 +78,10 @@ static PyObject *float_tuple(const double *x, Py_ssize_t n) {
     return t;
 }
 
-static PyObject *name_at(PyObject *names, int i) {
-    if (i < 0 || i >= PyTuple_GET_SIZE(names)) {
-        PyErr_Format(PyExc_IndexError, "the C tick's record holds code %d, which has no name", i);
+static PyObject *name_at(PyObject *names, double code) {
+    int i = (int)code;
+    if (!(code >= 0.0) || i >= PyTuple_GET_SIZE(names)) {
+        PyErr_Format(PyExc_IndexError, "the C tick's record holds code %g, which has no name", code);
         return NULL;
     }
     PyObject *o = PyTuple_GET_ITEM(names, i);
@@ -82,36 +89,26 @@ static PyObject *name_at(PyObject *names, int i) {
     return o;
 }
 
-#define N_FIELDS 31
-
-/* The TickRecord of one bs_tick_record struct: its doubles d and its 8 ints i (a new reference, or NULL). */
-static PyObject *make_record(const binding *b, const double *d, const int *i) {
-    Py_ssize_t np_ = b->n_posture, k = 15, i_U = k + 3 * np_, i_fx = i_U + 1 + np_;
-    PyObject *f[N_FIELDS];
-    int n = 0;
-    f[n++] = PyFloat_FromDouble(d[0]);
-    f[n++] = name_at(b->mode_names, i[0]);
-    f[n++] = PyBool_FromLong(i[1] == 1);
-    for (int j = 1; j <= 14; j++) f[n++] = PyFloat_FromDouble(d[j]);
-    f[n++] = float_tuple(d + k, np_);
-    f[n++] = float_tuple(d + k + np_, np_);
-    f[n++] = float_tuple(d + k + 2 * np_, np_);
-    f[n++] = PyBool_FromLong(i[2] == 1);
-    f[n++] = name_at(b->status_names, i[3]);
-    f[n++] = PyLong_FromLong(i[4]);
-    f[n++] = PyBool_FromLong(i[5] == 1);
-    f[n++] = PyFloat_FromDouble(d[i_U]);
-    f[n++] = float_tuple(d + i_U + 1, np_);
-    f[n++] = PyFloat_FromDouble(d[i_fx]);
-    f[n++] = PyFloat_FromDouble(d[i_fx + 1]);
-    f[n++] = float_tuple(d + i_fx + 2, b->n_act);
-    f[n++] = PyBool_FromLong(i[6] == 1);
-    f[n++] = PyBool_FromLong(i[7] == 1);
+/* The TickRecord of one bs_tick_record struct d (a new reference, or NULL). */
+static PyObject *make_record(const binding *b, const double *d) {
+    PyObject *f[MAX_FIELDS];
+    Py_ssize_t n = b->n_fields;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        const double *x = d + b->offset[j];
+        switch (b->kind[j]) {
+        case 0: f[j] = PyFloat_FromDouble(x[0]); break;
+        case 1: f[j] = PyBool_FromLong(x[0] != 0.0); break;
+        case 2: f[j] = PyLong_FromLong((long)x[0]); break;
+        case 3: f[j] = name_at(b->mode_names, x[0]); break;
+        case 4: f[j] = name_at(b->status_names, x[0]); break;
+        default: f[j] = float_tuple(x, b->size[j]); break;
+        }
+    }
     PyObject *record = NULL;
     int failed = 0;
-    for (int j = 0; j < n; j++) failed |= f[j] == NULL;
+    for (Py_ssize_t j = 0; j < n; j++) failed |= f[j] == NULL;
     if (!failed) record = PyObject_Vectorcall(b->record_type, f, (size_t)n, NULL);
-    for (int j = 0; j < n; j++) Py_XDECREF(f[j]);
+    for (Py_ssize_t j = 0; j < n; j++) Py_XDECREF(f[j]);
     return record;
 }
 
@@ -127,27 +124,28 @@ static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs
         !read_vector(args[1], b->inputs + nq, nq) || !read_vector(args[2], b->inputs + 2 * nq, 2))
         Py_RETURN_NONE;
     b->inputs[2 * nq + 2] = PyFloat_AS_DOUBLE(args[3]);
-    b->fn(b->state, b->inputs, b->tau, b->doubles);
+    b->fn(b->state, b->inputs, b->tau, b->record);
 
-    const int *i = b->ints;
-    PyObject *record = make_record(b, b->doubles, i), *tau = NULL, *ints = NULL, *out = NULL;
+    const double *d = b->record;
+    PyObject *record = make_record(b, d), *tau = NULL, *info = NULL, *out = NULL;
     if (record == NULL) return NULL;
     tau = PyObject_CallNoArgs(b->tau_copy);
-    if (i[3] != 3) { /* a QP was assembled (not an invalid input) */
-        ints = Py_BuildValue("(iiiiiiii)", i[0], i[1], i[2], i[3], i[4], i[5], i[6], i[7]);
+    if (d[b->i_status] != 3.0) { /* a QP was assembled (not an invalid input) */
+        info = Py_BuildValue("(iiii)", (int)d[b->i_mode], (int)d[b->i_ok], (int)d[b->i_status],
+                             (int)d[b->i_iterations]);
     } else {
-        ints = Py_None;
-        Py_INCREF(ints);
+        info = Py_None;
+        Py_INCREF(info);
     }
-    if (tau != NULL && ints != NULL) out = PyTuple_Pack(3, tau, record, ints);
+    if (tau != NULL && info != NULL) out = PyTuple_Pack(3, tau, record, info);
     Py_DECREF(record);
     Py_XDECREF(tau);
-    Py_XDECREF(ints);
+    Py_XDECREF(info);
     return out;
 }
 
 static PyMethodDef step_def = {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
-                               "step(q, v, force, t) -> (tau, record, ints) or None (see the module)"};
+                               "step(q, v, force, t) -> (tau, record, info) or None (see the module)"};
 
 static void *address(PyObject *o, const char *what) {
     void *p = PyLong_AsVoidPtr(o);
@@ -156,29 +154,49 @@ static void *address(PyObject *o, const char *what) {
 }
 
 static PyObject *bind(PyObject *self, PyObject *args) {
-    PyObject *fn, *state, *inputs, *tau, *record, *record_type, *mode_names, *status_names, *tau_array, *owner;
-    Py_ssize_t nq, n_act, n_posture, n_double;
+    PyObject *fn, *state, *inputs, *tau, *record, *spec, *info, *record_type, *mode_names, *status_names, *tau_array;
+    PyObject *owner;
+    Py_ssize_t nq, n_act, n_record;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOnnnnOO!O!OO", &fn, &state, &inputs, &tau, &record, &nq, &n_act, &n_posture,
-                          &n_double, &record_type, &PyTuple_Type, &mode_names, &PyTuple_Type, &status_names,
-                          &tau_array, &owner))
+    if (!PyArg_ParseTuple(args, "OOOOOnnnO!O!OO!O!OO", &fn, &state, &inputs, &tau, &record, &nq, &n_act, &n_record,
+                          &PyTuple_Type, &spec, &PyTuple_Type, &info, &record_type, &PyTuple_Type, &mode_names,
+                          &PyTuple_Type, &status_names, &tau_array, &owner))
         return NULL;
+    Py_ssize_t n_fields = PyTuple_GET_SIZE(spec);
+    if (n_fields > MAX_FIELDS || PyTuple_GET_SIZE(info) != 4) {
+        PyErr_Format(PyExc_ValueError, "bind: %zd record fields (at most %d) and 4 info offsets expected", n_fields,
+                     MAX_FIELDS);
+        return NULL;
+    }
     binding *b = (binding *)PyMem_Calloc(1, sizeof(binding));
     if (b == NULL) return PyErr_NoMemory();
+    for (Py_ssize_t j = 0; j < n_fields; j++) {
+        int kind, offset, size;
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(spec, j), "iii", &kind, &offset, &size) || offset < 0 || size < 1 ||
+            offset + size > n_record) {
+            if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "bind: record field %zd is out of the record", j);
+            PyMem_Free(b);
+            return NULL;
+        }
+        b->kind[j] = kind, b->offset[j] = offset, b->size[j] = size;
+    }
+    if (!PyArg_ParseTuple(info, "iiii", &b->i_mode, &b->i_ok, &b->i_status, &b->i_iterations)) {
+        PyMem_Free(b);
+        return NULL;
+    }
     b->fn = (packed_step)address(fn, "the step function");
     b->state = address(state, "the state");
     b->inputs = (double *)address(inputs, "the input buffer");
     b->tau = (double *)address(tau, "the torque buffer");
-    b->doubles = (double *)address(record, "the record buffer");
+    b->record = (double *)address(record, "the record buffer");
     if (PyErr_Occurred()) {
         PyMem_Free(b);
         return NULL;
     }
-    b->ints = (int *)(b->doubles + n_double);
     b->nq = nq;
     b->n_act = n_act;
-    b->n_posture = n_posture;
-    b->n_double = n_double;
+    b->n_record = n_record;
+    b->n_fields = n_fields;
     b->tau_copy = PyObject_GetAttrString(tau_array, "copy");
     if (b->tau_copy == NULL) {
         PyMem_Free(b);
@@ -209,8 +227,8 @@ static PyObject *bind(PyObject *self, PyObject *args) {
 
 
 /* records(step, address, count): the TickRecords of `count` consecutive bs_tick_record structs at
- * `address` (a buffer the caller owns, each struct of the size of the step's record buffer), built as
- * step() builds its record: the log of ticks run in C by another loop (a compiled engine's). */
+ * `address` (a buffer the caller owns), built as step() builds its record: the log of ticks run in C by
+ * another loop (a compiled engine's). */
 static PyObject *records(PyObject *self, PyObject *args) {
     PyObject *fn, *where;
     Py_ssize_t count;
@@ -227,14 +245,12 @@ static PyObject *records(PyObject *self, PyObject *args) {
     }
     const binding *b = (const binding *)PyCapsule_GetPointer(PyCFunction_GET_SELF(fn), "bs_tick_binding");
     if (count == 0) return PyList_New(0);
-    const char *base = (const char *)address(where, "the records");
+    const double *base = (const double *)address(where, "the records");
     if (base == NULL) return NULL;
-    size_t stride = (size_t)b->n_double * sizeof(double) + 8 * sizeof(int);
     PyObject *list = PyList_New(count);
     if (list == NULL) return NULL;
     for (Py_ssize_t k = 0; k < count; k++) {
-        const double *d = (const double *)(base + (size_t)k * stride);
-        PyObject *record = make_record(b, d, (const int *)(d + b->n_double));
+        PyObject *record = make_record(b, base + k * b->n_record);
         if (record == NULL) {
             Py_DECREF(list);
             return NULL;
@@ -246,7 +262,7 @@ static PyObject *records(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"bind", bind, METH_VARARGS,
-     "bind(fn, state, inputs, tau, record, nq, n_act, n_posture, n_double, record_type, mode_names, "
+     "bind(fn, state, inputs, tau, record, nq, n_act, n_record, spec, info, record_type, mode_names, "
      "status_names, tau_array, owner) -> step"},
     {"records", records, METH_VARARGS, "records(step, address, count) -> list of records (see the function)"},
     {NULL, NULL, 0, NULL},

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from biped_slide.config import TorsoParams
+from biped_slide.controller.ops import FLOAT, Ops
 
 
 def clamp(x: float, low: float, high: float) -> float:
@@ -10,7 +11,9 @@ def clamp(x: float, low: float, high: float) -> float:
     return low if x < low else high if x > high else x
 
 
-def torso_recovery_coefficient(E: float, u_error_prev: float, params: TorsoParams) -> tuple[float, float]:
+def torso_recovery_coefficient(
+    E: float, u_error_prev: float, params: TorsoParams, *, o: Ops = FLOAT
+) -> tuple[float, float]:
     """beta_E and beta_U of Eqs. (21)-(22); their product is the torso recovery coefficient.
 
     Parameters
@@ -21,9 +24,11 @@ def torso_recovery_coefficient(E: float, u_error_prev: float, params: TorsoParam
         U_ref - U of the previous tick (Eq. 22 uses n - 1).
     params : TorsoParams
         rho_E, delta_rho_E, rho_U, delta_rho_U.
+    o : Ops
+        The arithmetic (:mod:`biped_slide.controller.ops`): floats, or traced into the C tick.
     """
-    beta_E = clamp((params.rho_E - abs(E)) / params.delta_rho_E, 0.0, 1.0)
-    beta_U = clamp((params.rho_U - abs(u_error_prev)) / params.delta_rho_U, 0.0, 1.0)
+    beta_E = o.clamp((params.rho_E - o.abs(E)) / params.delta_rho_E, 0.0, 1.0)
+    beta_U = o.clamp((params.rho_U - o.abs(u_error_prev)) / params.delta_rho_U, 0.0, 1.0)
     return beta_E, beta_U
 
 
@@ -33,13 +38,13 @@ def torso_recovery_coefficient(E: float, u_error_prev: float, params: TorsoParam
 TORSO_SIGN = -1.0
 
 
-def torso_angle_error(theta: float, params: TorsoParams) -> float:
+def torso_angle_error(theta: float, params: TorsoParams, *, o: Ops = FLOAT) -> float:
     """Delta U_theta of Eq. (23): clamp((theta_ref - theta) / Delta_theta, -1, 1), in the paper's sign."""
-    return clamp(TORSO_SIGN * (params.theta_ref - theta) / params.delta_theta, -1.0, 1.0)
+    return o.clamp(TORSO_SIGN * (params.theta_ref - theta) / params.delta_theta, -1.0, 1.0)
 
 
 def equilibrium_offset(
-    theta: float, thetadot: float, coefficient: float, params: TorsoParams, integral: float = 0.0
+    theta: float, thetadot: float, coefficient: float, params: TorsoParams, integral: float = 0.0, *, o: Ops = FLOAT
 ) -> float:
     """Delta U_n of Eqs. (23)-(25), with biped_slide's integral term.
 
@@ -49,13 +54,20 @@ def equilibrium_offset(
     in the paper's sign (``TORSO_SIGN``).  ``integral`` is I of
     :func:`torso_integral` (zero in the paper).
     """
-    du_theta = torso_angle_error(theta, params)
-    du_thetadot = clamp(TORSO_SIGN * thetadot / params.delta_thetadot, -1.0, 1.0)
+    du_theta = torso_angle_error(theta, params, o=o)
+    du_thetadot = o.clamp(TORSO_SIGN * thetadot / params.delta_thetadot, -1.0, 1.0)
     return coefficient * (params.beta_theta * du_theta + params.beta_thetadot * du_thetadot + integral)
 
 
 def torso_integral(
-    integral: float, theta: float, coefficient: float, params: TorsoParams, dt: float, thetadot: float = 0.0
+    integral: float,
+    theta: float,
+    coefficient: float,
+    params: TorsoParams,
+    dt: float,
+    thetadot: float = 0.0,
+    *,
+    o: Ops = FLOAT,
 ) -> float:
     """The integral term I of the equilibrium offset after one period dt (s), m.
 
@@ -77,10 +89,11 @@ def torso_integral(
     and carry the torso past upright, while a slow return (a bias the
     integral has not met yet) keeps integrating.
     """
-    if params.integral_rate == 0.0:
-        return 0.0
     error = params.theta_ref - theta
-    if error * thetadot > 0.0 and abs(error) < params.integral_hold_time * abs(thetadot):  # returning: hold
-        return integral
-    integral += dt * coefficient * params.integral_rate * torso_angle_error(theta, params)
-    return clamp(integral, -params.integral_max, params.integral_max)
+    returning = o.and_(error * thetadot > 0.0, o.abs(error) < params.integral_hold_time * o.abs(thetadot))
+
+    def integrate() -> float:
+        grown = integral + dt * coefficient * params.integral_rate * torso_angle_error(theta, params, o=o)
+        return o.clamp(grown, -params.integral_max, params.integral_max)
+
+    return o.where(params.integral_rate == 0.0, 0.0, lambda: o.where(returning, integral, integrate))

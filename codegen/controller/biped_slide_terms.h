@@ -125,6 +125,114 @@ int qp_standing_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define qp_standing_SZ_RES 7
 #define qp_standing_SZ_IW 0
 #define qp_standing_SZ_W 0
+int bs_law_targets(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_targets_checkout(void);
+void bs_law_targets_release(int mem);
+void bs_law_targets_incref(void);
+void bs_law_targets_decref(void);
+casadi_int bs_law_targets_n_in(void);
+casadi_int bs_law_targets_n_out(void);
+casadi_real bs_law_targets_default_in(casadi_int i);
+const char* bs_law_targets_name_in(casadi_int i);
+const char* bs_law_targets_name_out(casadi_int i);
+const casadi_int* bs_law_targets_sparsity_in(casadi_int i);
+const casadi_int* bs_law_targets_sparsity_out(casadi_int i);
+int bs_law_targets_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_targets_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_targets_SZ_ARG 4
+#define bs_law_targets_SZ_RES 2
+#define bs_law_targets_SZ_IW 0
+#define bs_law_targets_SZ_W 0
+int bs_law_output(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_output_checkout(void);
+void bs_law_output_release(int mem);
+void bs_law_output_incref(void);
+void bs_law_output_decref(void);
+casadi_int bs_law_output_n_in(void);
+casadi_int bs_law_output_n_out(void);
+casadi_real bs_law_output_default_in(casadi_int i);
+const char* bs_law_output_name_in(casadi_int i);
+const char* bs_law_output_name_out(casadi_int i);
+const casadi_int* bs_law_output_sparsity_in(casadi_int i);
+const casadi_int* bs_law_output_sparsity_out(casadi_int i);
+int bs_law_output_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_output_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_output_SZ_ARG 5
+#define bs_law_output_SZ_RES 2
+#define bs_law_output_SZ_IW 0
+#define bs_law_output_SZ_W 0
+int bs_law_landing(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_landing_checkout(void);
+void bs_law_landing_release(int mem);
+void bs_law_landing_incref(void);
+void bs_law_landing_decref(void);
+casadi_int bs_law_landing_n_in(void);
+casadi_int bs_law_landing_n_out(void);
+casadi_real bs_law_landing_default_in(casadi_int i);
+const char* bs_law_landing_name_in(casadi_int i);
+const char* bs_law_landing_name_out(casadi_int i);
+const casadi_int* bs_law_landing_sparsity_in(casadi_int i);
+const casadi_int* bs_law_landing_sparsity_out(casadi_int i);
+int bs_law_landing_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_landing_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_landing_SZ_ARG 4
+#define bs_law_landing_SZ_RES 1
+#define bs_law_landing_SZ_IW 0
+#define bs_law_landing_SZ_W 0
+int bs_law_fallback(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_fallback_checkout(void);
+void bs_law_fallback_release(int mem);
+void bs_law_fallback_incref(void);
+void bs_law_fallback_decref(void);
+casadi_int bs_law_fallback_n_in(void);
+casadi_int bs_law_fallback_n_out(void);
+casadi_real bs_law_fallback_default_in(casadi_int i);
+const char* bs_law_fallback_name_in(casadi_int i);
+const char* bs_law_fallback_name_out(casadi_int i);
+const casadi_int* bs_law_fallback_sparsity_in(casadi_int i);
+const casadi_int* bs_law_fallback_sparsity_out(casadi_int i);
+int bs_law_fallback_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_fallback_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_fallback_SZ_ARG 4
+#define bs_law_fallback_SZ_RES 1
+#define bs_law_fallback_SZ_IW 0
+#define bs_law_fallback_SZ_W 0
+int bs_law_reset(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_reset_checkout(void);
+void bs_law_reset_release(int mem);
+void bs_law_reset_incref(void);
+void bs_law_reset_decref(void);
+casadi_int bs_law_reset_n_in(void);
+casadi_int bs_law_reset_n_out(void);
+casadi_real bs_law_reset_default_in(casadi_int i);
+const char* bs_law_reset_name_in(casadi_int i);
+const char* bs_law_reset_name_out(casadi_int i);
+const casadi_int* bs_law_reset_sparsity_in(casadi_int i);
+const casadi_int* bs_law_reset_sparsity_out(casadi_int i);
+int bs_law_reset_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_reset_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_reset_SZ_ARG 4
+#define bs_law_reset_SZ_RES 1
+#define bs_law_reset_SZ_IW 0
+#define bs_law_reset_SZ_W 0
+int bs_law_forget_preview(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int bs_law_forget_preview_checkout(void);
+void bs_law_forget_preview_release(int mem);
+void bs_law_forget_preview_incref(void);
+void bs_law_forget_preview_decref(void);
+casadi_int bs_law_forget_preview_n_in(void);
+casadi_int bs_law_forget_preview_n_out(void);
+casadi_real bs_law_forget_preview_default_in(casadi_int i);
+const char* bs_law_forget_preview_name_in(casadi_int i);
+const char* bs_law_forget_preview_name_out(casadi_int i);
+const casadi_int* bs_law_forget_preview_sparsity_in(casadi_int i);
+const casadi_int* bs_law_forget_preview_sparsity_out(casadi_int i);
+int bs_law_forget_preview_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int bs_law_forget_preview_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define bs_law_forget_preview_SZ_ARG 1
+#define bs_law_forget_preview_SZ_RES 1
+#define bs_law_forget_preview_SZ_IW 0
+#define bs_law_forget_preview_SZ_W 0
 void biped_slide_terms_casadi_version(int* major, int* minor, int* patch);
 int biped_slide_terms_casadi_int_size(void);
 int biped_slide_terms_casadi_real_size(void);

@@ -8,6 +8,8 @@
 #define BS_N_MAX 9       /* QP variables, largest over the modes */
 #define BS_NEQ_MAX 7     /* QP equality rows, largest over the modes */
 #define BS_NIN_MAX 3     /* QP inequality rows, largest over the modes */
-#define BS_CASADI_W 161    /* work of the CasADi functions */
+#define BS_CASADI_W 178    /* work of the CasADi functions */
 #define BS_CASADI_IW 0
+#define BS_LAW_SZ_ARG 5  /* the law's functions' arguments */
+#define BS_LAW_SZ_RES 2
 #endif
