@@ -705,18 +705,12 @@ class BalanceController:
     def _record(self, out: Output) -> TickRecord:
         """The TickRecord of the law's output (the mode's name, Python's bools and tuples)."""
         return TickRecord(
-            t=out.t, mode=MODE_CODES[int(out.mode)].value, switched=bool(out.switched),
-            foot_speed=float(out.foot_speed), mu_est=float(out.mu_est), mu_used=float(out.mu_used),
-            mu_equation=float(out.mu_equation), E=float(out.E), U=float(out.U), U_dot=float(out.U_dot),
-            U_ref=float(out.U_ref), delta_U=float(out.delta_U), beta_E=float(out.beta_E),
-            beta_U=float(out.beta_U), torso_coefficient=float(out.torso_coefficient),
-            U_dot_ref=float(out.U_dot_ref), U_ddot_ref=float(out.U_ddot_ref), posture_ref=self._posture_ref_tuple,
-            posture_dot_ref=tuple(float(x) for x in out.posture_dot_ref),
-            posture_ddot_ref=tuple(float(x) for x in out.posture_ddot_ref), qp_ok=bool(out.qp_ok),
-            qp_status=out.qp_status, qp_iterations=int(out.qp_iterations), fallback=bool(out.fallback),
-            slack_U=float(out.slack_U), slack_posture=tuple(float(x) for x in out.slack_posture),
-            fx_pred=float(out.fx_pred), fy_pred=float(out.fy_pred), tau=tuple(float(x) for x in out.tau),
-            flight=bool(out.flight), force_held=bool(out.force_held),
+            out.t, MODE_CODES[int(out.mode)].value, bool(out.switched), out.foot_speed, out.mu_est, out.mu_used,
+            out.mu_equation, out.E, out.U, out.U_dot, out.U_ref, out.delta_U, out.beta_E, out.beta_U,
+            out.torso_coefficient, out.U_dot_ref, out.U_ddot_ref, self._posture_ref_tuple, out.posture_dot_ref,
+            out.posture_ddot_ref, bool(out.qp_ok), out.qp_status, int(out.qp_iterations), bool(out.fallback),
+            out.slack_U, tuple(out.slack_posture), out.fx_pred, out.fy_pred, out.tau, bool(out.flight),
+            bool(out.force_held),
         )  # fmt: skip
 
     def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:

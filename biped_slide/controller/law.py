@@ -85,17 +85,13 @@ DEFAULT_STAGES: dict[str, Callable[..., Any]] = {
 }
 
 
-@dataclass(frozen=True)
 class Stages:
-    """The stage functions one controller's law calls (:data:`DEFAULT_STAGES`, some replaced by reference)."""
+    """The stage functions one controller's law calls (:data:`DEFAULT_STAGES`, some replaced by reference), each
+    an attribute of its name."""
 
-    functions: dict[str, Callable[..., Any]] = field(default_factory=lambda: dict(DEFAULT_STAGES))
-
-    def __getattr__(self, name: str) -> Callable[..., Any]:
-        try:
-            return self.functions[name]
-        except KeyError:
-            raise AttributeError(name) from None
+    def __init__(self, functions: dict[str, Callable[..., Any]] | None = None) -> None:
+        self.functions = dict(DEFAULT_STAGES if functions is None else functions)
+        self.__dict__.update(self.functions)
 
     @property
     def key(self) -> tuple:
@@ -175,7 +171,7 @@ class LawStructure:
         return tuple(f and not o for f, o in zip(self.friction_parameter, self.first_order, strict=True))
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TickState:
     """Everything the law keeps from one tick to the next (flags are 0/1 in the C tick)."""
 
@@ -201,7 +197,7 @@ class TickState:
     flight_ticks: Any = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TickInputs:
     """One tick's inputs: time [s], the measured contact force [F_x, F_y] (N), q and qd, and the model terms the
     law reads: the contact point p_c and its Jacobian J_pc (2 x nq rows), the CoM relative to it and its
@@ -218,7 +214,7 @@ class TickInputs:
     Lc: Any
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Targets:
     """What :func:`tick_targets` asks of the QP and records (TickRecord's names where it has them)."""
 
@@ -250,7 +246,7 @@ class Targets:
     alpha_max: Any
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class QPResult:
     """What the solver returned, read off its solution: success, status, iterations, the torque, the task
     relaxations and the contact force the solution implies (F = S qdd + s0)."""
@@ -265,7 +261,7 @@ class QPResult:
     fy_pred: Any
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Output:
     """The tick's torque and its record's fields (TickRecord's names; mode and qp_status as codes in C)."""
 

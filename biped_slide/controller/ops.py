@@ -62,7 +62,8 @@ class FloatOps(Ops):
     @staticmethod
     def where(cond: Any, a: Any, b: Any) -> Any:
         """``a`` if ``cond`` else ``b``; a zero-argument callable branch is evaluated only when taken."""
-        return _value(a) if cond else _value(b)
+        x = a if cond else b
+        return x() if callable(x) else x
 
     @staticmethod
     def pick(index: Any, options: Sequence[Any]) -> Any:
@@ -70,12 +71,12 @@ class FloatOps(Ops):
         return options[int(index)]
 
     @staticmethod
-    def and_(a: Any, b: Any) -> bool:
-        return bool(a) and bool(b)
+    def and_(a: Any, b: Any) -> Any:
+        return a and b
 
     @staticmethod
-    def or_(a: Any, b: Any) -> bool:
-        return bool(a) or bool(b)
+    def or_(a: Any, b: Any) -> Any:
+        return a or b
 
     @staticmethod
     def not_(a: Any) -> bool:
@@ -165,6 +166,14 @@ class FloatOps(Ops):
     @staticmethod
     def eye(n: int) -> np.ndarray:
         return np.eye(n)
+
+
+    def __init__(self) -> None:
+        # each operation an attribute of the instance: the law's hot path looks it up without a descriptor
+        for name in dir(type(self)):
+            value = getattr(type(self), name)
+            if not name.startswith("_") and callable(value):
+                setattr(self, name, value)
 
 
 class SymbolicOps(Ops):

@@ -72,7 +72,7 @@ class GroundMap:
                    tuple(k[2] for k in kinks))  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PreviewState:
     """What :func:`slope_preview` keeps between ticks: the kink approached (``ahead``, at ``ahead_x`` in
     ``direction``, the estimate ``mu_last`` then) and a crossing under way (``crossing``, since ``t_cross``, from

@@ -35,7 +35,7 @@ def stage_gain(time_constant: float, dt: float, *, o: Ops = FLOAT) -> float:
     return o.where(time_constant <= 0.0, 0.0, lambda: 1.0 - o.exp(-dt / time_constant))
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class RateState:
     """What :func:`parameter_rate` keeps between ticks: U and J_U qdot of the last tick (``has_prev``: there was
     one in this mode), the two filter stages."""

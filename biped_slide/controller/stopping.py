@@ -25,6 +25,7 @@ lasts (:func:`paced_target`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from biped_slide.config import ControllerConfig, StoppingParams
@@ -130,11 +131,25 @@ def capture_error(
     offset; 0 is a captured stop, negative a CoM that falls back, positive
     one that falls over the foot.
     """
+    return capture_error_of(x, Lc, speed, mu, y, mass, gravity, o=o)(rate)
+
+
+def capture_error_of(
+    x: float, Lc: float, speed: float, mu: float, y: float, mass: float, gravity: float, *, o: Ops = FLOAT
+) -> Callable[[float], float]:
+    """:func:`capture_error` as a function of the rate alone, what does not depend on it computed once."""
     omega = o.sqrt(gravity / y)
-    tau = o.max(speed - rate, 0.0) / (mu * gravity)
+    a = mu * gravity  # the CoM's deceleration
     delta = x + mu * y
-    L_stop = Lc - mass * gravity * (delta * tau + 0.5 * rate * tau * tau)
-    return x + rate * tau - (L_stop - mass * y * rate) / (mass * y * omega)
+    mg, my = mass * gravity, mass * y
+    my_omega = my * omega
+
+    def error(rate: float) -> float:
+        tau = o.max(speed - rate, 0.0) / a
+        L_stop = Lc - mg * (delta * tau + 0.5 * rate * tau * tau)
+        return x + rate * tau - (L_stop - my * rate) / my_omega
+
+    return error
 
 
 def capture_rate(
@@ -186,21 +201,20 @@ def capture_rate(
     speed, mu_s = s * com_speed, s * mu
     x_s, L_s = s * x, s * Lc  # mirrored for a backward slide (x -> -x flips the angular momenta)
 
-    def error(rate: float) -> float:
-        return capture_error(rate, x_s, L_s, speed, mu_s, y, mass, gravity, o=o)
-
     def bisect() -> float:
         low, high = 0.0, o.min(speed, params.capture_max_rate)
         for _ in range(40):
             mid = 0.5 * (low + high)
-            below = error(mid) < 0.0
-            low, high = o.where(below, mid, low), o.where(below, high, mid)
+            low, high = o.where(error(mid) < 0.0, (mid, high), (low, mid))
         return s * 0.5 * (low + high)
 
     def planned() -> float:
+        nonlocal error
+        error = capture_error_of(x_s, L_s, speed, mu_s, y, mass, gravity, o=o)
         high = o.min(speed, params.capture_max_rate)
         return o.where(error(0.0) >= 0.0, 0.0, lambda: o.where(error(high) <= 0.0, s * high, bisect))
 
+    error: Callable[[float], float]
     plans = o.and_(o.and_(mu_s > 0.0, y > 0.0), o.and_(speed > 0.0, gravity > 0.0))
     return o.where(plans, planned, math.nan)
 
@@ -290,7 +304,7 @@ def paced_target(
     return o.where(o.and_(params.pace_shift, sliding), paced, U_ref)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ReversalState:
     """What :func:`reversal_blend` keeps between ticks.
 
