@@ -443,8 +443,20 @@ def test_other_robot_c_tick_agrees() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["trapezoid", "stand-recovery"])
+def test_the_child_robot_c_tick_agrees(scenario: str) -> None:
+    """child_biped (the Table 1 biped at a child's scale, its own torque limits and stopping rate): the C tick
+    replays the Python run's inputs to 1e-9 N m, every record."""
+    out = replay_agreement(scenario, "reference", robot="child_biped", duration=3.0)
+    assert out["c"].backend == "c" and out["run"].model.urdf_path.name == "child_biped.urdf"
+    assert out["max_tau_diff"] <= 1e-9 and out["mode_differences"] == 0
+    for rec_p, rec_c in zip(out["run"].log.records, out["records"], strict=True):
+        _records_agree(rec_p, rec_c)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("departures", [True, False], ids=["departures", "tables-as-printed"])
-@pytest.mark.parametrize("engine", ["reference", "pybullet"])
+@pytest.mark.parametrize("engine", ["reference", "pybullet", "mujoco"])
 @pytest.mark.parametrize("scenario", ["trapezoid", "sine-friction", "stand-recovery"])
 def test_shipped_scenarios_c_tick_agrees_with_python(scenario: str, engine: str, departures: bool) -> None:
     """The three shipped scenarios, whole, with the default configuration (the departures on: the torso task

@@ -261,22 +261,23 @@ def zero_offset(theta, thetadot, coefficient, params, integral=0.0, *, o):
     return 0.0
 
 
-def test_an_edited_stage_reaches_every_backend_and_loop() -> None:
+@pytest.mark.parametrize("engine", ["reference", "mujoco", "pybullet"])
+def test_an_edited_stage_reaches_every_backend_and_loop(engine: str) -> None:
     """``controller.stages.equilibrium_offset`` replaced by a function of the researcher's (here: no torso
-    recovery): the Python tick, the C tick called from Python and the reference engine's loop in C all run it, and
-    all differ from the shipped law by the same torques; nothing else is edited."""
-    over = {"scenario.duration": 0.4}
+    recovery): the Python tick and the C tick, the latter in the engine's loop in C, both run it and give the
+    same torques; the edit changes the run; nothing else is edited."""
+    over = {"scenario.duration": 0.3}
     edit = {"controller.stages.equilibrium_offset": "tests.test_law:zero_offset"}
     runs = {}
     for label, extra in (("shipped", {}), ("edited", edit)):
         for backend in ("python", "c"):
             sc = load_scenario("stand-recovery", overrides={**over, **extra, "controller.backend": backend})
-            run = run_scenario(sc, engine="reference")
-            runs[label, backend] = run
-    assert runs["edited", "c"].loop == "c" and runs["edited", "python"].loop == "python"
+            runs[label, backend] = run_scenario(sc, engine=engine)
+    assert runs["edited", "c"].tick_backend == "c" and runs["edited", "c"].loop == "c"  # the loop in C
+    assert runs["edited", "python"].tick_backend == "python"
     for label in ("shipped", "edited"):
         py, c = (np.array([r.tau for r in runs[label, b].log.records]) for b in ("python", "c"))
-        assert np.max(np.abs(py - c)) <= 1e-9, label  # the closed loops agree (the C loop with the C tick)
+        assert np.max(np.abs(py - c)) <= 1e-9, (label, float(np.max(np.abs(py - c))))
     for backend in ("python", "c"):
         shipped = [r.delta_U for r in runs["shipped", backend].log.records]
         edited = [r.delta_U for r in runs["edited", backend].log.records]

@@ -1,21 +1,24 @@
 """The whole controller tick as a self-contained C library: generation, hash checks, build and the ctypes binding.
 
 ``generate_tick(out_dir, model, config)`` writes, for one robot, its
-convergence equations and its parameters:
+convergence equations, its constraints and its parameters:
 
-* ``bs_tick.h``: the documented C API (create, reset, step, destroy; the
-  record struct, the stages), copied from ``tick.h`` beside this module;
-* ``bs_tick.c``: the tick, each stage the twin of one Python function
-  (``tick.c``); ``bs_qp.c``: the dual active-set QP solver
-  (``qp_active_set.c``); ``bs_kkt.c``: the polish and hot start the Python
-  controller uses too (``kkt.c``);
+* ``bs_tick.h``: the documented C API (create, reset, step, set_params,
+  destroy), copied from ``tick.h`` beside this module; ``bs_tick.c``: the
+  binding (``tick.c``): kinematics, the law, the QP assembly, the solver, the
+  law again, with no control law of its own; ``bs_qp.c``: the dual
+  active-set QP solver (``qp_active_set.c``); ``bs_kkt.c``: the polish and
+  hot start the Python controller uses too (``kkt.c``);
 * ``bs_tick_config.h`` (generated): the robot's sizes;
-  ``bs_tick_model.c`` (generated): the parameters, baked in as
-  ``bs_tick_default_params``, and the glue to the CasADi functions;
-  ``biped_slide_terms.c``/``.h`` (CasADi): the model terms, the equations
-  and each mode's QP assembly (:func:`~biped_slide.controller.compiled_qp.controller_functions`);
+  ``bs_tick_layout.h`` (generated): the structs of the law's parameters,
+  state, inputs, targets and record (:mod:`biped_slide.controller.law_codegen`);
+  ``bs_tick_model.c`` (generated): the glue to the CasADi functions and each
+  mode's QP structure; ``bs_tick_params.c`` (generated): the configured
+  parameters as ``bs_tick_default_params``, the only file with their values;
+  ``biped_slide_terms.c``/``.h`` (CasADi): the model terms, the equations,
+  each mode's QP assembly and the law traced from its Python;
 * ``main.c``: an example that replays a CSV of states, forces and times and
-  writes a CSV of torques (:data:`INPUT_COLUMNS`, :data:`OUTPUT_COLUMNS`),
+  writes a CSV of torques (:func:`input_columns`, :func:`output_columns`),
   with its timing; ``Makefile`` (``make`` builds it with ``cc``);
 * ``manifest.json``: the sha256 of every file, the sizes, CasADi's version,
   the robot description's hash (and the library's, when compiled), checked
@@ -23,8 +26,9 @@ convergence equations and its parameters:
   the term library.
 
 :func:`load_tick` builds the library into the build cache
-(:mod:`biped_slide.build`, keyed by the sources' hash) and binds it;
-:class:`CompiledTick` runs one tick per foreign call.
+(:mod:`biped_slide.build`, keyed by the hash of the sources it compiles,
+which hold no parameter's value) and :class:`CompiledTick` binds it, its
+parameters given at run time; one tick per foreign call.
 :class:`~biped_slide.controller.BalanceController` with ``backend="c"``
 uses it.  :func:`tick_support` says why a controller cannot have a C tick
 (an untraceable constraint, the explicit-force form, another QP solver).

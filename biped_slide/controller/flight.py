@@ -25,8 +25,8 @@ T_p the equation's task row (U's acceleration for an equation of order 2,
 its rate for one of order 1) and the CoM height's row J_y (Eq. 8), and the
 torque is the regularised least-squares solution of A tau = [task_ref;
 y_dd_ref] - b, clipped to the limits.  :func:`flight_task_map` is the map,
-:class:`LandingLaw` the stateful law; ``controller/tick.c`` holds the C twin
-(``bs_flight_torque``).
+:func:`flight_torque` the law (the C tick runs its trace,
+:mod:`biped_slide.controller.law_codegen`), :class:`LandingLaw` the same with its clock kept.
 """
 
 from __future__ import annotations
