@@ -183,6 +183,10 @@ class GroundParams:
     preview_duration: float = _field(
         _NONNEGATIVE, "s: the sliding target turns over this time on each side of a slope change of the ground map"
     )
+    slope_max: float = _field(
+        doc="rad: the slope one tick's foot velocity reads is held within +-slope_max (pi/2: not at all)",
+        default=math.pi / 2,
+    )
 
 
 @dataclass(frozen=True)

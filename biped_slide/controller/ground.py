@@ -52,7 +52,8 @@ def ground_estimate(
     """One tick of the slope and kinetic-friction estimates (module docstring): (slope, mu) after it.
 
     ``mu`` is inf while the ground's friction is unknown (the foot has not slid on it).  Both hold while the foot
-    is off the ground or slower than ``slope_speed``.
+    is off the ground or slower than ``slope_speed``; the slope read from one tick's velocity is held within
+    +-``slope_max``.
     """
     speed = o.sqrt(foot_velocity_x * foot_velocity_x + foot_velocity_y * foot_velocity_y)
     reads = o.and_(o.and_(in_contact, speed > params.slope_speed), o.and_(o.isfinite(speed), o.isfinite(mu_star)))
@@ -60,6 +61,7 @@ def ground_estimate(
     def read() -> tuple[float, float]:
         alpha = filter_gain(params.time_constant, dt, o=o)
         raw = o.where(foot_velocity_x != 0.0, lambda: o.atan(foot_velocity_y / foot_velocity_x), slope)
+        raw = o.clamp(raw, -params.slope_max, params.slope_max)  # a bump or an impact reads no cliff
         new_slope = slope + alpha * (raw - slope)
         s = o.sign(foot_velocity_x)
         kinetic = o.max(s * o.tan(o.atan(mu_star) - new_slope), 0.0)

@@ -95,6 +95,7 @@ typedef struct {
     double ground_time_constant; /* ground.time_constant */
     double ground_stick_margin; /* ground.stick_margin */
     double ground_preview_duration; /* ground.preview_duration */
+    double ground_slope_max; /* ground.slope_max */
     double flight_fy_max; /* flight.fy_max */
     double flight_landing; /* flight.landing */
     double flight_extension_rate; /* flight.extension_rate */
@@ -102,8 +103,8 @@ typedef struct {
     double flight_height_kp; /* flight.height_kp */
     double flight_height_kd; /* flight.height_kd */
 } bs_tick_params;
-#define BS_TICK_PARAMS_SIZE 95
-_Static_assert(sizeof(bs_tick_params) == 95 * sizeof(double), "bs_tick_params: one double per leaf");
+#define BS_TICK_PARAMS_SIZE 96
+_Static_assert(sizeof(bs_tick_params) == 96 * sizeof(double), "bs_tick_params: one double per leaf");
 
 /* the ground map (biped_slide.controller.preview.GroundMap) */
 typedef struct {

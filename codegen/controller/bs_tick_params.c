@@ -93,6 +93,7 @@ const bs_tick_params bs_tick_default_params = {
     .ground_time_constant = 0.02,
     .ground_stick_margin = 1.1,
     .ground_preview_duration = 0.0,
+    .ground_slope_max = 1.5707963267948966,
     .flight_fy_max = 1.0,
     .flight_landing = 1.0,
     .flight_extension_rate = 1.0,
