@@ -572,7 +572,7 @@ def test_the_extension_gives_the_ctypes_bits(model) -> None:
         if k % 7 == 3:  # lists and integer times take the ctypes path inside step: the same answer
             args = (list(args[0]), list(args[1]), list(args[2]), args[3])
         tau_e, rec_e = ext.step(*args)
-        tau_p, rec_p = plain._step_ctypes(*args)
+        tau_p, rec_p = plain.tick._step_ctypes(*args)
         np.testing.assert_array_equal(tau_e, tau_p)
         for field in dataclasses.fields(rec_p):
             x, y = getattr(rec_e, field.name), getattr(rec_p, field.name)
@@ -580,7 +580,7 @@ def test_the_extension_gives_the_ctypes_bits(model) -> None:
                 assert type(x) is tuple and len(x) == len(y) and all(map(_same, x, y)), (k, field.name, x, y)
             else:
                 assert type(x) is type(y) and (x == y or _same(x, y)), (k, field.name, x, y)
-        assert ext.friction.mu == plain.friction.mu and ext.mode is plain.mode
+        assert ext.friction.mu == plain.tick.mu and ext.mode is plain.mode
         if rec_p.qp_status != "invalid_input":
             np.testing.assert_array_equal(ext.last_solution.x, plain.last_solution.x)
     assert rows and tau_e is not ext._ctick.tau  # a copy, not the buffer the next tick overwrites

@@ -9,7 +9,7 @@ import numpy as np
 from biped_slide.bench.inputs import Recording
 from biped_slide.bench.timing import stats
 from biped_slide.controller import BalanceController
-from biped_slide.controller.balance import STAGE_MARKS
+from biped_slide.controller.tick_backends import STAGE_MARKS
 from biped_slide.model import BipedModel
 from biped_slide.terms import TermProvider
 

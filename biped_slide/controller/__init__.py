@@ -10,7 +10,7 @@ from biped_slide.lazy import lazy_exports
 
 _EXPORTS: dict[str, str] = {
     "BalanceController": "biped_slide.controller.balance",
-    "TickRecord": "biped_slide.controller.balance",
+    "TickRecord": "biped_slide.controller.record",
     "Constraint": "biped_slide.controller.formulation",
     "Formulation": "biped_slide.controller.formulation",
     "Layout": "biped_slide.controller.formulation",

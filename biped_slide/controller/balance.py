@@ -38,12 +38,10 @@ zero (``docs/controller.md``, "Flight").
 
 from __future__ import annotations
 
-import ctypes
 import math
-import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -54,24 +52,10 @@ from biped_slide.controller.compiled_qp import (
     qp_functions,
     qp_parameter_names,
 )
-from biped_slide.controller.ctick import MODES as C_MODES
-from biped_slide.controller.ctick import QP_STATUS as C_QP_STATUS
-from biped_slide.controller.ctick import CompiledTick, load_tick, record_spec, tick_support
+from biped_slide.controller.ctick import CompiledTick, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
-from biped_slide.controller.friction import MODE_CODES, FrictionEstimator
-from biped_slide.controller.law import (
-    Output,
-    QPResult,
-    RobotConstants,
-    TickInputs,
-    flight_target_torque,
-    forget_preview,
-    initial_state,
-    law_parameters,
-    tick_fallback,
-    tick_output,
-    tick_targets,
-)
+from biped_slide.controller.friction import FrictionEstimator
+from biped_slide.controller.law import RobotConstants, TickState, law_parameters
 from biped_slide.controller.law_codegen import law_structure, stages_of
 from biped_slide.controller.modes import (
     Mode,
@@ -82,70 +66,16 @@ from biped_slide.controller.modes import (
     standing_contact,
     torque_limits,
 )
-from biped_slide.controller.preview import GroundMap, SlopePreview
-from biped_slide.controller.solvers import QPSolution, QPSolver, failed_solution, make_solver
+from biped_slide.controller.preview import SlopePreview
+from biped_slide.controller.record import NativeTick, TickRecord
+from biped_slide.controller.solvers import QPSolution, QPSolver, make_solver
+from biped_slide.controller.tick_backends import CTick, PythonTick, TickBackend
 from biped_slide.convergence import ConvergenceEquation
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
-from biped_slide.model import N_BASE, BipedModel
+from biped_slide.model import BipedModel
 from biped_slide.providers import compiled_provider
 from biped_slide.terms import TermProvider
-
-
-@dataclass(slots=True)
-class TickRecord:
-    """Everything one tick computed, as the paper plots it (SI units).
-
-    ``mu_est`` is mu* of Eq. (15); ``mu_used`` the coefficient the QP used;
-    ``mu_equation`` the one the equation used (``mu_used`` but while a slide
-    turns, :class:`~biped_slide.controller.stopping.ReversalBlend`, and around
-    a slope change of the ground map, :class:`~biped_slide.controller.preview.SlopePreview`);
-    ``E``, ``U``, ``U_ref`` the mode's criterion, equilibrium variable and
-    target; ``delta_U`` the torso offset of Eq. (25); ``beta_E``, ``beta_U``
-    Eqs. (21)-(22) (``torso_coefficient`` their product); ``*_ref`` the PD
-    references (``posture_*`` one per posture joint, in the order of the
-    robot's description); ``slack_U``, ``slack_posture`` the QP relaxations;
-    ``fx_pred``, ``fy_pred`` the contact force the QP solution implies;
-    ``tau`` the torque returned, one per actuated joint; ``force_held``
-    True when the contact force given was not finite (a lost sample) and
-    the last finite one was used in its place.
-    """
-
-    t: float
-    mode: str
-    switched: bool
-    foot_speed: float
-    mu_est: float
-    mu_used: float
-    mu_equation: float
-    E: float
-    U: float
-    U_dot: float
-    U_ref: float
-    delta_U: float
-    beta_E: float
-    beta_U: float
-    torso_coefficient: float
-    U_dot_ref: float
-    U_ddot_ref: float
-    posture_ref: tuple[float, ...]
-    posture_dot_ref: tuple[float, ...]
-    posture_ddot_ref: tuple[float, ...]
-    qp_ok: bool
-    qp_status: str
-    qp_iterations: int
-    fallback: bool
-    slack_U: float
-    slack_posture: tuple[float, ...]
-    fx_pred: float
-    fy_pred: float
-    tau: tuple[float, ...]
-    flight: bool
-    force_held: bool
-
-    def as_dict(self) -> dict:
-        """The record as a plain dict."""
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -160,45 +90,7 @@ class _QPInputs:
     equation: tuple[tuple[int, float], ...]
 
 
-@dataclass(frozen=True)
-class NativeTick:
-    """A controller's C tick, for a closed loop that calls it from C (a compiled engine's loop).
-
-    The addresses stay valid while the controller lives and keeps its tick
-    (a new :attr:`BalanceController.config` builds a new one: ask again).
-
-    Attributes
-    ----------
-    function, state : int
-        Addresses of ``bs_tick_step_packed`` and of the controller's tick state.
-    inputs, tau : int
-        Addresses of a packed input buffer [q, v, F_x, F_y, t] (2 nq + 3 doubles) and of a torque
-        buffer (n_act doubles) the loop may use.
-    record_size : int
-        Bytes of one ``bs_tick_record``; a loop writes one per tick, one after the other, and
-        :meth:`BalanceController.native_records` reads them.
-    """
-
-    function: int
-    state: int
-    inputs: int
-    tau: int
-    record_size: int
-
-
 _NAN = float("nan")
-_MODE_NAMES = tuple(mode_.value for mode_ in C_MODES)
-_RECORD_FIELDS = tuple(f.name for f in fields(TickRecord))
-_ns = time.perf_counter_ns
-
-#: What lies between consecutive ``marks`` of :meth:`BalanceController.step`.
-STAGE_MARKS = (
-    "model_terms",  # input checks, the model terms
-    "law_targets",  # the law up to the QP (law.tick_targets): mu*, the switch, the equation, torso, PDs
-    "qp_assembly",
-    "qp_solve",
-    "output",  # torque, predicted force, the TickRecord
-)
 
 
 class BalanceController:
@@ -282,11 +174,7 @@ class BalanceController:
         equations: ModeEquations | None = None,
         backend: str | None = None,
     ) -> None:
-        self._ctick: CompiledTick | None = None
-        self._c_python = None  # the C tick through the CPython extension (tick_python.c), when it could be built
-        #: How the C tick is called: "extension" (tick_python.c), or "ctypes (why not the extension)".
-        self.c_binding = ""
-        self._c_ints: tuple[int, ...] | list[int] | None = None  # the C tick's last record's ints (mode, qp_ok ...)
+        self._tick: TickBackend | None = None
         self.model = model or BipedModel()
         self.config = config or load_config()
         if not (math.isfinite(dt) and dt > 0.0):
@@ -337,15 +225,10 @@ class BalanceController:
         self._law_params = law_parameters(self.config, self._robot)
         self._structure = law_structure(m, self.config, self.equations)
         self._stages = stages_of(self.config)
-        self._nan_tau = (_NAN,) * n_act
-        self._zero_tau = [0.0] * n_act
         #: mu* after the last tick (``friction.mu``), with either backend.
         self.friction = FrictionEstimator(self.config.friction, m.total_mass, m.gravity, dt)
         #: The ground map (``set_ground_map``).
         self.preview = SlopePreview(self.config.ground.preview_duration)
-        self._ground_map = GroundMap.of(())
-        self.state = initial_state(self._law_params, self._structure)
-        self._c_problems: dict[Mode, tuple[QPProblem, list[np.ndarray]]] = {}
         self.backend, self.backend_reason = self._attach_backend(backend, explicit_force)
         self.reset(mode)
 
@@ -357,6 +240,7 @@ class BalanceController:
         choice = self._config.backend if wanted is None else wanted
         if choice not in BACKEND_NAMES:
             raise BipedSlideError(f"backend must be one of {list(BACKEND_NAMES)}, got {choice!r}")
+        self._tick = PythonTick(self, self._law_params)
         if choice == "python":
             return "python", "backend 'python' chosen"
         reason = tick_support(self.model, self._config, explicit_force)
@@ -370,7 +254,7 @@ class BalanceController:
             )
         if not reason:
             try:
-                self._bind_tick(self._config)
+                self._tick = CTick(self, self._law_params)
             except CodegenError as exc:
                 reason = str(exc)
         if reason:
@@ -387,75 +271,40 @@ class BalanceController:
                     return f"{role}.constraints[{k}] ({spec.reference!r})"
         return ""
 
-    def _bind_tick(self, config: ControllerConfig) -> None:
-        """Load (build) the C tick of ``config`` and make it this controller's tick.
+    # ---------------------------------------------------------------- the backend
+    @property
+    def tick(self) -> TickBackend:
+        """Where :meth:`step` runs (:mod:`biped_slide.controller.tick_backends`): its state, its parameters."""
+        return self._tick
 
-        The library holds no parameter's value: the law's parameters (the layout of ``bs_tick_params``) are given
-        at run time, so a new config of the same robot, equations and constraints reuses the build."""
-        path, sources = load_tick(self.model, config, self.equations, self.dt, constraints=self.extra_constraints)
-        values = sources.layouts.params.values(law_parameters(config, self._robot))
-        self._c_layouts = sources.layouts
-        tick = CompiledTick(path, sources.layouts, values, self.model.nq, len(self.tau_max))
-        self._ctick = tick
-        try:  # the same tick without ctypes' per-call cost (tick_python.c)
-            self._c_python = tick.python_step(TickRecord, _MODE_NAMES, C_QP_STATUS)
-            self.c_binding = "extension"
-        except CodegenError as exc:
-            self._c_python, self.c_binding = None, f"ctypes ({exc})"
-        self._c_problems = {}
-        for mode_, f in self.formulations.items():
-            arrays = tick.qp_arrays(mode_, f.layout.n, f.n_eq, f.n_in)
-            own = f.problem
-            problem = QPProblem(*arrays[:9], variable_cost=own.variable_cost)
-            self._c_problems[mode_] = (problem, arrays[9:])
-        self._c_record_spec = record_spec(sources.layouts.record, TickRecord)
+    @property
+    def state(self) -> TickState | None:
+        """The law's state after the last tick (the Python backend's; None with the C backend, whose state is the
+        C struct ``bs_tick_state``: ``tick.compiled.law_state()``)."""
+        return getattr(self._tick, "state", None)
+
+    @property
+    def _ctick(self) -> CompiledTick | None:
+        return self._tick.compiled if isinstance(self._tick, CTick) else None
+
+    @property
+    def _c_layouts(self):
+        return self._tick.layouts if isinstance(self._tick, CTick) else None
+
+    @property
+    def c_binding(self) -> str:
+        """How the C tick is called: "extension" (tick_python.c), or "ctypes (why not the extension)"; '' in Python."""
+        return self._tick.binding if isinstance(self._tick, CTick) else ""
 
     @property
     def last_problem(self) -> QPProblem | None:
         """The QP of the last tick that reached the solver (its arrays are reused by the next tick)."""
-        if self._c_ints is not None:
-            return self._c_problems[C_MODES[self._c_ints[0]]][0]
-        return self._last_problem
-
-    @last_problem.setter
-    def last_problem(self, value: QPProblem | None) -> None:
-        self._c_ints = None
-        self._last_problem = value
+        return self._tick.last_problem
 
     @property
     def last_solution(self) -> QPSolution | None:
         """The solution of the last tick's QP (with the C backend, read from its buffers when asked)."""
-        info = self._c_ints
-        if info is not None:
-            mode_, ok, status, iterations = C_MODES[info[0]], info[1] == 1, C_QP_STATUS[info[2]], info[3]
-            problem, (x, duals, stats) = self._c_problems[mode_]
-            if ok:
-                n_eq, n_in = problem.n_eq, problem.n_in
-                d = duals.copy()
-                self._last_solution = QPSolution(
-                    True, status, x.copy(), iterations, float(stats[0]), float(stats[1]),
-                    d[:n_eq], d[n_eq : n_eq + n_in], d[n_eq + n_in :], float(stats[2]),
-                )  # fmt: skip
-            else:
-                self._last_solution = failed_solution(problem, status, iterations)
-            return self._last_solution
-        return self._last_solution
-
-    @last_solution.setter
-    def last_solution(self, value: QPSolution | None) -> None:
-        self._last_solution = value
-
-    def _step_c(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
-        """:meth:`step` in C: through the CPython extension when it takes the inputs as they are, else ctypes."""
-        if self._c_python is not None:
-            out = self._c_python(q, v, contact_force, t)
-            if out is not None:
-                tau, rec, info = out
-                if info is not None:  # a QP was assembled (not an invalid input): last_problem, last_solution
-                    self._c_ints = info
-                self.friction.mu = rec.mu_est  # the C estimator's state after the tick: friction.mu reads it
-                return tau, rec
-        return self._step_ctypes(q, v, contact_force, t)
+        return self._tick.last_solution
 
     def native_tick(self) -> NativeTick | None:
         """This controller's C tick for a loop in C, or None (the Python backend, or no CPython extension).
@@ -464,16 +313,7 @@ class BalanceController:
         tick, as :meth:`step` would with the same inputs, and hands the
         records to :meth:`native_records`.
         """
-        ct = self._ctick
-        if ct is None or self._c_python is None:
-            return None
-        return NativeTick(
-            function=ctypes.cast(ct._step, ctypes.c_void_p).value,
-            state=ct.state,
-            inputs=ct.inputs.ctypes.data,
-            tau=ct.tau.ctypes.data,
-            record_size=ct.record_nbytes,
-        )
+        return self._tick.native_tick() if isinstance(self._tick, CTick) else None
 
     def native_records(self, buffer: np.ndarray, count: int) -> list[TickRecord]:
         """The records of the first ``count`` ticks a C loop ran with :meth:`native_tick`, in order.
@@ -483,69 +323,11 @@ class BalanceController:
         controller then reads as after the last of them through :meth:`step`
         (``friction.mu``, :attr:`last_problem`, :attr:`last_solution`).
         """
-        ct = self._ctick
-        if ct is None or self._c_python is None:
+        if not isinstance(self._tick, CTick):
             raise BipedSlideError("native_records needs the C tick through its extension (native_tick is None)")
-        count = int(count)
-        if count < 0 or not buffer.flags.c_contiguous or buffer.nbytes < count * ct.record_nbytes:
-            raise BipedSlideError(
-                f"buffer of {buffer.nbytes} bytes (contiguous: {buffer.flags.c_contiguous}) cannot hold "
-                f"{count} records of {ct.record_nbytes} bytes"
-            )
-        records = ct.extension_records(self._c_python, buffer, count)
-        if records:
-            self.friction.mu = records[-1].mu_est
-            rows = buffer.view(np.float64)[: count * ct.record.size].reshape(count, ct.record.size)
-            info = rows[:, list(ct.info_offsets)]  # mode, qp_ok, qp_status, qp_iterations
-            assembled = np.flatnonzero(info[:, 2] != 3)  # a QP was assembled (not an invalid input)
-            if assembled.size:
-                self._c_ints = tuple(int(x) for x in info[assembled[-1]])
+        records = self._tick.native_records(buffer, count)
+        self.friction.mu = self._tick.mu
         return records
-
-    def _step_ctypes(self, q, v, contact_force, t) -> tuple[np.ndarray, TickRecord]:
-        """:meth:`step` in C (bs_tick_step) through ctypes: one foreign call, the record read from its struct."""
-        ct = self._ctick
-        shape = ct.shape
-        try:
-            if type(q) is np.ndarray and q.shape == shape:  # the common case, without conversions
-                ct.q[...] = q
-            else:
-                ct.q[...] = np.asarray(q, dtype=float).reshape(shape)
-            if type(v) is np.ndarray and v.shape == shape:
-                ct.v[...] = v
-            else:
-                ct.v[...] = np.asarray(v, dtype=float).reshape(shape)
-            if type(contact_force) is np.ndarray and contact_force.shape == (2,):
-                ct.force[...] = contact_force
-            else:
-                ct.force[...] = np.asarray(contact_force, dtype=float).reshape(2)
-            ct.inputs[ct.i_t] = t
-        except (TypeError, ValueError):
-            ct.inputs[ct.i_t] = _NAN  # the C tick's fallback
-        ct._step(*ct._args)
-        d = ct.record.tolist()
-        info = tuple(int(d[k]) for k in ct.info_offsets)  # mode, qp_ok, qp_status, qp_iterations
-        if info[2] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
-            self._c_ints = info
-        values = []
-        for (kind, offset, size), name in zip(self._c_record_spec, _RECORD_FIELDS, strict=True):
-            x = d[offset]
-            if kind == 0:
-                values.append(x)
-            elif kind == 1:
-                values.append(x != 0.0)
-            elif kind == 2:
-                values.append(int(x))
-            elif kind == 3:
-                values.append(_MODE_NAMES[int(x)])
-            elif kind == 4:
-                values.append(C_QP_STATUS[int(x)])
-            else:
-                values.append(tuple(d[offset : offset + size]))
-            del name
-        rec = TickRecord(*values)
-        self.friction.mu = rec.mu_est  # the record's mu_est is the C estimator's state after the tick
-        return ct.tau.copy(), rec
 
     def _equation_parameters(self, mode: Mode, equation: ConvergenceEquation) -> dict[str, float] | None:
         """The parameters the mode's equation is evaluated with (the friction one is refreshed each tick)."""
@@ -629,12 +411,11 @@ class BalanceController:
     def config(self, config: ControllerConfig) -> None:
         if getattr(self, "_config", None) is not None:  # the QP's rows were built from the first config
             self._check_same_rows(config)
-        if self._ctick is not None:  # the C tick takes the new parameters at run time, keeping its history
-            self._ctick.set_params(self._c_layouts.params.values(law_parameters(config, self._robot)))
         self._config = config
         self._mode_params = {mode_: mode_params(config, mode_) for mode_ in Mode}
-        if getattr(self, "_robot", None) is not None:  # after construction: the law takes the new values
+        if getattr(self, "_tick", None) is not None:  # after construction: the law takes the new values at once
             self._law_params = law_parameters(config, self._robot)
+            self._tick.set_params(self._law_params)  # (the C tick at run time, keeping its history)
             self.friction.set_params(config.friction)
 
     def _check_same_rows(self, config: ControllerConfig) -> None:
@@ -666,9 +447,7 @@ class BalanceController:
     @property
     def mode(self) -> Mode:
         """The current mode."""
-        if self._ctick is not None:
-            return C_MODES[self._ctick.lib.bs_tick_mode(self._ctick.state)]
-        return MODE_CODES[int(self.state.mode)]
+        return self._tick.mode
 
     def set_ground_map(self, kinks: Sequence[tuple[float, float, float]] | None) -> None:
         """Give the controller the ground ahead: the slope changes (x [m], angle before, angle after [rad]).
@@ -687,48 +466,14 @@ class BalanceController:
             self.preview.set_map(kinks)
         except (TypeError, ValueError) as exc:
             raise BipedSlideError(f"bad ground map: {exc}") from None
-        self._ground_map = GroundMap.of(self.preview.kinks)
-        self.state = forget_preview(self.state)
-        if self._ctick is not None:
-            self._ctick.set_ground_map(self.preview.kinks)
+        self._tick.set_ground_map(self.preview.kinks)
 
     def reset(self, mode: Mode = Mode.SLIDING, mu: float | None = None) -> None:
-        """Forget the history (filter, switch, last torque, previous U error)."""
-        self.state = initial_state(self._law_params, self._structure, float(MODE_CODES.index(mode)), mu)
+        """Forget the history (filter, switch, last torque, previous U error); the ground map is kept."""
+        self._tick.reset(mode, mu)
         self.friction.reset(mu)
-        self.last_problem = None
-        self.last_solution = None
-        if self._ctick is not None:
-            self._ctick.reset(mode, mu)
 
     # ------------------------------------------------------------------ tick
-    def _record(self, out: Output) -> TickRecord:
-        """The TickRecord of the law's output (the mode's name, Python's bools and tuples)."""
-        return TickRecord(
-            out.t, MODE_CODES[int(out.mode)].value, bool(out.switched), out.foot_speed, out.mu_est, out.mu_used,
-            out.mu_equation, out.E, out.U, out.U_dot, out.U_ref, out.delta_U, out.beta_E, out.beta_U,
-            out.torso_coefficient, out.U_dot_ref, out.U_ddot_ref, self._posture_ref_tuple, out.posture_dot_ref,
-            out.posture_ddot_ref, bool(out.qp_ok), out.qp_status, int(out.qp_iterations), bool(out.fallback),
-            out.slack_U, tuple(out.slack_posture), out.fx_pred, out.fy_pred, out.tau, bool(out.flight),
-            bool(out.force_held),
-        )  # fmt: skip
-
-    def _fallback(self, t: float, status: str) -> tuple[np.ndarray, TickRecord]:
-        """The safe answer to an unusable input: the last good torque, clipped (:func:`~.law.tick_fallback`)."""
-        out = tick_fallback(self._law_params, self.state, t, status)
-        return np.array(out.tau, dtype=float), self._record(out)
-
-    def _equation(self, mode_code: float, mu_equation: float) -> tuple[float, float, np.ndarray]:
-        """The law's equation call: the mode's equation at this tick's (q_p, qd_p) and friction parameter."""
-        mode = MODE_CODES[int(mode_code)]
-        params = self._eq_params[mode]
-        friction_parameter = self._friction_parameter[mode]
-        if friction_parameter is not None:
-            params[friction_parameter] = mu_equation
-        eq = self._eq_terms[mode](self._qp_now, self._dqp_now, params)
-        self._eq_now = eq
-        return eq.E, eq.U, eq.J_U
-
     def step(
         self,
         q: np.ndarray,
@@ -737,7 +482,7 @@ class BalanceController:
         t: float,
         marks: list[int] | None = None,
     ) -> tuple[np.ndarray, TickRecord]:
-        """One control tick.
+        """One control tick (:mod:`biped_slide.controller.law`, in this controller's backend).
 
         Parameters
         ----------
@@ -749,8 +494,8 @@ class BalanceController:
             Time, s.
         marks : list of int, optional
             If given, ``time.perf_counter_ns()`` is appended at the start and
-            after each stage of :data:`STAGE_MARKS`, for the benchmarks; the
-            result does not depend on it.
+            after each stage of :data:`~biped_slide.controller.tick_backends.STAGE_MARKS`, for the benchmarks
+            (the Python backend); the result does not depend on it.
 
         Returns
         -------
@@ -759,104 +504,6 @@ class BalanceController:
             N m (N for a prismatic joint), always finite and within limits.
         record : TickRecord
         """
-        if self._ctick is not None:
-            if marks is not None:
-                raise BipedSlideError("stage marks time the Python tick: use a controller of backend='python'")
-            return self._step_c(q, v, contact_force, t)
-        if marks is not None:
-            marks.append(_ns())
-        try:
-            q = np.asarray(q, dtype=float).reshape(self.model.nq)
-            v = np.asarray(v, dtype=float).reshape(self.model.nq)
-            force = np.asarray(contact_force, dtype=float).reshape(2)
-            t = float(t)
-        except (TypeError, ValueError):
-            return self._fallback(_NAN, "invalid_input")
-        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(v).all()):
-            return self._fallback(t, "invalid_input")
-
-        P = self._law_params
-        terms = self._model_terms(q, v)
-        qp_, dqp = q[N_BASE:], v[N_BASE:]
-        self._qp_now, self._dqp_now = qp_, dqp
-        if marks is not None:
-            marks.append(_ns())
-        inputs = TickInputs(t, (float(force[0]), float(force[1])), q, v, terms.p_c, terms.J_pc, terms.com_rel,
-                            terms.J_com_rel, float(terms.Lc))  # fmt: skip
-        state, T = tick_targets(P, self.state, self._ground_map, inputs, self._structure, self._equation, self._stages)
-        mode = MODE_CODES[int(T.mode)]
-        mu_used, task_ref = T.mu_used, T.task_ref
-        if marks is not None:
-            marks.append(_ns())
-
-        formulation = self.formulations[mode]
-        compiled = formulation.compiled
-        eq = self._eq_now  # the tracked target's equation (mu_equation)
-        eq_tracked = True
-        if compiled is not None:
-            q_in, v_in, p_in = compiled.inputs
-            slots = self._qp_inputs[mode]
-            q_in[:] = q
-            v_in[:] = v
-            p_in[slots.mu] = mu_used
-            p_in[slots.U_task_ref] = task_ref
-            p_in[slots.posture] = T.posture_ddot_ref
-            p_in[slots.alpha_min] = T.alpha_min
-            p_in[slots.alpha_max] = T.alpha_max
-            for k, value in slots.equation:
-                p_in[k] = value
-            compiled.call_raw()
-            problem = formulation.problem
-        else:
-            ctx = self.ctx
-            friction_parameter = self._friction_parameter[mode]
-            if T.mu_equation != mu_used:  # the QP's rows keep the contact's friction (as the compiled assembly does)
-                eq_params = self._eq_params[mode]
-                eq_params[friction_parameter] = mu_used
-                eq = self._eq_terms[mode](qp_, dqp, eq_params)  # (the provider's buffers: the tracked one is gone)
-                eq_tracked = False
-            ctx.set_terms(terms, eq)
-            ctx.q, ctx.v = q, v
-            ctx.U_ddot_ref = task_ref
-            ctx.posture_ddot_ref[:] = T.posture_ddot_ref
-            ctx.mu, ctx.alpha_min, ctx.alpha_max = mu_used, T.alpha_min, T.alpha_max
-            problem = formulation.assemble(ctx)
-        if marks is not None:
-            marks.append(_ns())
-        sol = self.solvers[mode].solve(problem)
-        self.last_problem, self.last_solution = problem, sol
-        if marks is not None:
-            marks.append(_ns())
-        lay = formulation.layout
-        n_posture = len(self.posture_joints)
-        if sol.ok:
-            x = sol.x
-            if lay.force is not None:
-                fx_pred, fy_pred = x[lay.force]
-            elif compiled is not None:
-                S, s0 = self._force_maps[mode]
-                fx_pred, fy_pred = S @ x[lay.qdd] + s0
-            else:
-                S, s0 = self.ctx.force_map(not self._sliding_contact[mode], self._rolling[mode])
-                fx_pred, fy_pred = S @ x[lay.qdd] + s0
-            i_U, i_q = self._slacks[mode]
-            result = QPResult(True, sol.status, sol.iterations, x[lay.tau].tolist(), float(x[i_U.start]),
-                              x[i_q].tolist(), float(fx_pred), float(fy_pred))  # fmt: skip
-        else:
-            result = QPResult(False, sol.status, sol.iterations, self._nan_tau, _NAN, (_NAN,) * n_posture, _NAN,
-                              _NAN)  # fmt: skip
-        flight_tau = self._zero_tau
-        if T.landing:  # no contact: the landing law
-            if not eq_tracked:  # the law follows the tracked target's equation, not the QP rows' (mu_used)
-                self._equation(T.mode, T.mu_equation)
-                eq = self._eq_now
-            flight = {"D": terms.D, "h": terms.Cv + terms.G, "task_row": eq.task_row, "task_drift": eq.task_drift,
-                      "J_y": terms.J_com_rel[1], "drift_y": terms.com_rel_drift[1], "y": float(terms.com_rel[1])}
-            flight_tau = flight_target_torque(P, state, T, flight, self.ctx.B, v, self._stages)
-        self.state, out = tick_output(P, state, T, result, flight_tau)
-        self.friction.mu = out.mu_est
-        rec = self._record(out)
-        tau = np.array(out.tau, dtype=float)
-        if marks is not None:
-            marks.append(_ns())
+        tau, rec = self._tick.step(q, v, contact_force, t, marks)
+        self.friction.mu = rec.mu_est  # mu* after the tick (the estimate holds over an invalid input)
         return tau, rec

@@ -32,8 +32,9 @@ from typing import Protocol
 import numpy as np
 
 from biped_slide.config import settings_from_keys
-from biped_slide.controller.balance import BalanceController, TickRecord
+from biped_slide.controller.balance import BalanceController
 from biped_slide.controller.formulation import QPProblem
+from biped_slide.controller.record import TickRecord
 from biped_slide.controller.solvers import ProxSuiteSolver
 from biped_slide.controller.stop_planner import StopPlan, StopProblem, plan_stop
 from biped_slide.conventions import N_BASE

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from biped_slide.controller.balance import BalanceController, TickRecord
+from biped_slide.controller.balance import BalanceController
+from biped_slide.controller.record import TickRecord
 from biped_slide.errors import BipedSlideError
 from biped_slide.model import N_BASE
 from biped_slide.sim.engine import Engine
