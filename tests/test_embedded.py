@@ -118,6 +118,12 @@ def test_no_build_output_is_committed() -> None:
     tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
     outputs = [p for p in tracked if p.endswith((".so", ".o", ".su", ".dylib", ".dll")) or Path(p).name == ".coverage"]
     assert not outputs, f"build outputs in git: {outputs}"
+    generated = [p for p in tracked if p.startswith("codegen/")]
+    by_content: dict[bytes, list[str]] = {}
+    for p in generated:
+        by_content.setdefault((REPO / p).read_bytes(), []).append(p)
+    copies = [names for names in by_content.values() if len(names) > 1]
+    assert not copies, f"files committed twice under codegen/: {copies}"  # each generated file once
     probes = ["codegen/libbiped_slide_terms.so", ".coverage", ".coverage.host.1", "codegen/controller/bs_tick_example"]
     ignored = subprocess.run(["git", "check-ignore", *probes], cwd=REPO, capture_output=True, text=True, check=False)
     assert sorted(ignored.stdout.split()) == sorted(probes)
