@@ -31,6 +31,7 @@ LAYERS: list[tuple[str, ...]] = [
         "biped_slide.files",
         "biped_slide.terms",
         "biped_slide.build",
+        "biped_slide.cstruct",
         "biped_slide.config",
     ),
     ("biped_slide.model",),
