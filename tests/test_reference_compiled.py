@@ -576,18 +576,21 @@ def test_generated_kinematics_against_pinocchio(model) -> None:
 
 
 def test_a_struct_layout_mismatch_is_refused() -> None:
-    """The ctypes mirror of reference.c's struct is checked field by field on loading."""
+    """The library's layout of each struct it shares with Python is checked field by field on loading."""
+    from biped_slide.cstruct import check_layout
     from biped_slide.errors import CodegenError
-    from biped_slide.sim.reference_compiled import _check_layout
+    from biped_slide.sim.reference_compiled import LAYOUT, REF
+
+    assert REF in LAYOUT.layouts
 
     class _Lib:
         pass
 
-    def layout(out) -> int:
+    def layout(out, room: int) -> int:
         out[0], out[1] = 8, 0  # a struct of one pointer
         return 2
 
     lib = _Lib()
     lib.bs_ref_layout = layout
-    with pytest.raises(CodegenError, match="struct layout \\[8, 0\\] differs from its ctypes mirror"):
-        _check_layout(lib)
+    with pytest.raises(CodegenError, match="struct layout of bs_ref \\[8, 0\\] differs from ctypes'"):
+        check_layout(lib, REF)

@@ -15,8 +15,11 @@ linked to that package's ``libmujoco`` (the library the Python bindings
 loaded, found through an rpath), into the build cache
 (:mod:`biped_slide.build`) under a folder named by the hash of the source,
 the flags and the MuJoCo library's file name; the bindings' ``MjModel`` and
-``MjData`` are passed by address (``_address``).  The C struct's layout is
-checked against the ``ctypes`` mirror on loading.
+``MjData`` are passed by address (``_address``).  The structs the two sides
+share are defined once here (:data:`MJ_WORLD`, :data:`MJ_LOOP`; with
+:mod:`biped_slide.cstruct`): the build writes their C declarations into the
+generated header ``bs_mujoco_layout.h`` that ``mujoco_step.c`` includes, and
+the library's layout of each is checked against ``ctypes`` on loading.
 """
 
 from __future__ import annotations
@@ -30,8 +33,10 @@ import mujoco
 import numpy as np
 
 from biped_slide import build
+from biped_slide.cstruct import CHeader, CStruct, check_layout, write_headers
 from biped_slide.errors import CodegenError
-from biped_slide.sim.native import HEADER, LoopIO
+from biped_slide.sim.native import HEADER, LOOP_FAULTS, LOOP_IO
+from biped_slide.sim.native import LAYOUT as NATIVE_LAYOUT
 from biped_slide.sim.terrain import FrictionAlong, Terrain
 
 SOURCE = Path(__file__).with_name("mujoco_step.c")
@@ -39,35 +44,83 @@ STEM = "bs_mujoco_step"
 #: Room for the foot's contacts and the other geoms touching the ground, per step.
 CAPACITY = 64
 
-_P, _D, _I = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
+_P, _D = ctypes.c_void_p, ctypes.c_double
 
+#: ``bs_mj_world``: one MuJoCo world's step (its settings, carried state and output buffers).
+MJ_WORLD = CStruct(
+    "bs_mj_world",
+    [
+        # set once
+        ("foot", "int", "the foot's geom"),
+        ("ngeom", "int"), ("npair", "int"), ("nq", "int"), ("nu", "int"), ("nkinks", "int"),
+        ("passes", "int", "constraint solves per step at most"),
+        ("elliptic", "int", "the friction reference is ours (elliptic cone, passes > 0)"),
+        ("implicit", "int", "implicitfast, else Euler"),
+        ("identity", "int", "qpos, qvel are q, v in order"),
+        ("kinematics", "int", "the foot's position is needed before the collision (friction varies, or kinks)"),
+        ("capacity", "int", "room in rows and others"),
+        ("excess", "double"), ("stick", "double"), ("margin", "double"), ("near_kink", "double"),
+        ("contact_margin", "double"), ("off_margin", "double"),
+        ("is_ground", "const int *", "ngeom"),
+        ("qpos_adr", "const int *", "nq"), ("dof_adr", "const int *", "nq"),
+        ("actuators", "const int *", "nu"),
+        ("kinks", "const double *", "nkinks x 6: x, z, bisector normal x, z, pair before, pair after"),
+        ("nvert", "int", "the terrain's vertices (0: flat ground, z = 0)"),
+        ("nabove", "int", "the joints kept above the ground"),
+        ("vert_x", "const double *", "nvert (Terrain.height)"), ("vert_z", "const double *", "nvert"),
+        ("slope", "const double *", "nvert - 1"),
+        ("above", "const int *", "nabove joint ids"),
+        ("friction_kind", "int", "1: the friction along the ground (Friction.on(terrain)), 0 constant"),
+        ("nfric", "int"),
+        ("mean", "double"), ("amplitude", "double"), ("wavelength", "double"), ("phase", "double"),
+        ("fric_x", "const double *", "nfric vertices' x"), ("fric_s", "const double *", "their arc length"),
+        ("fric_h", "const double *", "nfric - 1 pieces' hypot(1, slope)"),
+        # state
+        ("mu_set_valid", "int"), ("noff", "int"), ("nrows", "int"), ("nothers", "int"), ("foot_contact", "int"),
+        ("below", "int", "after bs_mj_prepare: the first joint of `above` below the ground, else -1"),
+        ("mu", "double"), ("mu_set", "double"), ("foot_x", "double"),
+        ("off", "int *", "nkinks: the pairs switched off"),
+        ("row_adr", "int *", "capacity: the foot's contacts' first constraint row"),
+        ("row_ground", "int *", "capacity: their ground"),
+        ("slid", "int *", "ngeom: the foot slid on that ground in the last step"),
+        ("slid_decel", "double *", "ngeom: that slip's deceleration (the largest serves a ground not slid on)"),
+        ("others", "int *", "capacity: robot geoms other than the foot touching the ground"),
+        ("q", "double *", "nq"), ("v", "double *", "nq"),
+        ("force", "double[2]", "[F_x, F_y] on the foot, the paper's plane"),
+    ],
+    "One MuJoCo world's step: set once, then the state carried from step to step (CompiledMuJoCoStep).\n"
+    "The friction along the ground (friction_kind 1): mu = mean + amplitude sin(2 pi s / wavelength + phase),\n"
+    "s the arc length at the foot's x (Terrain.arc_length).",
+)  # fmt: skip
 
-class _World(ctypes.Structure):
-    """ctypes mirror of ``bs_mj_world`` (``mujoco_step.c``)."""
+#: ``bs_mj_loop``: the closed loop of :meth:`CompiledMuJoCoStep.run`.
+MJ_LOOP = CStruct(
+    "bs_mj_loop",
+    [
+        ("io", LOOP_IO),
+        ("force", "double[2]", "the force the next tick sees (in and out)"),
+        ("airborne", "double", "s the foot has been off the ground (in and out)"),
+        ("dt", "double"), ("max_airborne", "double"),
+        ("mu", "double", "the friction when it is constant (friction_kind 0)"),
+        ("ticks", "long", "ticks run since the reset (in and out): t = ticks dt"),
+        ("torso", "int", "the torso angle's index in q"),
+    ],
+    "The closed loop of bs_mj_run.",
+)  # fmt: skip
 
-    _fields_ = [
-        ("foot", _I), ("ngeom", _I), ("npair", _I), ("nq", _I), ("nu", _I), ("nkinks", _I), ("passes", _I),
-        ("elliptic", _I), ("implicit", _I), ("identity", _I), ("kinematics", _I), ("capacity", _I),
-        ("excess", _D), ("stick", _D), ("margin", _D), ("near_kink", _D), ("contact_margin", _D),
-        ("off_margin", _D),
-        ("is_ground", _P), ("qpos_adr", _P), ("dof_adr", _P), ("actuators", _P), ("kinks", _P),
-        ("nvert", _I), ("nabove", _I), ("vert_x", _P), ("vert_z", _P), ("slope", _P), ("above", _P),
-        ("friction_kind", _I), ("nfric", _I), ("mean", _D), ("amplitude", _D), ("wavelength", _D), ("phase", _D),
-        ("fric_x", _P), ("fric_s", _P), ("fric_h", _P),
-        ("mu_set_valid", _I), ("noff", _I), ("nrows", _I), ("nothers", _I), ("foot_contact", _I), ("below", _I),
-        ("mu", _D), ("mu_set", _D), ("foot_x", _D),
-        ("off", _P), ("row_adr", _P), ("row_ground", _P), ("slid", _P), ("slid_decel", _P),
-        ("others", _P), ("q", _P), ("v", _P), ("force", _D * 2),
-    ]  # fmt: skip
+#: The structs shared with ``mujoco_step.c``: the declarations it includes, and the layout it is checked on.
+LAYOUT = CHeader(
+    "bs_mujoco_layout.h",
+    (MJ_WORLD, MJ_LOOP),
+    doc="The structs mujoco_step.c shares with Python, and their layout functions (for that file only).",
+    source="biped_slide.sim.mujoco_compiled",
+    includes=(f'"{NATIVE_LAYOUT.name}"',),
+    layouts=(LOOP_FAULTS, LOOP_IO, MJ_WORLD, MJ_LOOP),
+)
 
-
-class Loop(ctypes.Structure):
-    """ctypes mirror of ``bs_mj_loop`` (``mujoco_step.c``): the closed loop of :meth:`CompiledMuJoCoStep.run`."""
-
-    _fields_ = [
-        ("io", LoopIO), ("force", _D * 2), ("airborne", _D), ("dt", _D), ("max_airborne", _D), ("mu", _D),
-        ("ticks", ctypes.c_long), ("torso", _I),
-    ]  # fmt: skip
+_World = MJ_WORLD.ctypes()
+#: The ``ctypes`` class of :data:`MJ_LOOP`.
+Loop = MJ_LOOP.ctypes()
 
 
 def _mujoco_library() -> Path:
@@ -88,16 +141,14 @@ def _library() -> ctypes.CDLL:
     if not (include / "mujoco" / "mujoco.h").is_file():
         raise CodegenError(f"the mujoco package has no C headers ({include / 'mujoco' / 'mujoco.h'} is missing)")
     cflags = (*build.DEFAULT_CFLAGS, "-ffp-contract=off", f"-L{mj.parent}", f"-Wl,-rpath,{mj.parent}")
+    layout = write_headers([NATIVE_LAYOUT, LAYOUT])
     path = build.cached_library(
-        STEM, SOURCE, cflags=cflags, include_dirs=[include, SOURCE.parent], libraries=("m", f":{mj.name}"),
-        headers=[SOURCE.with_name("terrain_friction.h"), HEADER],
+        STEM, SOURCE, cflags=cflags, include_dirs=[include, SOURCE.parent, layout], libraries=("m", f":{mj.name}"),
+        headers=[SOURCE.with_name("terrain_friction.h"), HEADER, layout / NATIVE_LAYOUT.name, layout / LAYOUT.name],
     )  # fmt: skip
     lib = build.load_library(path)
-    lib.bs_mj_world_size.restype = ctypes.c_size_t
-    if lib.bs_mj_world_size() != ctypes.sizeof(_World):
-        raise CodegenError(
-            f"{path}: bs_mj_world has {lib.bs_mj_world_size()} bytes, its mirror {ctypes.sizeof(_World)}"
-        )
+    for shared in LAYOUT.layouts:
+        check_layout(lib, shared, path)
     for name in ("bs_mj_advance", "bs_mj_prepare", "bs_mj_step"):
         getattr(lib, name).restype = ctypes.c_int
     lib.bs_mj_advance.argtypes = [_P, _P, _P, _P]
@@ -105,9 +156,6 @@ def _library() -> ctypes.CDLL:
     lib.bs_mj_step.argtypes = [_P, _P, _P, _P, _D]
     lib.bs_mj_friction_at.argtypes = [_P, _D]
     lib.bs_mj_friction_at.restype = _D
-    lib.bs_mj_loop_size.restype = ctypes.c_size_t
-    if lib.bs_mj_loop_size() != ctypes.sizeof(Loop):
-        raise CodegenError(f"{path}: bs_mj_loop has {lib.bs_mj_loop_size()} bytes, its mirror {ctypes.sizeof(Loop)}")
     lib.bs_mj_run.argtypes = [_P, _P, _P, _P, ctypes.c_long]
     lib.bs_mj_run.restype = ctypes.c_long
     return lib

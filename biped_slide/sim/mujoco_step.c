@@ -23,44 +23,10 @@
 #include "native_loop.h"
 #include "terrain_friction.h"
 
-/* Keep in step with _World in mujoco_world.py (its layout is checked on loading). */
-typedef struct {
-    /* set once */
-    int foot;              /* the foot's geom */
-    int ngeom, npair, nq, nu, nkinks;
-    int passes;            /* constraint solves per step at most */
-    int elliptic;          /* the friction reference is ours (elliptic cone, passes > 0) */
-    int implicit;          /* implicitfast, else Euler */
-    int identity;          /* qpos, qvel are q, v in order */
-    int kinematics;        /* the foot's position is needed before the collision (friction varies, or kinks) */
-    int capacity;          /* room in rows and others */
-    double excess, stick, margin, near_kink, contact_margin, off_margin;
-    const int *is_ground;  /* ngeom */
-    const int *qpos_adr, *dof_adr;  /* nq */
-    const int *actuators;  /* nu */
-    const double *kinks;   /* nkinks x 6: x, z, bisector normal x, z, pair before, pair after */
-    int nvert, nabove;     /* the terrain's vertices (0: flat ground, z = 0); the joints kept above the ground */
-    const double *vert_x, *vert_z, *slope;  /* nvert, nvert, nvert - 1 (Terrain.height) */
-    const int *above;      /* nabove joint ids */
-    /* friction along the ground (Friction.on(terrain)) when friction_kind is 1: mu = mean + amplitude
-     * sin(2 pi s / wavelength + phase), s the arc length at the foot's x (Terrain.arc_length) */
-    int friction_kind, nfric;
-    double mean, amplitude, wavelength, phase;
-    const double *fric_x, *fric_s, *fric_h;  /* nfric vertices' x and arc length; nfric - 1 pieces' hypot(1, slope) */
-    /* state */
-    int mu_set_valid, noff, nrows, nothers, foot_contact;
-    int below;             /* after bs_mj_prepare: the first joint of `above` below the ground, else -1 */
-    double mu, mu_set, foot_x;
-    int *off;              /* nkinks: the pairs switched off */
-    int *row_adr, *row_ground;  /* capacity: the foot's contacts' first constraint row, and their ground */
-    int *slid;             /* ngeom: the foot slid on that ground in the last step */
-    double *slid_decel;    /* ngeom: that slip's deceleration (the largest serves a ground not slid on) */
-    int *others;           /* capacity: robot geoms other than the foot touching the ground */
-    double *q, *v;         /* nq */
-    double force[2];       /* [F_x, F_y] on the foot, the paper's plane */
-} bs_mj_world;
-
-size_t bs_mj_world_size(void) { return sizeof(bs_mj_world); }
+/* The structs shared with Python (bs_mj_world, bs_mj_loop and their layout functions), generated from their
+ * one definition in mujoco_compiled.py (biped_slide.cstruct) into a folder the build passes as an include
+ * dir. */
+#include "bs_mujoco_layout.h"
 
 static double min_of(double a, double b) { return b < a ? b : a; }  /* Python's min(a, b) */
 
@@ -280,18 +246,6 @@ int bs_mj_step(mjModel *m, mjData *d, bs_mj_world *w, const double *tau, double 
 double bs_mj_friction_at(const bs_mj_world *w, double x) { return friction_at(w, x); }
 
 /* ------------------------------------------------------------------ the closed loop in C */
-
-/* Keep in step with Loop in mujoco_compiled.py. */
-typedef struct {
-    bs_loop_io io;
-    double force[2];       /* the force the next tick sees (in and out) */
-    double airborne;       /* s the foot has been off the ground (in and out) */
-    double dt, max_airborne, mu;  /* mu: the friction when it is constant (friction_kind 0) */
-    long ticks;            /* ticks run since the reset (in and out): t = ticks dt */
-    int torso;             /* the torso angle's index in q */
-} bs_mj_loop;
-
-size_t bs_mj_loop_size(void) { return sizeof(bs_mj_loop); }
 
 /* The closed loop of sim/runner.py's _loop for at most n ticks: each tick the controller's tick on the
  * state, the force of the last step and t, then bs_mj_step with its torque (so the same bits as the

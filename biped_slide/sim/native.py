@@ -2,10 +2,15 @@
 
 An engine that can also run the closed loop itself in compiled code
 implements :class:`NativeLoop` (besides :class:`~biped_slide.sim.engine.Engine`).
-``native_loop.h`` is the C side (``bs_loop_io``, ``bs_loop_tick``, the
-sensor faults), included by ``mujoco_step.c``, ``pybullet_step.c`` and
-``reference.c``; :class:`LoopIO` is its ``ctypes`` mirror, and
-:class:`LoopBuffers` the NumPy arrays it points into, from which a
+``native_loop.h`` is the C side (``bs_loop_tick``, the sensor faults),
+included by ``mujoco_step.c``, ``pybullet_step.c`` and ``reference.c``.
+The structs it shares with Python are defined once here
+(:mod:`biped_slide.cstruct`): :data:`LOOP_IO` and :data:`LOOP_FAULTS`, and
+:data:`FRICTION_ALONG` of ``terrain_friction.h``; :data:`LAYOUT` is the
+header ``bs_native_layout.h`` that declares them for C, which each
+engine's build generates (:func:`~biped_slide.cstruct.write_headers`), and
+:class:`LoopIO` the ``ctypes`` class Python fills.  :class:`LoopBuffers`
+holds the NumPy arrays a :class:`LoopIO` points into, from which a
 :class:`LoopChunk` is made.
 """
 
@@ -18,43 +23,92 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
+from biped_slide.cstruct import CHeader, CStruct, CTypedef
 from biped_slide.errors import BipedSlideError
 from biped_slide.sim.faults import FaultConfig, Sensors
 
 if TYPE_CHECKING:
-    from biped_slide.controller.balance import BalanceController, NativeTick, TickRecord
+    from biped_slide.controller.balance import BalanceController
+    from biped_slide.controller.record import NativeTick, TickRecord
 
 #: The C side of this module, included by the engines' compiled loops.
 HEADER = Path(__file__).with_name("native_loop.h")
 
-_P = ctypes.c_void_p
-
-
 #: The most coordinates a loop in C measures with sensor faults (``BS_LOOP_MAX_NQ``, its scratch arrays).
 MAX_NQ = 64
 
-_D, _I = ctypes.c_double, ctypes.c_int
+#: A C controller's tick, as a loop in C calls it.
+TICK_FN = CTypedef(
+    "bs_loop_tick_fn",
+    "int (*)(void *state, const double *in, double *tau, void *record)",
+    "A C controller's tick (bs_tick_step_packed of a generated tick library): its state, the packed input\n"
+    "[q (nq), v (nq), F_x, F_y, t], the torque it writes and its record (bs_tick_record).",
+)
 
+#: ``bs_loop_faults``: the sensor and actuator faults of a loop in C.
+LOOP_FAULTS = CStruct(
+    "bs_loop_faults",
+    [
+        ("sensors", "int", "the measurement differs from the truth (Sensors.measure)"),
+        ("clip", "int", "the torque is clipped to +-limit (torque_scale < 1)"),
+        ("noise_rel", "double"), ("noise_abs", "double"), ("bias_x", "double"), ("bias_y", "double"),
+        ("dropout", "double"), ("noise_q", "double"), ("noise_v", "double"),
+        ("force_len", "int", "the rings' lengths: the delays + 1"), ("state_len", "int"),
+        ("force_ring", "double *", "force_len x 2"),
+        ("q_ring", "double *", "state_len x nq"), ("v_ring", "double *", "state_len x nq"),
+        ("rings", "int *", "the force ring's next slot and fill, the state ring's"),
+        ("draws", "const double *", "ticks x (5 + 2 nq): Sensors.draws"),
+        ("log_q", "double *", "ticks x nq: the q the controller was given"),
+        ("log_v", "double *", "ticks x nq: the v it was given"),
+        ("log_force", "double *", "ticks x 2: the force it was given"),
+        ("limit", "const double *", "n_act"),
+        ("log_tau", "double *", "ticks x n_act: the torque applied"),
+    ],
+    "The sensor and actuator faults of a loop (sim/faults.py: FaultConfig, Sensors), NULL without any.",
+)  # fmt: skip
 
-class LoopFaults(ctypes.Structure):
-    """ctypes mirror of ``bs_loop_faults`` (``native_loop.h``)."""
+#: ``bs_loop_io``: what a loop in C calls the controller's tick with and logs into.
+LOOP_IO = CStruct(
+    "bs_loop_io",
+    [
+        ("tick", TICK_FN), ("tick_state", "void *"),
+        ("inputs", "double *", "the tick's packed input (2 nq + 3)"), ("tau", "double *", "the tick's torque"),
+        ("records", "char *", "one record of record_size bytes per tick"), ("record_size", "long"),
+        ("log_q", "double *", "ticks x nq: the engine's state at each tick"), ("log_v", "double *", "ticks x nq"),
+        ("log_force", "double *", "ticks x 2: the force of the step before it"),
+        ("log_mu", "double *", "ticks: the friction at the foot then"),
+        ("faults", LOOP_FAULTS.pointer(), "or NULL"), ("n_act", "int"),
+    ],
+    "The controller's tick a loop calls and the buffers it logs each tick into (LoopBuffers).",
+)  # fmt: skip
 
-    _fields_ = [
-        ("sensors", _I), ("clip", _I), ("noise_rel", _D), ("noise_abs", _D), ("bias_x", _D), ("bias_y", _D),
-        ("dropout", _D), ("noise_q", _D), ("noise_v", _D), ("force_len", _I), ("state_len", _I),
-        ("force_ring", _P), ("q_ring", _P), ("v_ring", _P), ("rings", _P), ("draws", _P),
-        ("log_q", _P), ("log_v", _P), ("log_force", _P), ("limit", _P), ("log_tau", _P),
-    ]  # fmt: skip
+#: ``bs_friction_along`` (``terrain_friction.h``): the friction along the ground, for the engines' steps in C.
+FRICTION_ALONG = CStruct(
+    "bs_friction_along",
+    [
+        ("n", "int", "the vertices"), ("mean", "double"), ("amplitude", "double"), ("wavelength", "double"),
+        ("phase", "double"),
+        ("x", "const double *", "n: the vertices' x"), ("s", "const double *", "n: their arc length"),
+        ("h", "const double *", "n - 1: each piece's hypot(1, slope)"),
+    ],
+    "The friction along the ground (Friction.on(terrain), FrictionAlong.__call__): mu = mean + amplitude\n"
+    "sin(2 pi s / wavelength + phase), s the arc length at x (Terrain.arc_length) from the n vertices' x and\n"
+    "arc length and the n - 1 pieces' hypot(1, slope).",
+)  # fmt: skip
 
+#: ``bs_native_layout.h``: the shared structs' declarations, included by ``native_loop.h`` and
+#: ``terrain_friction.h`` (from the folder :func:`~biped_slide.cstruct.write_headers` gives).
+LAYOUT = CHeader(
+    "bs_native_layout.h",
+    (TICK_FN, LOOP_FAULTS, LOOP_IO, FRICTION_ALONG),
+    doc="The structs the engines' loops in C share with Python (native_loop.h, terrain_friction.h).",
+    source="biped_slide.sim.native",
+    defines={"BS_LOOP_MAX_NQ": MAX_NQ},
+)
 
-class LoopIO(ctypes.Structure):
-    """ctypes mirror of ``bs_loop_io`` (``native_loop.h``)."""
-
-    _fields_ = [
-        ("tick", _P), ("tick_state", _P), ("inputs", _P), ("tau", _P), ("records", _P),
-        ("record_size", ctypes.c_long), ("log_q", _P), ("log_v", _P), ("log_force", _P), ("log_mu", _P),
-        ("faults", ctypes.POINTER(LoopFaults)), ("n_act", _I),
-    ]  # fmt: skip
+#: The ``ctypes`` classes of :data:`LOOP_FAULTS` and :data:`LOOP_IO`.
+LoopFaults = LOOP_FAULTS.ctypes()
+LoopIO = LOOP_IO.ctypes()
 
 
 @dataclass(frozen=True)

@@ -7,42 +7,10 @@
 #include <math.h>
 #include <string.h>
 
-/* A C controller's tick (bs_tick_step_packed of a generated tick library): its state, the packed input
- * [q (nq), v (nq), F_x, F_y, t], the torque it writes and its record (bs_tick_record). */
-typedef int (*bs_loop_tick_fn)(void *state, const double *in, double *tau, void *record);
-
-/* The most coordinates a loop measures with sensor faults (keep in step with MAX_NQ in sim/native.py). */
-#define BS_LOOP_MAX_NQ 64
-
-/* The sensor and actuator faults of a loop (sim/faults.py: FaultConfig, Sensors), NULL without any.
- * Keep in step with LoopFaults in sim/native.py. */
-typedef struct {
-    int sensors;               /* the measurement differs from the truth (Sensors.measure) */
-    int clip;                  /* the torque is clipped to +-limit (torque_scale < 1) */
-    double noise_rel, noise_abs, bias_x, bias_y, dropout, noise_q, noise_v;
-    int force_len, state_len;  /* the rings' lengths: the delays + 1 */
-    double *force_ring;        /* force_len x 2 */
-    double *q_ring, *v_ring;   /* state_len x nq */
-    int *rings;                /* the force ring's next slot and fill, the state ring's */
-    const double *draws;       /* ticks x (5 + 2 nq): Sensors.draws */
-    double *log_q, *log_v, *log_force;  /* ticks x nq, nq, 2: what the controller was given */
-    const double *limit;       /* n_act */
-    double *log_tau;           /* ticks x n_act: the torque applied */
-} bs_loop_faults;
-
-/* Keep in step with LoopIO in sim/native.py. */
-typedef struct {
-    bs_loop_tick_fn tick;
-    void *tick_state;
-    double *in, *tau;          /* the tick's packed input (2 nq + 3) and torque */
-    char *records;             /* one record of record_size bytes per tick */
-    long record_size;
-    double *log_q, *log_v;     /* ticks x nq: the engine's state at each tick */
-    double *log_force;         /* ticks x 2: the force of the step before it */
-    double *log_mu;            /* ticks: the friction at the foot then */
-    bs_loop_faults *faults;    /* or NULL */
-    int n_act;
-} bs_loop_io;
+/* The structs shared with Python (bs_loop_tick_fn, bs_loop_faults, bs_loop_io, bs_friction_along) and
+ * BS_LOOP_MAX_NQ, the most coordinates a loop measures with sensor faults: generated from their one
+ * definition in sim/native.py (biped_slide.cstruct) into a folder the build passes as an include dir. */
+#include "bs_native_layout.h"
 
 /* sim/faults.py's _ring_push: value into the ring's next slot; the oldest slot. */
 static int bs_ring_push(double *ring, int length, int width, int *rings, const double *value) {
@@ -88,7 +56,7 @@ static const double *bs_loop_tick(const bs_loop_io *io, long k, int nq, const do
         vs = f->log_v + k * nq;
         fs = f->log_force + 2 * k;
     }
-    double *in = io->in;
+    double *in = io->inputs;
     memcpy(in, qs, sizeof(double) * (size_t)nq);
     memcpy(in + nq, vs, sizeof(double) * (size_t)nq);
     in[2 * nq] = fs[0];

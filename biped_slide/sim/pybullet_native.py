@@ -14,9 +14,15 @@ its handle sits in the module's table of clients, a static array found
 through the module's symbol table (:func:`elf_symbols`), and it is checked
 against the bindings (the number of bodies, the robot's joint states) before
 use.  Without a C compiler, without the symbol (a stripped module), for
-another version of the C API than the one whose structs ``pybullet_step.c``
+another version of the C API than the one whose structs ``pybullet_api.h``
 declares (:data:`API_VERSION`) or when a check fails, :func:`native_step` is
 None and the Python loop runs.
+
+The structs ``pybullet_step.c`` shares with Python are defined once here
+(:data:`PB_API`, :data:`PB_WORLD`, :data:`PB_LOOP`; with
+:mod:`biped_slide.cstruct`): the build writes their C declarations into the
+generated header ``bs_pybullet_layout.h`` that ``pybullet_step.c`` includes,
+and the library's layout of each is checked against ``ctypes`` on loading.
 """
 
 from __future__ import annotations
@@ -31,9 +37,11 @@ import numpy as np
 import pybullet as pb
 
 from biped_slide import build
+from biped_slide.cstruct import CHeader, CStruct, CTypedef, check_layout, write_headers
 from biped_slide.errors import CodegenError
 from biped_slide.model import N_BASE
-from biped_slide.sim.native import HEADER, LoopIO
+from biped_slide.sim.native import FRICTION_ALONG, HEADER, LOOP_FAULTS, LOOP_IO
+from biped_slide.sim.native import LAYOUT as NATIVE_LAYOUT
 from biped_slide.sim.terrain import FrictionAlong
 
 SOURCE = Path(__file__).with_name("pybullet_step.c")
@@ -42,45 +50,86 @@ STEM = "bs_pybullet_step"
 CLIENT_TABLE = "sPhysicsClients1"
 CLIENT_TABLE_SIZE = 1024
 #: The C API's version (``pybullet.getAPIVersion()``, SharedMemoryPublic.h's ``SHARED_MEMORY_MAGIC_NUMBER``)
-#: whose structs ``pybullet_step.c`` declares; another version keeps the Python loop.
+#: whose structs ``pybullet_api.h`` declares; another version keeps the Python loop.
 API_VERSION = 202010061
 
-_P, _D, _I, _L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
+_P, _I, _L = ctypes.c_void_p, ctypes.c_int, ctypes.c_long
 
-#: The C API's functions in the order of ``bs_pb_api`` (``pybullet_step.c``).
-API = (
-    "b3InitStepSimulationCommand", "b3SubmitClientCommandAndWaitStatus", "b3GetStatusType",
-    "b3JointControlCommandInit2", "b3JointControlSetDesiredForceTorque", "b3RequestActualStateCommandInit",
-    "b3RequestActualStateCommandComputeForwardKinematics", "b3GetJointState", "b3GetLinkState",
-    "b3InitRequestContactPointInformation", "b3SetContactFilterBodyA", "b3GetContactPointInformation",
-    "b3InitChangeDynamicsInfo", "b3ChangeDynamicsInfoSetLateralFriction",
+#: The C API's opaque handle of a client, a command or a status.
+HANDLE = CTypedef("handle", "void *", "b3PhysicsClientHandle, b3SharedMemoryCommandHandle, b3SharedMemoryStatusHandle")
+
+#: ``bs_pb_api``: the C API's functions the loop calls, each a field (its comment PyBullet's name for it).
+PB_API = CStruct(
+    "bs_pb_api",
+    [
+        ("init_step", "handle (*)(handle client)", "b3InitStepSimulationCommand"),
+        ("submit", "handle (*)(handle client, handle command)", "b3SubmitClientCommandAndWaitStatus"),
+        ("status_type", "int (*)(handle status)", "b3GetStatusType"),
+        ("joint_control", "handle (*)(handle client, int body, int mode)", "b3JointControlCommandInit2"),
+        ("set_torque", "int (*)(handle command, int dof, double value)", "b3JointControlSetDesiredForceTorque"),
+        ("actual_state", "handle (*)(handle client, int body)", "b3RequestActualStateCommandInit"),
+        ("forward_kinematics", "int (*)(handle command, int compute)",
+         "b3RequestActualStateCommandComputeForwardKinematics"),
+        ("joint_state", "int (*)(handle client, handle status, int joint, bs_pb_joint_state *state)",
+         "b3GetJointState"),
+        ("link_state", "int (*)(handle client, handle status, int link, bs_pb_link_state *state)", "b3GetLinkState"),
+        ("contact_request", "handle (*)(handle client)", "b3InitRequestContactPointInformation"),
+        ("contact_filter_a", "void (*)(handle command, int body)", "b3SetContactFilterBodyA"),
+        ("contact_information", "void (*)(handle client, bs_pb_contacts *info)", "b3GetContactPointInformation"),
+        ("dynamics", "handle (*)(handle client)", "b3InitChangeDynamicsInfo"),
+        ("lateral_friction", "int (*)(handle command, int body, int link, double mu)",
+         "b3ChangeDynamicsInfoSetLateralFriction"),
+    ],
+    "The C API's functions the loop calls (their addresses taken from the pybullet module).",
 )  # fmt: skip
 
+#: The C API's functions in the order of ``bs_pb_api``.
+API: tuple[str, ...] = tuple(f[2] for f in PB_API.fields)
 
-class _Friction(ctypes.Structure):
-    """ctypes mirror of ``bs_friction_along`` (``terrain_friction.h``)."""
+#: ``bs_pb_world``: one PyBullet world of :class:`NativePyBulletStep`.
+PB_WORLD = CStruct(
+    "bs_pb_world",
+    [
+        ("api", PB_API), ("client", HANDLE),
+        ("robot", "int"), ("foot_link", "int"), ("nq", "int"), ("n_act", "int"), ("n_grounds", "int"),
+        ("torso", "int", "the torso angle's index in q"),
+        ("state_done", "int", "the status of a completed state request"),
+        ("contacts_done", "int", "the status of a completed contact request"),
+        ("joints", "const int *", "nq: PyBullet's joint of each model coordinate"),
+        ("dofs", "const int *", "n_act: the actuated joints' velocity (u) index"),
+        ("grounds", "const int *", "n_grounds: the ground bodies"),
+        ("friction_kind", "int", "0 constant (mu), 1 along the ground (friction)"),
+        ("friction", FRICTION_ALONG),
+        ("mu_set_valid", "int", "state, in and out: the friction set is known"), ("on_ground", "int"),
+        ("others", "int", "another link touches the ground"),
+        ("mu", "double"), ("mu_set", "double"), ("airborne", "double"),
+        ("force", "double[2]", "[F_x, F_y] on the foot, the paper's plane"),
+        ("q", "double *", "nq"), ("v", "double *", "nq"),
+    ],
+    "One world: the bindings' client, the robot's bodies and joints, the friction, and the state carried.",
+)  # fmt: skip
 
-    _fields_ = [("n", _I), ("mean", _D), ("amplitude", _D), ("wavelength", _D), ("phase", _D),
-                ("x", _P), ("s", _P), ("h", _P)]  # fmt: skip
+#: ``bs_pb_loop``: the closed loop of :meth:`NativePyBulletStep.run`.
+PB_LOOP = CStruct(
+    "bs_pb_loop",
+    [("io", LOOP_IO), ("dt", "double"), ("max_airborne", "double"),
+     ("ticks", "long", "ticks run since the reset (in and out): t = ticks dt")],
+    "The closed loop of bs_pb_run.",
+)  # fmt: skip
 
+#: The structs shared with ``pybullet_step.c``: the declarations it includes, and the layout it is checked on.
+LAYOUT = CHeader(
+    "bs_pybullet_layout.h",
+    (HANDLE, PB_API, PB_WORLD, PB_LOOP),
+    doc="The structs pybullet_step.c shares with Python, and their layout functions (for that file only).",
+    source="biped_slide.sim.pybullet_native",
+    includes=(f'"{NATIVE_LAYOUT.name}"', '"pybullet_api.h"'),
+    layouts=(LOOP_FAULTS, LOOP_IO, FRICTION_ALONG, PB_API, PB_WORLD, PB_LOOP),
+)
 
-class _World(ctypes.Structure):
-    """ctypes mirror of ``bs_pb_world``."""
-
-    _fields_ = [
-        ("api", _P * len(API)), ("client", _P),
-        ("robot", _I), ("foot_link", _I), ("nq", _I), ("n_act", _I), ("n_grounds", _I), ("torso", _I),
-        ("state_done", _I), ("contacts_done", _I),
-        ("joints", _P), ("dofs", _P), ("grounds", _P), ("friction_kind", _I), ("friction", _Friction),
-        ("mu_set_valid", _I), ("on_ground", _I), ("others", _I),
-        ("mu", _D), ("mu_set", _D), ("airborne", _D), ("force", _D * 2), ("q", _P), ("v", _P),
-    ]  # fmt: skip
-
-
-class Loop(ctypes.Structure):
-    """ctypes mirror of ``bs_pb_loop``: the closed loop of :meth:`NativePyBulletStep.run`."""
-
-    _fields_ = [("io", LoopIO), ("dt", _D), ("max_airborne", _D), ("ticks", _L)]
+_Friction, _World = FRICTION_ALONG.ctypes(), PB_WORLD.ctypes()
+#: The ``ctypes`` class of :data:`PB_LOOP`.
+Loop = PB_LOOP.ctypes()
 
 
 def elf_symbols(path: str | Path, names: set[str]) -> dict[str, int]:
@@ -148,18 +197,18 @@ def _module() -> tuple[ctypes.CDLL, int] | None:
 def _library() -> ctypes.CDLL:
     """Build (once per source and flags) and load ``pybullet_step.c``."""
     cflags = (*build.DEFAULT_CFLAGS, "-ffp-contract=off")
+    layout = write_headers([NATIVE_LAYOUT, LAYOUT])
     path = build.cached_library(
         STEM,
         SOURCE,
         cflags=cflags,
-        include_dirs=[SOURCE.parent],
-        headers=[SOURCE.with_name("terrain_friction.h"), HEADER],
-    )
+        include_dirs=[SOURCE.parent, layout],
+        headers=[SOURCE.with_name("terrain_friction.h"), SOURCE.with_name("pybullet_api.h"), HEADER,
+                 layout / NATIVE_LAYOUT.name, layout / LAYOUT.name],
+    )  # fmt: skip
     lib = build.load_library(path)
-    for name, mirror in (("bs_pb_world_size", _World), ("bs_pb_loop_size", Loop)):
-        getattr(lib, name).restype = ctypes.c_size_t
-        if getattr(lib, name)() != ctypes.sizeof(mirror):
-            raise CodegenError(f"{path}: {name}() is {getattr(lib, name)()}, its mirror {ctypes.sizeof(mirror)}")
+    for shared in LAYOUT.layouts:
+        check_layout(lib, shared, path)
     lib.bs_pb_run.argtypes = [_P, _P, _L]
     lib.bs_pb_run.restype = _L
     lib.bs_pb_read.argtypes = [_P]
@@ -201,7 +250,7 @@ class NativePyBulletStep:
         handle = (ctypes.c_void_p * CLIENT_TABLE_SIZE).from_address(table)[client]
         if not handle or mod.b3GetNumBodies(handle) != pb.getNumBodies(physicsClientId=client):
             raise CodegenError(f"the client table of {pb.__file__} does not hold client {client} as the bindings do")
-        api = (_P * len(API))(*(ctypes.cast(getattr(mod, name), ctypes.c_void_p).value for name in API))
+        api = PB_API.ctypes()(*(ctypes.cast(getattr(mod, name), ctypes.c_void_p).value for name in API))
         # the status codes of a completed state and contact request (a status is read before the next submit)
         state = mod.b3SubmitClientCommandAndWaitStatus(handle, mod.b3RequestActualStateCommandInit(handle, robot))
         state_done = mod.b3GetStatusType(state)

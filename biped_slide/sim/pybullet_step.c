@@ -10,7 +10,7 @@
  *
  * PyBullet's functions are not linked: the caller passes their addresses (bs_pb_api), taken from the
  * pybullet module the Python bindings loaded, and the handle of the bindings' own physics client. Only
- * the C API's structs read here are declared (SharedMemoryPublic.h of Bullet 3).
+ * the C API's structs read here are declared (pybullet_api.h, after SharedMemoryPublic.h of Bullet 3).
  */
 #include <math.h>
 #include <string.h>
@@ -18,82 +18,11 @@
 #include "native_loop.h"
 #include "terrain_friction.h"
 
-/* SharedMemoryPublic.h's b3JointSensorState */
-typedef struct {
-    double position, velocity, force_torque[6], motor_torque;
-} bs_pb_joint_state;
-
-/* SharedMemoryPublic.h's b3LinkState */
-typedef struct {
-    double world_position[3], world_orientation[4];
-    double local_inertial_position[3], local_inertial_orientation[4];
-    double world_link_frame_position[3], world_link_frame_orientation[4];
-    double world_linear_velocity[3], world_angular_velocity[3];
-    double world_aabb_min[3], world_aabb_max[3];
-} bs_pb_link_state;
-
-/* SharedMemoryPublic.h's b3ContactPointData */
-typedef struct {
-    int flags, body_a, body_b, link_a, link_b;
-    double position_on_a[3], position_on_b[3], normal_on_b[3], distance;
-    double normal_force, friction_1, friction_2;
-    double friction_direction_1[3], friction_direction_2[3];
-} bs_pb_contact;
-
-/* SharedMemoryPublic.h's b3ContactInformation */
-typedef struct {
-    int n;
-    bs_pb_contact *points;
-} bs_pb_contacts;
-
-typedef void *handle;
-
-/* The C API's functions the loop calls (keep in step with _Api in pybullet_native.py). */
-typedef struct {
-    handle (*init_step)(handle client);                                  /* b3InitStepSimulationCommand */
-    handle (*submit)(handle client, handle command);                     /* b3SubmitClientCommandAndWaitStatus */
-    int (*status_type)(handle status);                                   /* b3GetStatusType */
-    handle (*joint_control)(handle client, int body, int mode);         /* b3JointControlCommandInit2 */
-    int (*set_torque)(handle command, int dof, double value);           /* b3JointControlSetDesiredForceTorque */
-    handle (*actual_state)(handle client, int body);                    /* b3RequestActualStateCommandInit */
-    int (*forward_kinematics)(handle command, int compute);             /* ..ComputeForwardKinematics */
-    int (*joint_state)(handle client, handle status, int joint, bs_pb_joint_state *state); /* b3GetJointState */
-    int (*link_state)(handle client, handle status, int link, bs_pb_link_state *state);    /* b3GetLinkState */
-    handle (*contact_request)(handle client);                           /* b3InitRequestContactPointInformation */
-    void (*contact_filter_a)(handle command, int body);                 /* b3SetContactFilterBodyA */
-    void (*contact_information)(handle client, bs_pb_contacts *info);  /* b3GetContactPointInformation */
-    handle (*dynamics)(handle client);                                  /* b3InitChangeDynamicsInfo */
-    int (*lateral_friction)(handle command, int body, int link, double mu); /* ..SetLateralFriction */
-} bs_pb_api;
-
-/* Keep in step with _World in pybullet_native.py. */
-typedef struct {
-    bs_pb_api api;
-    handle client;
-    int robot, foot_link, nq, n_act, n_grounds, torso;
-    int state_done, contacts_done;  /* the statuses of a completed state and contact request */
-    const int *joints;      /* nq: PyBullet's joint of each model coordinate */
-    const int *dofs;        /* n_act: the actuated joints' velocity (u) index */
-    const int *grounds;     /* n_grounds: the ground bodies */
-    int friction_kind;      /* 0 constant (mu), 1 along the ground (friction) */
-    bs_friction_along friction;
-    /* state, in and out */
-    int mu_set_valid, on_ground, others;
-    double mu, mu_set, airborne;
-    double force[2];
-    double *q, *v;          /* nq */
-} bs_pb_world;
-
-size_t bs_pb_world_size(void) { return sizeof(bs_pb_world); }
-
-/* Keep in step with Loop in pybullet_native.py. */
-typedef struct {
-    bs_loop_io io;
-    double dt, max_airborne;
-    long ticks;
-} bs_pb_loop;
-
-size_t bs_pb_loop_size(void) { return sizeof(bs_pb_loop); }
+/* The C API's structs read here (pybullet_api.h), then the C API's handle and the structs shared with
+ * Python (bs_pb_api, bs_pb_world, bs_pb_loop and their layout functions), generated from their one
+ * definition in pybullet_native.py (biped_slide.cstruct) into a folder the build passes as an include dir. */
+#include "pybullet_api.h"
+#include "bs_pybullet_layout.h"
 
 static int is_ground(const bs_pb_world *w, int body) {
     for (int k = 0; k < w->n_grounds; k++)

@@ -24,51 +24,10 @@
 #define M_PI 3.14159265358979323846
 #endif
 
-typedef long long bs_int; /* casadi_int */
-typedef int (*bs_fn)(const double **arg, double **res, bs_int *iw, double *w, int mem);
-
-/* One generated function: its entry point and its argument, result and work arrays. */
-typedef struct {
-    bs_fn fn;
-    const double **arg;
-    double **res;
-    bs_int *iw;
-    double *w;
-} bs_call;
-
-/* Everything one simulator holds.  The layout is checked from Python against bs_ref_layout. */
-typedef struct {
-    /* generated functions and the outputs read here (by name, set up in Python) */
-    bs_call terms; /* model_terms(q, v) */
-    bs_call kin;   /* reference_kinematics(q) */
-    bs_call push;  /* reference_push(q, select, point) */
-    const double *D, *Cv, *G, *J_pc, *drift_pc; /* (nq x nq), (nq), (nq), (2 x nq), (2) */
-    const double *foot_centre, *joints;         /* (2), (2 x n_joints): the joints that must stay above ground */
-    const double *push_J;                       /* (2 x nq): Jacobian of the pushed point */
-    /* model and integration constants */
-    const double *B;   /* (nq x n_act) actuation matrix */
-    const double *J_w; /* (nq) angular-velocity row of the calf */
-    double h, kp, kd, r, impact_speed, dt, max_airborne;
-    /* terrain: n_seg straight pieces from (seg_x0, seg_z0) along (seg_dx, seg_dz) for seg_len; vertex x; slopes */
-    const double *seg_x0, *seg_z0, *seg_dx, *seg_dz, *seg_len, *vert_x, *slope;
-    /* friction: mu = mean (kind 0) or mean + amplitude sin(2 pi s / wavelength + phase) (kind 1), with the arc
-     * length s = fric_s0[k] + (x - fric_x[k]) * fric_stretch[k] on piece k of the friction's own terrain */
-    double mu_mean, mu_amplitude, mu_wavelength, mu_phase;
-    const double *fric_x, *fric_s0, *fric_stretch;
-    /* sizes and switches */
-    int nq, n_act, n_seg, n_fric, n_joints, substeps, theta_index, friction_kind, push_on;
-    /* contact state */
-    int sticking, airborne, lifted, terms_valid, fall;
-    double direction, airborne_time;
-    double anchor[2];
-    /* geometry of the current configuration: the sphere's centre, the nearest ground point, mu there */
-    double c[2], ground[2], normal[2];
-    double distance, mu;
-    int at_vertex;
-    /* state and inputs (caller's buffers) */
-    double *q, *v, *tau, *force, *push_force; /* (nq), (nq), (n_act), (2), (2) */
-    double *work;
-} bs_ref;
+/* The structs shared with Python (bs_call, bs_ref, bs_ref_loop, the types bs_int and bs_fn, and their layout
+ * functions), generated from their one definition in reference_compiled.py (biped_slide.cstruct) into the
+ * build's folder. */
+#include "bs_reference_layout.h"
 
 /* ------------------------------------------------------------------ small helpers */
 
@@ -513,37 +472,7 @@ void bs_ref_closest(const bs_ref *s, const double *c, double *out)
 /* Terrain.height at x (for tests). */
 double bs_ref_height(const bs_ref *s, double x) { return height(s, x); }
 
-/* sizeof(bs_ref) and the offset of each field in declaration order (the Python mirror checks its own). */
-int bs_ref_layout(size_t *out)
-{
-    int k = 0;
-#define OFF(f) out[k++] = offsetof(bs_ref, f)
-    out[k++] = sizeof(bs_ref);
-    OFF(terms); OFF(kin); OFF(push);
-    OFF(D); OFF(Cv); OFF(G); OFF(J_pc); OFF(drift_pc); OFF(foot_centre); OFF(joints); OFF(push_J);
-    OFF(B); OFF(J_w); OFF(h); OFF(kp); OFF(kd); OFF(r); OFF(impact_speed); OFF(dt); OFF(max_airborne);
-    OFF(seg_x0); OFF(seg_z0); OFF(seg_dx); OFF(seg_dz); OFF(seg_len); OFF(vert_x); OFF(slope);
-    OFF(mu_mean); OFF(mu_amplitude); OFF(mu_wavelength); OFF(mu_phase); OFF(fric_x); OFF(fric_s0); OFF(fric_stretch);
-    OFF(nq); OFF(n_act); OFF(n_seg); OFF(n_fric); OFF(n_joints); OFF(substeps); OFF(theta_index);
-    OFF(friction_kind); OFF(push_on);
-    OFF(sticking); OFF(airborne); OFF(lifted); OFF(terms_valid); OFF(fall);
-    OFF(direction); OFF(airborne_time); OFF(anchor); OFF(c); OFF(ground); OFF(normal); OFF(distance); OFF(mu);
-    OFF(at_vertex);
-    OFF(q); OFF(v); OFF(tau); OFF(force); OFF(push_force); OFF(work);
-#undef OFF
-    return k;
-}
-
 /* ------------------------------------------------------------------ the closed loop in C */
-
-/* Keep in step with Loop in reference_compiled.py. */
-typedef struct {
-    bs_loop_io io;
-    double t0, dt;  /* t = t0 + ticks dt (ReferenceSimulator.t) */
-    long ticks;     /* ticks since the reset (in and out) */
-} bs_ref_loop;
-
-size_t bs_ref_loop_size(void) { return sizeof(bs_ref_loop); }
 
 /* The closed loop of sim/runner.py for at most n ticks: each tick the controller's tick on the state, the
  * last internal step's force and t, then bs_ref_step with its torque (the same bits as the Python loop over

@@ -19,8 +19,11 @@ together with the CasADi-generated C of three functions of the model:
 Every output is bound to its buffer by name, never by position.  The
 library is built on first use into the build cache (:mod:`biped_slide.build`)
 under a folder named by the hash of all its sources and flags, and loaded
-once per robot per process.  The C struct's layout is checked against the
-``ctypes`` mirror on loading.
+once per robot per process.  The structs the two sides share are defined
+once here (:data:`CALL`, :data:`REF`, :data:`REF_LOOP`; with
+:mod:`biped_slide.cstruct`): the build writes their C declarations into the
+generated header ``bs_reference_layout.h`` beside ``reference.c``, and the
+library's layout of each is checked against ``ctypes`` on loading.
 """
 
 from __future__ import annotations
@@ -37,10 +40,12 @@ import pinocchio as pin
 from biped_slide import build
 from biped_slide.codegen import generate_sources
 from biped_slide.conventions import PLANE
+from biped_slide.cstruct import CHeader, CStruct, CTypedef, check_layout
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import write_bytes_atomic
 from biped_slide.model import N_BASE, BipedModel
-from biped_slide.sim.native import HEADER, LoopIO
+from biped_slide.sim.native import HEADER, LOOP_FAULTS, LOOP_IO
+from biped_slide.sim.native import LAYOUT as NATIVE_LAYOUT
 from biped_slide.sim.terrain import Friction, Terrain
 from biped_slide.symbolic import SymbolicModel
 from biped_slide.terms import MODEL_FUNCTION
@@ -95,48 +100,88 @@ def push_function(symbolic: SymbolicModel) -> ca.Function:
     )
 
 
-# ------------------------------------------------------------------ ctypes mirror of reference.c's structs
-class _Call(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_void_p) for n in ("fn", "arg", "res", "iw", "w")]
+# ------------------------------------------------------------------ the structs shared with reference.c
+#: ``bs_int``: CasADi's ``casadi_int`` of the generated functions.
+BS_INT = CTypedef("bs_int", "long long", "casadi_int")
+#: ``bs_fn``: a generated function's entry point.
+BS_FN = CTypedef("bs_fn", "int (*)(const double **arg, double **res, bs_int *iw, double *w, int mem)")
 
+#: ``bs_call``: one generated function, its entry point and its argument, result and work arrays.
+CALL = CStruct(
+    "bs_call",
+    [("fn", BS_FN), ("arg", "const double **"), ("res", "double **"), ("iw", "bs_int *"), ("w", "double *")],
+    "One generated function: its entry point and its argument, result and work arrays.",
+)
 
-_P, _D, _I = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
+#: ``bs_ref``: everything one simulator holds (:class:`CompiledReference`).
+REF = CStruct(
+    "bs_ref",
+    [
+        # generated functions and the outputs read here (by name, set up in Python)
+        ("terms", CALL, "model_terms(q, v)"), ("kin", CALL, "reference_kinematics(q)"),
+        ("push", CALL, "reference_push(q, select, point)"),
+        ("D", "const double *", "(nq x nq)"), ("Cv", "const double *", "(nq)"), ("G", "const double *", "(nq)"),
+        ("J_pc", "const double *", "(2 x nq)"), ("drift_pc", "const double *", "(2)"),
+        ("foot_centre", "const double *", "(2)"),
+        ("joints", "const double *", "(2 x n_joints): the joints that must stay above ground"),
+        ("push_J", "const double *", "(2 x nq): Jacobian of the pushed point"),
+        # model and integration constants
+        ("B", "const double *", "(nq x n_act) actuation matrix"),
+        ("J_w", "const double *", "(nq) angular-velocity row of the calf"),
+        ("h", "double"), ("kp", "double"), ("kd", "double"), ("r", "double"), ("impact_speed", "double"),
+        ("dt", "double"), ("max_airborne", "double"),
+        # terrain: n_seg straight pieces from (seg_x0, seg_z0) along (seg_dx, seg_dz) for seg_len; vertex x; slopes
+        ("seg_x0", "const double *"), ("seg_z0", "const double *"), ("seg_dx", "const double *"),
+        ("seg_dz", "const double *"), ("seg_len", "const double *"), ("vert_x", "const double *"),
+        ("slope", "const double *"),
+        # friction: mu = mean (kind 0) or mean + amplitude sin(2 pi s / wavelength + phase) (kind 1), with the arc
+        # length s = fric_s0[k] + (x - fric_x[k]) * fric_stretch[k] on piece k of the friction's own terrain
+        ("mu_mean", "double"), ("mu_amplitude", "double"), ("mu_wavelength", "double"), ("mu_phase", "double"),
+        ("fric_x", "const double *"), ("fric_s0", "const double *"), ("fric_stretch", "const double *"),
+        # sizes and switches
+        ("nq", "int"), ("n_act", "int"), ("n_seg", "int"), ("n_fric", "int"), ("n_joints", "int"),
+        ("substeps", "int"), ("theta_index", "int"), ("friction_kind", "int"), ("push_on", "int"),
+        # contact state
+        ("sticking", "int"), ("airborne", "int"), ("lifted", "int"), ("terms_valid", "int"), ("fall", "int"),
+        ("direction", "double"), ("airborne_time", "double"), ("anchor", "double[2]"),
+        # geometry of the current configuration: the sphere's centre, the nearest ground point, mu there
+        ("c", "double[2]"), ("ground", "double[2]"), ("normal", "double[2]"), ("distance", "double"),
+        ("mu", "double"), ("at_vertex", "int"),
+        # state and inputs (caller's buffers)
+        ("q", "double *", "(nq)"), ("v", "double *", "(nq)"), ("tau", "double *", "(n_act)"),
+        ("force", "double *", "(2)"), ("push_force", "double *", "(2)"),
+        ("work", "double *", "bs_ref_work_size(nq)"),
+    ],
+    "Everything one simulator holds: the generated functions and the outputs read (set up by name in\n"
+    "Python), the model's and the integration's constants, the terrain (n_seg straight pieces from\n"
+    "(seg_x0, seg_z0) along (seg_dx, seg_dz) for seg_len), the friction (mu = mu_mean, or mu_mean +\n"
+    "mu_amplitude sin(2 pi s / mu_wavelength + mu_phase) with s = fric_s0[k] + (x - fric_x[k]) fric_stretch[k]\n"
+    "on piece k of the friction's own terrain), the sizes and switches, the contact state, the geometry of\n"
+    "the current configuration (the sphere's centre, the nearest ground point, mu there) and the caller's\n"
+    "buffers.",
+)  # fmt: skip
 
+#: ``bs_ref_loop``: the closed loop of :meth:`CompiledReference.run`.
+REF_LOOP = CStruct(
+    "bs_ref_loop",
+    [("io", LOOP_IO), ("t0", "double", "t = t0 + ticks dt (ReferenceSimulator.t)"), ("dt", "double"),
+     ("ticks", "long", "ticks since the reset (in and out)")],
+    "The closed loop of bs_ref_run.",
+)  # fmt: skip
 
-class Loop(ctypes.Structure):
-    """ctypes mirror of ``bs_ref_loop`` (``reference.c``): the closed loop of :meth:`CompiledReference.run`."""
+#: The structs shared with ``reference.c``: the declarations it includes, and the layout it is checked on.
+LAYOUT = CHeader(
+    "bs_reference_layout.h",
+    (BS_INT, BS_FN, CALL, REF, REF_LOOP),
+    doc="The structs reference.c shares with Python, and their layout functions (for that file only).",
+    source="biped_slide.sim.reference_compiled",
+    includes=(f'"{NATIVE_LAYOUT.name}"',),
+    layouts=(LOOP_FAULTS, LOOP_IO, CALL, REF, REF_LOOP),
+)
 
-    _fields_ = [("io", LoopIO), ("t0", _D), ("dt", _D), ("ticks", ctypes.c_long)]
-
-
-class _Ref(ctypes.Structure):
-    _fields_ = [
-        ("terms", _Call), ("kin", _Call), ("push", _Call),
-        ("D", _P), ("Cv", _P), ("G", _P), ("J_pc", _P), ("drift_pc", _P), ("foot_centre", _P), ("joints", _P),
-        ("push_J", _P),
-        ("B", _P), ("J_w", _P), ("h", _D), ("kp", _D), ("kd", _D), ("r", _D), ("impact_speed", _D), ("dt", _D),
-        ("max_airborne", _D),
-        ("seg_x0", _P), ("seg_z0", _P), ("seg_dx", _P), ("seg_dz", _P), ("seg_len", _P), ("vert_x", _P), ("slope", _P),
-        ("mu_mean", _D), ("mu_amplitude", _D), ("mu_wavelength", _D), ("mu_phase", _D),
-        ("fric_x", _P), ("fric_s0", _P), ("fric_stretch", _P),
-        ("nq", _I), ("n_act", _I), ("n_seg", _I), ("n_fric", _I), ("n_joints", _I), ("substeps", _I),
-        ("theta_index", _I), ("friction_kind", _I), ("push_on", _I),
-        ("sticking", _I), ("airborne", _I), ("lifted", _I), ("terms_valid", _I), ("fall", _I),
-        ("direction", _D), ("airborne_time", _D), ("anchor", _D * 2), ("c", _D * 2), ("ground", _D * 2),
-        ("normal", _D * 2), ("distance", _D), ("mu", _D), ("at_vertex", _I),
-        ("q", _P), ("v", _P), ("tau", _P), ("force", _P), ("push_force", _P), ("work", _P),
-    ]  # fmt: skip
-
-
-def _check_layout(lib: ctypes.CDLL) -> None:
-    out = (ctypes.c_size_t * 128)()
-    lib.bs_ref_layout.argtypes = [ctypes.c_void_p]
-    lib.bs_ref_layout.restype = ctypes.c_int
-    n = lib.bs_ref_layout(out)
-    c_side = list(out[:n])
-    py_side = [ctypes.sizeof(_Ref), *(getattr(_Ref, name).offset for name, _ in _Ref._fields_)]
-    if c_side != py_side:
-        raise CodegenError(f"reference.c's struct layout {c_side} differs from its ctypes mirror {py_side}")
+_Call, _Ref = CALL.ctypes(), REF.ctypes()
+#: The ``ctypes`` class of :data:`REF_LOOP`.
+Loop = REF_LOOP.ctypes()
 
 
 # ------------------------------------------------------------------ the library
@@ -172,7 +217,8 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
     functions = reference_functions(model)
     sources = generate_sources(functions)
     hand = SOURCE.read_bytes()
-    digest = build.cache_key([*sources.values(), hand, HEADER.read_bytes()], CFLAGS)
+    headers = {h.name: h.text().encode() for h in (NATIVE_LAYOUT, LAYOUT)}
+    digest = build.cache_key([*sources.values(), hand, HEADER.read_bytes(), *headers.values()], CFLAGS)
     directory = (Path(cache_dir) if cache_dir is not None else build.default_cache_dir()) / f"{STEM}-{digest}"
     path = directory / build.shared_library_name(STEM)
     if not path.is_file():
@@ -183,12 +229,15 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
         for name, data in sources.items():
             write_bytes_atomic(directory / name, data)
         write_bytes_atomic(directory / SOURCE.name, hand)
+        for name, data in headers.items():  # the generated headers, found beside reference.c's copy
+            write_bytes_atomic(directory / name, data)
         generated = next(name for name in sources if name.endswith(".c"))
         build.compile_shared(
-            [SOURCE.name, generated], path, cwd=directory, cc=cc, cflags=CFLAGS, include_dirs=[HEADER.parent]
+            [SOURCE.name, generated], path, cwd=directory, cc=cc, cflags=CFLAGS, include_dirs=[HEADER.parent, "."]
         )
     lib = build.load_library(path)
-    _check_layout(lib)
+    for shared in LAYOUT.layouts:
+        check_layout(lib, shared, path)
     lib.bs_ref_work_size.argtypes = [ctypes.c_int]
     lib.bs_ref_work_size.restype = ctypes.c_int
     for name in ("bs_ref_reset", "bs_ref_step", "bs_ref_geometry"):
@@ -200,9 +249,6 @@ def library(model: BipedModel, cache_dir: str | Path | None = None, cc: str | No
     lib.bs_ref_closest.restype = None
     lib.bs_ref_height.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.bs_ref_height.restype = ctypes.c_double
-    lib.bs_ref_loop_size.restype = ctypes.c_size_t
-    if lib.bs_ref_loop_size() != ctypes.sizeof(Loop):
-        raise CodegenError(f"{path}: bs_ref_loop has {lib.bs_ref_loop_size()} bytes, its mirror {ctypes.sizeof(Loop)}")
     lib.bs_ref_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
     lib.bs_ref_run.restype = ctypes.c_long
     out = ReferenceLibrary(lib, {fn.name(): fn for fn in functions}, path)
@@ -283,7 +329,7 @@ class CompiledReference:
     q, v, force : numpy.ndarray
         The state and the last substep's contact force: the buffers the C code writes.
     s : ctypes.Structure
-        The struct (contact phase, geometry, mu, fall code ...).
+        The struct (:data:`REF`: contact phase, geometry, mu, fall code ...).
     """
 
     def __init__(

@@ -6,6 +6,8 @@
 
 #include <math.h>
 
+#include "bs_native_layout.h"
+
 /* Terrain._segment: the piece of the last of the n vertices xs at or before x (bisect_right), the end pieces
  * continued. */
 static int bs_piece(const double *xs, int n, double x) {
@@ -22,14 +24,8 @@ static int bs_piece(const double *xs, int n, double x) {
 }
 
 /* The friction along the ground (Friction.on(terrain), FrictionAlong.__call__): mu = mean + amplitude
- * sin(2 pi s / wavelength + phase), s the arc length at x (Terrain.arc_length) from the n vertices' x and
- * arc length and the n - 1 pieces' hypot(1, slope). */
-typedef struct {
-    int n;
-    double mean, amplitude, wavelength, phase;
-    const double *x, *s, *h;
-} bs_friction_along;
-
+ * sin(2 pi s / wavelength + phase), s the arc length at x (Terrain.arc_length); bs_friction_along is
+ * declared in the generated bs_native_layout.h (sim/native.py's FRICTION_ALONG). */
 static double bs_friction_at(const bs_friction_along *f, double x) {
     int k = bs_piece(f->x, f->n, x);
     double s = f->s[k] + (x - f->x[k]) * f->h[k];
