@@ -160,15 +160,16 @@ class LawStructure:
     first_order: tuple[bool, bool, bool]
     friction_parameter: tuple[bool, bool, bool]
     paper_standing: bool
+    #: Each mode's U rate has the part from its friction parameter (:mod:`biped_slide.controller.rate`).
+    rate_applies: tuple[bool, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        rate = tuple(f and not o for f, o in zip(self.friction_parameter, self.first_order, strict=True))
+        object.__setattr__(self, "rate_applies", rate)
 
     @property
     def n_posture(self) -> int:
         return len(self.posture_joints)
-
-    @property
-    def rate_applies(self) -> tuple[bool, ...]:
-        """Each mode's U rate has the part from its friction parameter (:mod:`biped_slide.controller.rate`)."""
-        return tuple(f and not o for f, o in zip(self.friction_parameter, self.first_order, strict=True))
 
 
 @dataclass(slots=True)
