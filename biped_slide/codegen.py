@@ -184,7 +184,8 @@ def mark_unused_parameters(source: str) -> str:
         if end is None:
             raise CodegenError(f"generated C: no closing brace at column 0 for {line.strip()!r}")
         body = lines[i + 1 : end]
-        unused = [n for n in names if not any(re.search(rf"\b{n}\b", b) for b in body)]
+        text = "".join(body)  # one search per parameter over the whole body (the same answer as line by line)
+        unused = [n for n in names if not re.search(rf"\b{n}\b", text)]
         k = 0
         while k < len(body) and _DECLARATION.match(body[k]):
             k += 1

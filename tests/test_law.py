@@ -29,6 +29,7 @@ from biped_slide.controller.law import (
     flight_target_torque,
     initial_state,
     law_parameters,
+    robot_constants,
     tick_fallback,
     tick_output,
     tick_targets,
@@ -44,8 +45,7 @@ TOL = 1e-10
 
 
 def _robot(model: BipedModel, dt: float = 1e-3) -> RobotConstants:
-    return RobotConstants(dt, model.gravity, model.total_mass, tuple(model.torque_limits.tolist()),
-                          tuple(float(x) for x in model.posture_references))  # fmt: skip
+    return robot_constants(model, dt)
 
 
 def _close(want: np.ndarray, got: np.ndarray, what: str) -> None:

@@ -55,7 +55,7 @@ from biped_slide.controller.compiled_qp import (
 from biped_slide.controller.ctick import CompiledTick, tick_support
 from biped_slide.controller.formulation import Constraint, Formulation, QPContext, QPProblem, rolling_contact
 from biped_slide.controller.friction import FrictionEstimator
-from biped_slide.controller.law import RobotConstants, TickState, law_parameters
+from biped_slide.controller.law import TickState, law_parameters, robot_constants
 from biped_slide.controller.law_codegen import law_structure, stages_of
 from biped_slide.controller.modes import (
     Mode,
@@ -220,8 +220,7 @@ class BalanceController:
         self.ctx.B = m.actuation_matrix().copy()
         self.ctx.mass, self.ctx.gravity = m.total_mass, m.gravity
         # the law (biped_slide.controller.law): its parameters, what is fixed, its stages, its state
-        self._robot = RobotConstants(dt, m.gravity, m.total_mass, tuple(m.torque_limits.tolist()),
-                                     tuple(self._posture_refs))  # fmt: skip
+        self._robot = robot_constants(m, dt)
         self._law_params = law_parameters(self.config, self._robot)
         self._structure = law_structure(m, self.config, self.equations)
         self._stages = stages_of(self.config)

@@ -57,7 +57,7 @@ from biped_slide.codegen import LIBRARY_STEM, compile_into_manifest, generate_so
 from biped_slide.config import ControllerConfig
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
-from biped_slide.controller.law import RobotConstants, law_parameters
+from biped_slide.controller.law import law_parameters, robot_constants
 from biped_slide.controller.law_codegen import LawLayouts, Layout, stages_of, trace_law
 from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role
 from biped_slide.equations import ModeEquations, resolve_mode_equations
@@ -206,22 +206,16 @@ def _c_initialiser(layout: Layout, values: np.ndarray) -> str:
     lines = []
     for f in layout.fields:
         vals = values[f.offset : f.offset + f.size]
-        if f.size == 1 and not _is_array_field(layout, f):
+        if not layout.is_array(f):
             lines.append(f"    .{f.name} = {_c(vals[0])},")
         else:
             lines.append(f"    .{f.name} = {{{', '.join(_c(x) for x in vals)}}},")
     return "\n".join(lines)
 
 
-def _is_array_field(layout: Layout, f) -> bool:
-    return f"double {f.name}[" in layout.c_struct("")
-
-
 def law_parameter_values(model: BipedModel, config: ControllerConfig, dt: float, layouts: LawLayouts) -> np.ndarray:
     """The vector of ``bs_tick_params`` for this robot and config (the Python backend's parameters, as numbers)."""
-    robot = RobotConstants(dt, model.gravity, model.total_mass, tuple(model.torque_limits.tolist()),
-                           tuple(float(x) for x in model.posture_references))  # fmt: skip
-    return layouts.params.values(law_parameters(config, robot))
+    return layouts.params.values(law_parameters(config, robot_constants(model, dt)))
 
 
 def tick_sources(
@@ -260,7 +254,7 @@ def tick_sources(
     model_fn = next(fn for fn in terms if fn.name() == MODEL_FUNCTION)
     qps = qp_functions(model, equations, formulations, model_fn)
     law = trace_law(model, config, equations, stages_of(config), dt)
-    law_fns = [_cse(fn) for fn in law.functions.values()]
+    law_fns = list(law.functions.values())
     functions = [*terms, *qps, *law_fns]
     files = dict(generate_sources(functions))
     nq, n_act, n_posture = model.nq, model.actuation_matrix().shape[1], len(model.posture_joints)
@@ -416,13 +410,6 @@ def tick_sources(
         files[name] = (HERE / src).read_bytes()
     files["Makefile"] = _makefile().encode()
     return TickSources(files, nq, n_act, n_posture, layouts, values)
-
-
-def _cse(fn: ca.Function) -> ca.Function:
-    """``fn`` with its common subexpressions shared (CasADi's ``cse``): the same numbers, fewer operations."""
-    ins = fn.sx_in()
-    outs = ca.cse(fn.call(ins))
-    return ca.Function(fn.name(), ins, outs, fn.name_in(), fn.name_out())
 
 
 def _makefile() -> str:

@@ -129,6 +129,12 @@ class RobotConstants:
     posture_references: tuple
 
 
+def robot_constants(model: Any, dt: float) -> RobotConstants:
+    """The robot's constants of a :class:`~biped_slide.model.BipedModel` and the control period ``dt`` [s]."""
+    return RobotConstants(dt, model.gravity, model.total_mass, tuple(float(x) for x in model.torque_limits),
+                          tuple(float(x) for x in model.posture_references))  # fmt: skip
+
+
 @dataclass(frozen=True)
 class LawParams:
     """Every number the law reads, by name: the config's sections and the robot's constants.
@@ -348,7 +354,7 @@ def tick_targets(
     *,
     o: Ops = FLOAT,
 ) -> tuple[TickState, Targets]:
-    """Steps 2 of the tick (module docstring): the state after it and what the QP is asked.
+    """Step 2 of the tick (module docstring): the state after it and what the QP is asked.
 
     ``equation(mode, mu_equation)`` returns the mode's (E, U, J_U) at (q_p, qd_p) with the friction parameter
     ``mu_equation`` (and the equation's other parameters, ``P.equation_parameters``).

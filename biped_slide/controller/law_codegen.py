@@ -41,7 +41,6 @@ from biped_slide.controller.law import (
     LawStructure,
     Output,
     QPResult,
-    RobotConstants,
     Stages,
     Targets,
     TickInputs,
@@ -49,6 +48,7 @@ from biped_slide.controller.law import (
     forget_preview,
     initial_state,
     law_parameters,
+    robot_constants,
     tick_fallback,
     tick_output,
     tick_targets,
@@ -231,6 +231,10 @@ class Layout:
         lines.append(f"}} {self.name};")
         return "\n".join(lines) + "\n"
 
+    def is_array(self, f: Field) -> bool:
+        """Whether a field is an array in C (a sequence leaf, even of one element)."""
+        return _is_sequence_leaf(self.template, f.path)
+
     def offsets(self) -> dict[str, int]:
         """Each C field's offset in bytes."""
         return {f.name: 8 * f.offset for f in self.fields}
@@ -254,11 +258,6 @@ def _is_sequence_leaf(template: Any, path: tuple[str, ...]) -> bool:
 
 
 # -------------------------------------------------------------- templates
-def _robot(model: Any, dt: float) -> RobotConstants:
-    return RobotConstants(dt, model.gravity, model.total_mass, tuple(model.torque_limits.tolist()),
-                          tuple(float(x) for x in model.posture_references))  # fmt: skip
-
-
 @dataclass(frozen=True)
 class LawLayouts:
     """The layouts of one law: parameters, ground map, state, inputs, targets, QP result, record, flight terms."""
@@ -276,7 +275,7 @@ class LawLayouts:
 def law_layouts(model: Any, config: ControllerConfig, structure: LawStructure, dt: float = 1e-3) -> LawLayouts:
     """The layouts of the law of this robot and config (:class:`Layout`)."""
     nq, n_act, n_p = structure.nq, structure.n_act, structure.n_posture
-    P = law_parameters(config, _robot(model, dt))
+    P = law_parameters(config, robot_constants(model, dt))
     S = initial_state(P, structure)
     S = dataclasses.replace(S, mu_valid=0.0, slow=0.0, U_prev_set=0.0, contact_seen=0.0, takeoff_set=0.0)
     zeros = (0.0,) * nq
@@ -368,7 +367,7 @@ class _TraceKey:
         self.structure = structure
         shape = law_layouts(model, config, structure, dt)
         eq_names = tuple(equations.role(r).function().name() for r in ("sliding", "standing"))
-        eq_ids = tuple(id(equations.role(r)) for r in ("sliding", "standing"))
+        eq_ids = tuple(equations.role(r).function().serialize() for r in ("sliding", "standing"))  # the expressions
         self._key = (
             structure,
             tuple(model.actuation_matrix().ravel().tolist()),
@@ -434,4 +433,11 @@ def _trace_cached(key: _TraceKey) -> LawFunctions:
                          ["state_out"])  # fmt: skip
     functions = {"targets": targets, "output": output, "landing": landing, "fallback": fallback, "reset": reset,
                  "forget_preview": forget}  # fmt: skip
-    return LawFunctions(functions, lay, structure)
+    return LawFunctions({k: _cse(fn) for k, fn in functions.items()}, lay, structure)
+
+
+def _cse(fn: ca.Function) -> ca.Function:
+    """``fn`` with its common subexpressions shared (CasADi's ``cse``): the same numbers, fewer operations."""
+    ins = fn.sx_in()
+    outs = ca.cse(fn.call(ins))
+    return ca.Function(fn.name(), ins, outs, fn.name_in(), fn.name_out())
