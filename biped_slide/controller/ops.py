@@ -18,7 +18,8 @@ Python function written once against an :class:`Ops` argument ``o``:
 The rules that make a function traceable are few: no ``if``, ``and``,
 ``or``, ``not``, ``min``, ``max``, ``abs`` or ``math`` call on a value that
 depends on a state, an input or a parameter; use ``o.where``, ``o.and_``,
-``o.or_``, ``o.not_``, ``o.min``, ``o.max``, ``o.abs`` and ``o.sqrt`` ...
+``o.or_``, ``o.not_``, ``o.min``, ``o.max``, ``o.abs``, ``o.sqrt`` and ``o.bisect`` (a fixed number of
+halvings) ...
 instead.  Python ``if`` stays fine on what is fixed when the law is built
 (a robot's size, which equation a mode runs).  ``o.min`` and ``o.max`` are
 Python's ``min`` and ``max`` (the first argument unless the second is
@@ -31,7 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import casadi as ca
@@ -92,13 +93,9 @@ class FloatOps(Ops):
         """A number kept in a state (1.0 or 0.0) as a condition."""
         return a != 0.0
 
-    @staticmethod
-    def min(a: Any, b: Any) -> Any:
-        return b if b < a else a
-
-    @staticmethod
-    def max(a: Any, b: Any) -> Any:
-        return b if b > a else a
+    #: Python's ``min`` and ``max`` of two: the first unless the second is smaller (larger).
+    min = staticmethod(min)
+    max = staticmethod(max)
 
     @staticmethod
     def clamp(x: Any, low: Any, high: Any) -> Any:
@@ -118,6 +115,17 @@ class FloatOps(Ops):
     def sign(x: Any) -> float:
         """1.0 for x > 0, else -1.0."""
         return 1.0 if x > 0.0 else -1.0
+
+    @staticmethod
+    def bisect(below: Callable[[Any], Any], low: Any, high: Any, steps: int) -> tuple[Any, Any]:
+        """``steps`` halvings of [low, high]: the midpoint becomes ``low`` where ``below(mid)``, else ``high``."""
+        for _ in range(steps):
+            mid = 0.5 * (low + high)
+            if below(mid):
+                low = mid
+            else:
+                high = mid
+        return low, high
 
     @staticmethod
     def dot(a: Any, b: Any) -> float:
@@ -265,6 +273,13 @@ class SymbolicOps(Ops):
     @staticmethod
     def sign(x: Any) -> Any:
         return ca.if_else(x > 0.0, 1.0, -1.0)
+
+    @staticmethod
+    def bisect(below: Callable[[Any], Any], low: Any, high: Any, steps: int) -> tuple[Any, Any]:
+        for _ in range(steps):
+            mid = 0.5 * (low + high)
+            low, high = merge(below(mid), (mid, high), (low, mid))
+        return low, high
 
     @staticmethod
     def dot(a: Any, b: Any) -> Any:

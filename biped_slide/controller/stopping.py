@@ -202,10 +202,7 @@ def capture_rate(
     x_s, L_s = s * x, s * Lc  # mirrored for a backward slide (x -> -x flips the angular momenta)
 
     def bisect() -> float:
-        low, high = 0.0, o.min(speed, params.capture_max_rate)
-        for _ in range(40):
-            mid = 0.5 * (low + high)
-            low, high = o.where(error(mid) < 0.0, (mid, high), (low, mid))
+        low, high = o.bisect(lambda rate: error(rate) < 0.0, 0.0, o.min(speed, params.capture_max_rate), 40)
         return s * 0.5 * (low + high)
 
     def planned() -> float:
