@@ -142,10 +142,9 @@ def test_the_traced_law_is_the_python_law(robot: str) -> None:
     rng = np.random.default_rng(29)
     kinks = [(0.5, 0.0, 0.17), (1.5, 0.17, 0.0), (2.5, 0.0, -0.1)]
     gmap = GroundMap.of(kinks)
-    gmap_c = np.zeros(lay.ground_map.size)
-    gmap_c[0] = len(kinks)
-    for j, (x, a, b) in enumerate(kinks):
-        gmap_c[1 + j], gmap_c[33 + j], gmap_c[65 + j] = x, a, b
+    slots = [0.0] * (len(lay.ground_map.template.x) - len(kinks))
+    gmap_c = lay.ground_map.values(GroundMap(float(len(kinks)), [*gmap.x, *slots], [*gmap.before, *slots],
+                                             [*gmap.after, *slots]))  # the C tick's map: its slots, n in use
     n_checked = {"blend": 0, "capture": 0, "flight": 0}
     for k, (q, v) in enumerate(_states(model.nq, 300, k_seed(robot))):
         cfg = config

@@ -13,9 +13,9 @@
 * traces the law's functions with the symbolic arithmetic
   (:data:`~biped_slide.controller.ops.SYMBOLIC`) into ``casadi.Function``s
   whose inputs and outputs are those layouts as dense vectors
-  (:func:`law_functions`), which :mod:`biped_slide.controller.ctick`
+  (:func:`trace_law`), which :mod:`biped_slide.controller.ctick`
   generates as C with the model's terms;
-* writes each layout as a C struct of doubles (:func:`c_struct`), so that a
+* writes each layout as a C struct of doubles (:meth:`Layout.c_struct`), so that a
   pointer to the struct is the vector the generated function reads.
 
 The generated C is keyed by its own text (the build cache hashes the
