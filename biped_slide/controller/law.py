@@ -528,24 +528,20 @@ def tick_output(
     limits = tau_limits(P)
     ok = qp.ok
     n = len(limits)
-    solved = [_clip(qp.tau[k], limits[k], o) for k in range(n)]
-    held = [_clip(S.tau_last[k], limits[k], o) for k in range(n)]
-    tau = [o.where(ok, solved[k], held[k]) for k in range(n)]
-    tau_last = tuple(tau)
-    flying = [o.where(T.landing, flight_tau[k], 0.0) for k in range(n)]
-    tau = tuple(o.where(T.flight, flying[k], tau[k]) for k in range(n))
-    nan_unless_ok = lambda x: o.where(ok, x, _NAN)  # noqa: E731
-    out = Output(
-        t=T.t, mode=T.mode, switched=T.switched, foot_speed=T.foot_speed, mu_est=T.mu_est, mu_used=T.mu_used,
-        mu_equation=T.mu_equation, E=T.E, U=T.U, U_dot=T.U_dot, U_ref=T.U_ref, delta_U=T.delta_U,
-        beta_E=T.beta_E, beta_U=T.beta_U, torso_coefficient=T.torso_coefficient, U_dot_ref=T.U_dot_ref,
-        U_ddot_ref=T.U_ddot_ref, posture_ref=T.posture_ref, posture_dot_ref=T.posture_dot_ref,
-        posture_ddot_ref=T.posture_ddot_ref, qp_ok=ok, qp_status=qp.status, qp_iterations=qp.iterations,
-        fallback=o.not_(ok), slack_U=nan_unless_ok(qp.slack_U),
-        slack_posture=tuple(nan_unless_ok(s) for s in qp.slack_posture), fx_pred=nan_unless_ok(qp.fx_pred),
-        fy_pred=nan_unless_ok(qp.fy_pred), tau=tau, flight=T.flight, force_held=T.force_held,
+    clipped = lambda tau: tuple(_clip(tau[k], limits[k], o) for k in range(n))  # noqa: E731
+    torque = o.where(ok, lambda: clipped(qp.tau), lambda: clipped(S.tau_last))  # the QP's, or the last good one
+    tau = o.where(T.flight, lambda: o.where(T.landing, tuple(flight_tau), (0.0,) * n), torque)
+    slack_U, slack_posture, fx_pred, fy_pred = o.where(
+        ok, (qp.slack_U, tuple(qp.slack_posture), qp.fx_pred, qp.fy_pred),
+        (_NAN, (_NAN,) * len(qp.slack_posture), _NAN, _NAN),
     )  # fmt: skip
-    return replace(S, tau_last=o.where(ok, tau_last, S.tau_last)), out
+    out = Output(
+        T.t, T.mode, T.switched, T.foot_speed, T.mu_est, T.mu_used, T.mu_equation, T.E, T.U, T.U_dot, T.U_ref,
+        T.delta_U, T.beta_E, T.beta_U, T.torso_coefficient, T.U_dot_ref, T.U_ddot_ref, T.posture_ref,
+        T.posture_dot_ref, T.posture_ddot_ref, ok, qp.status, qp.iterations, o.not_(ok), slack_U, slack_posture,
+        fx_pred, fy_pred, tau, T.flight, T.force_held,
+    )  # fmt: skip
+    return replace(S, tau_last=o.where(ok, torque, S.tau_last)), out
 
 
 def tick_fallback(P: LawParams, S: TickState, t: Any, status: Any, *, o: Ops = FLOAT) -> Output:
