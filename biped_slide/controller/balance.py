@@ -183,7 +183,6 @@ class BalanceController:
         m = self.model
         n_act = m.actuation_matrix().shape[1]
         self.tau_max = torque_limits(m, self.config)
-        self._neg_tau_max = -self.tau_max
         self.equations: ModeEquations = equations or resolve_mode_equations(self.config, m)
         # the config's constraints of each mode, then the ones given here (every mode)
         self.extra_constraints = {

@@ -57,9 +57,11 @@ from biped_slide.codegen import LIBRARY_STEM, compile_into_manifest, generate_so
 from biped_slide.config import ControllerConfig
 from biped_slide.controller.compiled_qp import qp_function_name, qp_functions, qp_parameter_names
 from biped_slide.controller.formulation import Constraint, Formulation
+from biped_slide.controller.friction import MODE_CODES
 from biped_slide.controller.law import law_parameters, robot_constants
 from biped_slide.controller.law_codegen import LawLayouts, Layout, stages_of, trace_law
 from biped_slide.controller.modes import Mode, mode_constraints, mode_formulations, mode_role
+from biped_slide.controller.preview import MAP_MAX
 from biped_slide.equations import ModeEquations, resolve_mode_equations
 from biped_slide.errors import BipedSlideError, CodegenError
 from biped_slide.files import prepare_output_dir, write_bytes_atomic
@@ -81,11 +83,24 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
 EXAMPLE = "bs_tick_example"
 CFLAGS: tuple[str, ...] = build.DEFAULT_CFLAGS
+#: The QP statuses of the C tick by code: the C constant (``BS_QP_<name>``), the record's ``qp_status``, what it
+#: means.  ``bs_tick_config.h`` is generated from this table (the enum and ``bs_qp_status_name``'s strings).
+QP_STATUSES = (
+    ("HOT_START", "HOT_START", "the last active set is still optimal"),
+    ("SOLVED", "ACTIVE_SET_SOLVED", "the dual active-set solver, then the polish"),
+    ("NON_FINITE", "non_finite_qp", "the assembled stacks are not finite"),
+    ("INVALID_INPUT", "invalid_input", "q, v or t not finite (no QP)"),
+    ("SINGULAR", "ACTIVE_SET_SINGULAR", "a KKT system was singular"),
+    ("INFEASIBLE", "ACTIVE_SET_INFEASIBLE", "the QP is infeasible"),
+    ("MAX_ITER", "ACTIVE_SET_MAX_ITER", "the solver's step limit"),
+    ("INACCURATE", "ACTIVE_SET_INACCURATE", "residuals above 1e-6"),
+)
 #: The QP statuses of the C tick (bs_qp_status_name), by code.
-QP_STATUS = ("HOT_START", "ACTIVE_SET_SOLVED", "non_finite_qp", "invalid_input", "ACTIVE_SET_SINGULAR",
-             "ACTIVE_SET_INFEASIBLE", "ACTIVE_SET_MAX_ITER", "ACTIVE_SET_INACCURATE")  # fmt: skip
-#: The modes by their C code (BS_SLIDING ...).
-MODES = tuple(Mode)
+QP_STATUS = tuple(name for _, name, _ in QP_STATUSES)
+#: The record's ``qp_status`` code of a tick that assembled no QP (an input that is not finite).
+INVALID_INPUT = QP_STATUS.index("invalid_input")
+#: The modes by their C code (BS_SLIDING ...): the law's mode codes.
+MODES = MODE_CODES
 #: The CPython extension that calls a C tick without ctypes (``tick_python.c``).
 PYTHON_SOURCE = HERE / "tick_python.c"
 PYTHON_MODULE = "_bs_tick_python"
@@ -153,6 +168,20 @@ def _qp_layout_block(k: int, mode: Mode, f: Formulation) -> str:
         f"{lay.blocks['delta_U'].start}, {lay.blocks['delta_q'].start}, {int(bool(f.cost_blocks))}, H0_{key}, "
         f"g0_{key}, lower_{key}, upper_{key}}};\n"
     )
+
+
+def _code_tables() -> str:
+    """The C enums of the modes and the QP statuses, and their names, from :data:`MODES` and :data:`QP_STATUSES`."""
+    modes = ", ".join(f"BS_{m.name} = {k}" for k, m in enumerate(MODES))
+    lines = [f"/* Modes (biped_slide.controller.modes.Mode, in its order; the record's and the state's mode). */\n"
+             f"enum {{ {modes}, BS_N_MODES = {len(MODES)} }};\n",
+             "#define BS_MODE_NAMES {" + ", ".join(f'"{m.value}"' for m in MODES) + "}\n",
+             "/* QP statuses (the record's qp_status: the strings of bs_qp_status_name). */\nenum {\n"]  # fmt: skip
+    lines += [f"    BS_QP_{c} = {k}, /* \"{name}\": {doc} */\n" for k, (c, name, doc) in enumerate(QP_STATUSES)]
+    lines.append(f"    BS_QP_N_STATUS = {len(QP_STATUSES)}\n}};\n")
+    lines.append("#define BS_QP_STATUS_NAMES {" + ", ".join(f'"{name}"' for name in QP_STATUS) + "}\n")
+    lines.append(f"#define BS_MAP_MAX {MAP_MAX}  /* slope changes a ground map holds (preview.MAP_MAX) */\n")
+    return "".join(lines)
 
 
 def _out_index(fn: ca.Function) -> dict[str, int]:
@@ -281,6 +310,7 @@ def tick_sources(
         f"#define BS_CASADI_IW {iw_max}\n"
         f"#define BS_LAW_SZ_ARG {max(5, *(fn.sz_arg() for fn in law_fns))}  /* the law's functions' arguments */\n"
         f"#define BS_LAW_SZ_RES {max(2, *(fn.sz_res() for fn in law_fns))}\n"
+        f"{_code_tables()}"
         "#endif\n"
     ).encode()
 
@@ -658,6 +688,8 @@ class CompiledTick:
         offsets = {f.path[0]: f.offset for f in layouts.record.fields}
         #: Where (mode, qp_ok, qp_status, qp_iterations) are in a record (doubles).
         self.info_offsets = tuple(offsets[k] for k in ("mode", "qp_ok", "qp_status", "qp_iterations"))
+        #: A record's qp_status when the tick assembled no QP (:data:`INVALID_INPUT`).
+        self.invalid_input = INVALID_INPUT
 
     def set_params(self, params: np.ndarray) -> None:
         """bs_tick_set_params: new parameters (the vector of ``bs_tick_params``), the history kept."""
@@ -689,7 +721,8 @@ class CompiledTick:
         spec = record_spec(self.layouts.record, record_type)
         return python_extension().bind(
             fn, self.state, self.inputs.ctypes.data, self.tau.ctypes.data, self.record.ctypes.data, self.nq,
-            self.n_act, self.layouts.record.size, spec, self.info_offsets, record_type, mode_names, status_names,
+            self.n_act, self.layouts.record.size, spec, (*self.info_offsets, INVALID_INPUT), record_type, mode_names,
+            status_names,
             self.tau, self,
         )  # fmt: skip
 

@@ -176,14 +176,6 @@ class FloatOps(Ops):
         return np.eye(n)
 
 
-    def __init__(self) -> None:
-        # each operation an attribute of the instance: the law's hot path looks it up without a descriptor
-        for name in dir(type(self)):
-            value = getattr(type(self), name)
-            if not name.startswith("_") and callable(value):
-                setattr(self, name, value)
-
-
 class SymbolicOps(Ops):
     """The law on CasADi SX expressions: the same operations, traced."""
 

@@ -49,10 +49,8 @@ struct bs_tick {
     double w[BS_CASADI_W + 1];
 };
 
-static const char *const QP_STATUS[BS_QP_N_STATUS] = {
-    "HOT_START", "ACTIVE_SET_SOLVED", "non_finite_qp", "invalid_input", "ACTIVE_SET_SINGULAR",
-    "ACTIVE_SET_INFEASIBLE", "ACTIVE_SET_MAX_ITER", "ACTIVE_SET_INACCURATE"};
-static const char *const MODE_NAME[BS_N_MODES] = {"sliding", "stopping", "standing"};
+static const char *const QP_STATUS[BS_QP_N_STATUS] = BS_QP_STATUS_NAMES; /* bs_tick_config.h */
+static const char *const MODE_NAME[BS_N_MODES] = BS_MODE_NAMES;
 
 const char *bs_qp_status_name(int status) { return status >= 0 && status < BS_QP_N_STATUS ? QP_STATUS[status] : "?"; }
 const char *bs_mode_name(int mode) { return mode >= 0 && mode < BS_N_MODES ? MODE_NAME[mode] : "?"; }

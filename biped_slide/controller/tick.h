@@ -33,8 +33,8 @@
 extern "C" {
 #endif
 
-/* Modes (biped_slide.controller.modes.Mode, in its order; the record's and the state's mode field). */
-enum { BS_SLIDING = 0, BS_STOPPING = 1, BS_STANDING = 2, BS_N_MODES = 3 };
+/* The modes (BS_SLIDING, BS_STOPPING, BS_STANDING, BS_N_MODES) and the QP statuses (BS_QP_HOT_START ...
+ * BS_QP_N_STATUS) are enums of bs_tick_config.h, generated from biped_slide.controller.ctick's tables. */
 
 /* Return codes of bs_tick_step. */
 enum {
@@ -44,21 +44,8 @@ enum {
     BS_TICK_NULL_ARGUMENT = -1 /* a NULL pointer was passed; nothing written but a zero tau if tau was given */
 };
 
-/* QP statuses (the record's qp_status: the strings of bs_qp_status_name). */
-enum {
-    BS_QP_HOT_START = 0,        /* "HOT_START": the last active set is still optimal */
-    BS_QP_SOLVED = 1,           /* "ACTIVE_SET_SOLVED": the dual active-set solver, then the polish */
-    BS_QP_NON_FINITE = 2,       /* "non_finite_qp": the assembled stacks are not finite */
-    BS_QP_INVALID_INPUT = 3,    /* "invalid_input": q, v or t not finite (no QP) */
-    BS_QP_SINGULAR = 4,         /* "ACTIVE_SET_SINGULAR": a KKT system was singular */
-    BS_QP_INFEASIBLE = 5,       /* "ACTIVE_SET_INFEASIBLE" */
-    BS_QP_MAX_ITER = 6,         /* "ACTIVE_SET_MAX_ITER" */
-    BS_QP_INACCURATE = 7,       /* "ACTIVE_SET_INACCURATE": residuals above 1e-6 */
-    BS_QP_N_STATUS = 8
-};
-
-/* The ground map (preview.GroundMap): at most BS_MAP_MAX slope changes (bs_ground_map of bs_tick_layout.h). */
-#define BS_MAP_MAX 32
+/* The ground map (preview.GroundMap, bs_ground_map of bs_tick_layout.h): at most BS_MAP_MAX slope changes
+ * (bs_tick_config.h, preview.MAP_MAX). */
 
 /* One mode's QP (a Formulation of biped_slide.controller.formulation, eliminated-force form): its structure,
  * fixed when the tick is generated (bs_model_qp_layout). */

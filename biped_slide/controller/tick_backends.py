@@ -297,6 +297,7 @@ class CTick:
 
     def __init__(self, ctrl: Any, params: LawParams) -> None:
         self.ctrl = ctrl
+        self.params = params
         path, sources = load_tick(ctrl.model, ctrl.config, ctrl.equations, ctrl.dt, constraints=ctrl.extra_constraints)
         #: The law's layouts: the structs of the C tick (:func:`~biped_slide.controller.law_codegen.law_layouts`).
         self.layouts = sources.layouts
@@ -324,9 +325,10 @@ class CTick:
         self.compiled.reset(mode, mu)
         self._info = None
         self._last_solution = None
-        self._mu = self.ctrl._law_params.friction.mu_0 if mu is None else float(mu)
+        self._mu = self.params.friction.mu_0 if mu is None else float(mu)
 
     def set_params(self, params: LawParams) -> None:
+        self.params = params
         self.compiled.set_params(self.layouts.params.values(params))
 
     def set_ground_map(self, kinks: Sequence[tuple[float, float, float]]) -> None:
@@ -404,7 +406,7 @@ class CTick:
         ct._step(*ct._args)
         d = ct.record.tolist()
         info = tuple(int(d[k]) for k in ct.info_offsets)  # mode, qp_ok, qp_status, qp_iterations
-        if info[2] != 3:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution read it
+        if info[2] != ct.invalid_input:  # a QP was assembled (not an invalid input): mode, last_problem, last_solution
             self._info = info
         values: list = []
         for kind, offset, size in self._record_spec:
@@ -455,7 +457,7 @@ class CTick:
             self._mu = records[-1].mu_est
             rows = buffer.view(np.float64)[: count * ct.record.size].reshape(count, ct.record.size)
             info = rows[:, list(ct.info_offsets)]  # mode, qp_ok, qp_status, qp_iterations
-            assembled = np.flatnonzero(info[:, 2] != 3)  # a QP was assembled (not an invalid input)
+            assembled = np.flatnonzero(info[:, 2] != ct.invalid_input)  # a QP was assembled (not an invalid input)
             if assembled.size:
                 self._info = tuple(int(x) for x in info[assembled[-1]])
         return records

@@ -13,7 +13,7 @@
  * definition the struct is generated from): kind 0 a float, 1 a bool (nonzero), 2 an int, 3 a mode's name,
  * 4 a QP status's name, 5 a tuple of `size` floats; offset in doubles.  tau is a copy of the torque buffer;
  * info is (mode, qp_ok, qp_status, qp_iterations) as ints, or None when the tick assembled no QP (an
- * invalid input: qp_status 3).  It returns None, doing nothing, for inputs it does not take as they are
+ * invalid input: the qp_status code bind() was given, ctick.INVALID_INPUT).  It returns None, doing nothing, for inputs it does not take as they are
  * (lists, other dtypes or shapes, a t that is not a float): the caller then converts them on the ctypes
  * path, whose checks name the bad value.
  *
@@ -36,6 +36,7 @@ typedef struct {
     Py_ssize_t nq, n_act, n_record, n_fields;
     int kind[MAX_FIELDS], offset[MAX_FIELDS], size[MAX_FIELDS];
     int i_mode, i_ok, i_status, i_iterations; /* offsets of the fields info reads */
+    double invalid;                           /* the qp_status of a tick that assembled no QP */
     PyObject *record_type, *mode_names, *status_names, *tau_copy, *owner; /* owner: keeps the buffers alive */
 } binding;
 
@@ -130,7 +131,7 @@ static PyObject *step(PyObject *capsule, PyObject *const *args, Py_ssize_t nargs
     PyObject *record = make_record(b, d), *tau = NULL, *info = NULL, *out = NULL;
     if (record == NULL) return NULL;
     tau = PyObject_CallNoArgs(b->tau_copy);
-    if (d[b->i_status] != 3.0) { /* a QP was assembled (not an invalid input) */
+    if (d[b->i_status] != b->invalid) { /* a QP was assembled (not an invalid input) */
         info = Py_BuildValue("(iiii)", (int)d[b->i_mode], (int)d[b->i_ok], (int)d[b->i_status],
                              (int)d[b->i_iterations]);
     } else {
@@ -163,9 +164,9 @@ static PyObject *bind(PyObject *self, PyObject *args) {
                           &PyTuple_Type, &status_names, &tau_array, &owner))
         return NULL;
     Py_ssize_t n_fields = PyTuple_GET_SIZE(spec);
-    if (n_fields > MAX_FIELDS || PyTuple_GET_SIZE(info) != 4) {
-        PyErr_Format(PyExc_ValueError, "bind: %zd record fields (at most %d) and 4 info offsets expected", n_fields,
-                     MAX_FIELDS);
+    if (n_fields > MAX_FIELDS || PyTuple_GET_SIZE(info) != 5) {
+        PyErr_Format(PyExc_ValueError, "bind: %zd record fields (at most %d), 4 info offsets and a code expected",
+                     n_fields, MAX_FIELDS);
         return NULL;
     }
     binding *b = (binding *)PyMem_Calloc(1, sizeof(binding));
@@ -180,10 +181,12 @@ static PyObject *bind(PyObject *self, PyObject *args) {
         }
         b->kind[j] = kind, b->offset[j] = offset, b->size[j] = size;
     }
-    if (!PyArg_ParseTuple(info, "iiii", &b->i_mode, &b->i_ok, &b->i_status, &b->i_iterations)) {
+    int invalid;
+    if (!PyArg_ParseTuple(info, "iiiii", &b->i_mode, &b->i_ok, &b->i_status, &b->i_iterations, &invalid)) {
         PyMem_Free(b);
         return NULL;
     }
+    b->invalid = (double)invalid;
     b->fn = (packed_step)address(fn, "the step function");
     b->state = address(state, "the state");
     b->inputs = (double *)address(inputs, "the input buffer");
@@ -262,7 +265,8 @@ static PyObject *records(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"bind", bind, METH_VARARGS,
-     "bind(fn, state, inputs, tau, record, nq, n_act, n_record, spec, info, record_type, mode_names, "
+     "bind(fn, state, inputs, tau, record, nq, n_act, n_record, spec, (info offsets..., invalid code), record_type, "
+     "mode_names, "
      "status_names, tau_array, owner) -> step"},
     {"records", records, METH_VARARGS, "records(step, address, count) -> list of records (see the function)"},
     {NULL, NULL, 0, NULL},

@@ -12,4 +12,21 @@
 #define BS_CASADI_IW 0
 #define BS_LAW_SZ_ARG 5  /* the law's functions' arguments */
 #define BS_LAW_SZ_RES 2
+/* Modes (biped_slide.controller.modes.Mode, in its order; the record's and the state's mode). */
+enum { BS_SLIDING = 0, BS_STOPPING = 1, BS_STANDING = 2, BS_N_MODES = 3 };
+#define BS_MODE_NAMES {"sliding", "stopping", "standing"}
+/* QP statuses (the record's qp_status: the strings of bs_qp_status_name). */
+enum {
+    BS_QP_HOT_START = 0, /* "HOT_START": the last active set is still optimal */
+    BS_QP_SOLVED = 1, /* "ACTIVE_SET_SOLVED": the dual active-set solver, then the polish */
+    BS_QP_NON_FINITE = 2, /* "non_finite_qp": the assembled stacks are not finite */
+    BS_QP_INVALID_INPUT = 3, /* "invalid_input": q, v or t not finite (no QP) */
+    BS_QP_SINGULAR = 4, /* "ACTIVE_SET_SINGULAR": a KKT system was singular */
+    BS_QP_INFEASIBLE = 5, /* "ACTIVE_SET_INFEASIBLE": the QP is infeasible */
+    BS_QP_MAX_ITER = 6, /* "ACTIVE_SET_MAX_ITER": the solver's step limit */
+    BS_QP_INACCURATE = 7, /* "ACTIVE_SET_INACCURATE": residuals above 1e-6 */
+    BS_QP_N_STATUS = 8
+};
+#define BS_QP_STATUS_NAMES {"HOT_START", "ACTIVE_SET_SOLVED", "non_finite_qp", "invalid_input", "ACTIVE_SET_SINGULAR", "ACTIVE_SET_INFEASIBLE", "ACTIVE_SET_MAX_ITER", "ACTIVE_SET_INACCURATE"}
+#define BS_MAP_MAX 32  /* slope changes a ground map holds (preview.MAP_MAX) */
 #endif
